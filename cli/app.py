@@ -1,0 +1,28 @@
+"""The `sgmorph` command: thin typer commands that parse, call sgmorph, print."""
+
+from __future__ import annotations
+
+import typer
+
+from sgmorph_cli import common
+from sgmorph_cli import sim_cmd
+
+app = typer.Typer(
+    name="sgmorph",
+    help="Which robot should we build next? Data pipeline and design advisor for robot co-design (SG-MOrph).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+@app.callback()
+def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors.")) -> None:
+    common.DEBUG["on"] = debug
+
+
+sim_cmd.register(app)
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,69 @@
+"""Helpers shared by the CLI commands: store path, output, error handling."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable, NoReturn
+
+import typer
+from rich.console import Console
+
+from sgmorph.errors import SgmorphError
+
+console = Console()
+err_console = Console(stderr=True)
+
+DEBUG = {"on": False}
+"""Set by the global --debug flag: show tracebacks instead of one-line errors."""
+
+StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
+JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
+
+
+def store_path(store: Path | None) -> Path:
+    """The store root: --store, else $SGMORPH_STORE, else ./sgmorph-store (DESIGN.md)."""
+    if store is not None:
+        return store
+    return Path(os.environ.get("SGMORPH_STORE", "sgmorph-store"))
+
+
+def fail(message: str) -> NoReturn:
+    """Print one line to stderr and exit with status 1."""
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(1)
+
+
+def print_json(data: Any) -> None:
+    """JSON to stdout, nothing else on the line (for scripts)."""
+    sys.stdout.write(json.dumps(data, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def run(action: Callable[[], Any]) -> Any:
+    """Run a library call; turn our own errors into one line and exit 1 (traceback with --debug)."""
+    try:
+        return action()
+    except SgmorphError as exc:
+        if DEBUG["on"]:
+            raise
+        fail(str(exc))
+
+
+def parse_design(text: str) -> list[float] | str:
+    """--design 'v1,v2,...' or 'random'."""
+    if text.strip().lower() == "random":
+        return "random"
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        fail(f"--design must be 'random' or comma-separated numbers, got {text!r}")

@@ -1,0 +1,1 @@
+"""Versioned JSON schemas shipped with sgmorph (table schemas, morphology spec, import mapping)."""

@@ -1,0 +1,3 @@
+"""sgmorph: an offline-first data pipeline and design advisor for robot co-design (SG-MOrph)."""
+
+__version__ = "0.1.0"

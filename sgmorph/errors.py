@@ -1,0 +1,17 @@
+"""Errors a user can cause. The CLI prints their message on one line and exits 1."""
+
+
+class SgmorphError(Exception):
+    """Base class of every error with a message a user can act on."""
+
+
+class SpecError(SgmorphError):
+    """A family (morphology spec) file is malformed."""
+
+
+class DesignError(SgmorphError):
+    """A design vector has the wrong length or values outside the design space."""
+
+
+class UnknownMorphologyError(SgmorphError):
+    """A family or morphology id that is not known."""

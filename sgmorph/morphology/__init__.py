@@ -1,0 +1,27 @@
+"""Morphology graphs, design spaces and robot families (loaded from JSON data)."""
+
+from sgmorph.morphology.graph import (
+    TORSO,
+    DesignSpace,
+    MorphGraph,
+    Morphology,
+    NodeSpec,
+    Param,
+    design_id,
+)
+from sgmorph.morphology.spec import Family, family_names, get_morphology, load_family, load_family_file
+
+__all__ = [
+    "TORSO",
+    "DesignSpace",
+    "Family",
+    "MorphGraph",
+    "Morphology",
+    "NodeSpec",
+    "Param",
+    "design_id",
+    "family_names",
+    "get_morphology",
+    "load_family",
+    "load_family_file",
+]

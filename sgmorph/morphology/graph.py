@@ -1,0 +1,254 @@
+"""Morphology graphs, design spaces and morphologies (paper, Appendix "Morphology vs. Design").
+
+A *morphology* is a graph G with one node per actuated joint (with its limb). A *design*
+ξ is a vector of continuous parameters per node. The simulator builds a robot from
+(G, ξ) alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sgmorph.errors import DesignError
+
+TORSO = -1
+"""Parent index of a node mounted directly on the torso (the torso is not a node)."""
+
+PARENT_TO_CHILD = 1.0
+CHILD_TO_PARENT = -1.0
+SIBLING = 0.0
+"""Edge direction features. Nodes mounted on the torso share it as their common parent;
+they are joined pairwise with direction 0 so that the graph is connected (docs/decisions.md)."""
+
+
+@dataclass(frozen=True)
+class MorphGraph:
+    """A tree of actuated joints: node names, the parent of each node (TORSO for the root
+    limbs) and the derived bidirectional edge list with its direction feature."""
+
+    nodes: tuple[str, ...]
+    parents: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.nodes) != len(self.parents):
+            raise ValueError("nodes and parents differ in length")
+        if len(set(self.nodes)) != len(self.nodes):
+            raise ValueError("node names must be unique")
+        for i, p in enumerate(self.parents):
+            if p != TORSO and not 0 <= p < len(self.nodes):
+                raise ValueError(f"node {self.nodes[i]!r}: parent index {p} out of range")
+        for i in range(len(self.nodes)):
+            seen, j = set(), i
+            while j != TORSO:
+                if j in seen:
+                    raise ValueError(f"node {self.nodes[i]!r}: the parents form a cycle")
+                seen.add(j)
+                j = self.parents[j]
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.nodes)
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (edge_index [2, E] of (source, target) int64, direction [E] float32)."""
+        src: list[int] = []
+        dst: list[int] = []
+        direction: list[float] = []
+        roots = [i for i, p in enumerate(self.parents) if p == TORSO]
+        for i, p in enumerate(self.parents):
+            if p != TORSO:
+                src += [p, i]
+                dst += [i, p]
+                direction += [PARENT_TO_CHILD, CHILD_TO_PARENT]
+        for a in roots:
+            for b in roots:
+                if a != b:
+                    src.append(a)
+                    dst.append(b)
+                    direction.append(SIBLING)
+        return (
+            np.array([src, dst], dtype=np.int64).reshape(2, -1),
+            np.array(direction, dtype=np.float32),
+        )
+
+    def depth(self, i: int) -> int:
+        """Number of limbs between node i and the torso (root limbs have depth 0)."""
+        d = 0
+        while self.parents[i] != TORSO:
+            i = self.parents[i]
+            d += 1
+        return d
+
+    def permuted(self, order: list[int]) -> "MorphGraph":
+        """The same graph with node k of the result being node order[k] of this one."""
+        new_index = {old: new for new, old in enumerate(order)}
+        parents = tuple(
+            TORSO if self.parents[old] == TORSO else new_index[self.parents[old]] for old in order
+        )
+        return MorphGraph(tuple(self.nodes[old] for old in order), parents)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One design parameter kind, repeated on every node (e.g. limb length)."""
+
+    name: str
+    low: float
+    high: float
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class DesignSpace:
+    """The continuous design parameters of a graph: `params` on each of its nodes.
+
+    Design vectors are node-major: [node0.param0, node0.param1, node1.param0, ...].
+    """
+
+    node_names: tuple[str, ...]
+    params: tuple[Param, ...]
+
+    @property
+    def dim(self) -> int:
+        return len(self.node_names) * len(self.params)
+
+    @property
+    def params_per_node(self) -> int:
+        return len(self.params)
+
+    @property
+    def names(self) -> list[str]:
+        return [f"{n}.{p.name}" for n in self.node_names for p in self.params]
+
+    @property
+    def low(self) -> np.ndarray:
+        return np.tile(np.array([p.low for p in self.params], dtype=np.float64), len(self.node_names))
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.tile(np.array([p.high for p in self.params], dtype=np.float64), len(self.node_names))
+
+    def validate(self, design: Any) -> np.ndarray:
+        """Return the design as a float64 array, or raise DesignError naming the problem."""
+        try:
+            x = np.asarray(design, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise DesignError(f"design is not a list of numbers: {exc}") from None
+        if x.size != self.dim:
+            raise DesignError(
+                f"design has {x.size} values but this morphology needs {self.dim} "
+                f"({', '.join(self.names)})"
+            )
+        if not np.all(np.isfinite(x)):
+            raise DesignError("design contains NaN or infinite values")
+        low, high = self.low, self.high
+        for name, v, lo, hi in zip(self.names, x, low, high):
+            if not lo - 1e-9 <= v <= hi + 1e-9:
+                raise DesignError(f"design value {name}={v:g} is outside [{lo:g}, {hi:g}]")
+        return np.clip(x, low, high)
+
+    def normalise(self, design: np.ndarray) -> np.ndarray:
+        """Map designs (..., dim) from their bounds to [-1, 1]."""
+        low, high = self.low, self.high
+        return 2.0 * (np.asarray(design) - low) / (high - low) - 1.0
+
+    def denormalise(self, unit: np.ndarray) -> np.ndarray:
+        """Inverse of normalise: map (..., dim) from [-1, 1] to the bounds."""
+        low, high = self.low, self.high
+        return low + (np.asarray(unit) + 1.0) * 0.5 * (high - low)
+
+    def sample(self, n: int | None = None, seed: int | np.random.Generator | None = None) -> np.ndarray:
+        """Uniform random designs: shape (dim,) if n is None, else (n, dim)."""
+        rng = np.random.default_rng(seed)
+        shape = (self.dim,) if n is None else (n, self.dim)
+        return rng.uniform(self.low, self.high, size=shape)
+
+    def node_features(self, design: np.ndarray) -> np.ndarray:
+        """Per-node design features ξ^i: normalised design reshaped to (..., N, d)."""
+        x = self.normalise(design)
+        return x.reshape(*x.shape[:-1], len(self.node_names), len(self.params)).astype(np.float32)
+
+    def as_dict(self, design: np.ndarray) -> dict[str, float]:
+        return {name: float(v) for name, v in zip(self.names, np.asarray(design).reshape(-1))}
+
+
+def design_id(design: np.ndarray) -> str:
+    """A stable short id of a design vector (rounded to 1e-6 so float noise does not split it)."""
+    rounded = np.round(np.asarray(design, dtype=np.float64).reshape(-1), 6) + 0.0
+    return "d" + hashlib.sha1(rounded.tobytes()).hexdigest()[:10]
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """Where a node's joint sits and how its limb rests (body layout, not design)."""
+
+    name: str
+    parent: str
+    mount: float = 0.0
+    lateral: float = 0.0
+    rest_angle: float = 0.0
+
+
+@dataclass(frozen=True)
+class Morphology:
+    """One graph of a family with everything the simulator needs besides the design."""
+
+    family: str
+    id: str
+    description: str
+    graph: MorphGraph
+    design_space: DesignSpace
+    node_specs: tuple[NodeSpec, ...]
+    torso: dict[str, float]
+    limb: dict[str, float]
+    motor: dict[str, float]
+    terrain: dict[str, Any]
+    termination: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def dof(self) -> int:
+        return self.graph.num_nodes
+
+    def validate_design(self, design: Any) -> np.ndarray:
+        return self.design_space.validate(design)
+
+    def to_json(self) -> dict[str, Any]:
+        """Graph and design space as plain JSON (used by `envs --json` and the store)."""
+        return {
+            "family": self.family,
+            "id": self.id,
+            "description": self.description,
+            "dof": self.dof,
+            "nodes": list(self.graph.nodes),
+            "parents": list(self.graph.parents),
+            "params": [
+                {"name": name, "low": float(lo), "high": float(hi)}
+                for name, lo, hi in zip(self.design_space.names, self.design_space.low, self.design_space.high)
+            ],
+            "params_per_node": [
+                {"name": p.name, "low": p.low, "high": p.high, "unit": p.unit} for p in self.design_space.params
+            ],
+            "motor": dict(self.motor),
+            "terrain": dict(self.terrain),
+        }
+
+    def to_dgl(self) -> Any:
+        """Export the graph to a DGL graph with the direction edge feature in edata['direction'].
+
+        DGL is optional (see DESIGN.md); it is imported only here.
+        """
+        try:
+            import dgl  # type: ignore[import-not-found]
+            import torch
+        except ImportError:
+            raise ImportError(
+                "Morphology.to_dgl() needs DGL, which sgmorph does not install: pip install dgl"
+            ) from None
+        edge_index, direction = self.graph.edges()
+        g = dgl.graph((torch.from_numpy(edge_index[0]), torch.from_numpy(edge_index[1])), num_nodes=self.dof)
+        g.edata["direction"] = torch.from_numpy(direction).unsqueeze(-1)
+        return g
