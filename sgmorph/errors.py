@@ -15,3 +15,11 @@ class DesignError(SgmorphError):
 
 class UnknownMorphologyError(SgmorphError):
     """A family or morphology id that is not known."""
+
+
+class StoreError(SgmorphError):
+    """The experience store cannot do what was asked (bad data, bad query, damaged files)."""
+
+
+class ImportDataError(SgmorphError):
+    """A lab recording or its mapping file cannot be imported (names the file, place and field)."""

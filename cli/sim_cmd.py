@@ -1,0 +1,87 @@
+"""Commands about robots: `envs` lists the families, `render` draws a robot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from sgmorph.morphology import Morphology, family_names, get_morphology, load_family
+from sgmorph.sim.render import render_design
+from sgmorph_cli import common
+
+
+def resolve_design(morphology: Morphology, text: str, seed: int | None) -> list[float]:
+    """--design values or 'random' (seeded) for a morphology, validated against its bounds."""
+    parsed = common.parse_design(text)
+    if parsed == "random":
+        return morphology.design_space.sample(seed=seed).tolist()
+    return morphology.validate_design(parsed).tolist()
+
+
+def envs_json(families: list[str]) -> list[dict]:
+    """The `envs --json` shape of DESIGN.md."""
+    out = []
+    for name in families:
+        fam = load_family(name)
+        out.append(
+            {
+                "name": fam.name,
+                "description": fam.description,
+                "morphologies": [
+                    {k: m.to_json()[k] for k in ("id", "description", "dof", "nodes", "parents", "params")}
+                    for m in fam.morphologies
+                ],
+            }
+        )
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("envs")
+    def envs(
+        env: str = typer.Option(None, "--env", help="Only this family (name or path of a family .json)."),
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """List robot families, their morphologies (graphs) and design parameters."""
+        data = common.run(lambda: envs_json([env] if env else family_names()))
+        if json_out:
+            common.print_json(data)
+            return
+        for fam in data:
+            table = Table(title=f"{fam['name']}: {fam['description']}", title_justify="left")
+            for col in ("morphology", "DoF", "nodes (parent)", "design parameters"):
+                table.add_column(col)
+            for m in fam["morphologies"]:
+                nodes = ", ".join(
+                    f"{n}({'torso' if p < 0 else m['nodes'][p]})" for n, p in zip(m["nodes"], m["parents"])
+                )
+                kinds = sorted({prm["name"].split(".")[1] for prm in m["params"]})
+                bounds = "; ".join(
+                    f"{k} [{prm['low']:g}, {prm['high']:g}]"
+                    for k in kinds
+                    for prm in [next(x for x in m["params"] if x["name"].endswith("." + k))]
+                )
+                table.add_row(m["id"], str(m["dof"]), nodes, f"{len(m['params'])} values: {bounds}")
+            common.console.print(table)
+
+    @app.command("render")
+    def render(
+        env: str = typer.Option(..., "--env", help="Family name or path of a family .json."),
+        morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
+        design: str = typer.Option("random", "--design", help="v1,v2,... in parameter order, or 'random'."),
+        out: Path = typer.Option(Path("robot.png"), "-o", "--out", help="PNG file to write."),
+        seed: int = typer.Option(0, "--seed", help="Seed for --design random."),
+    ) -> None:
+        """Save a PNG of a robot (G, ξ) in its start pose."""
+
+        def action() -> Path:
+            m = get_morphology(env, morphology)
+            return render_design(m, resolve_design(m, design, seed), out)
+
+        path = common.run(action)
+        common.console.print(f"wrote {path}")
+
+
+__all__ = ["register", "resolve_design"]
