@@ -1,0 +1,79 @@
+"""The DuckDB catalog: views `episodes`, `steps`, `morphologies`, `models`, `proposals` over
+the committed files of one listing, and the read-only query gate.
+
+Two locks guard `store query`: only SELECT/EXPLAIN statements pass the statement check,
+and the connection is switched to `enable_external_access = false` (with the store root
+as its only allowed directory) after the views are created, so even a SELECT cannot read
+or write files outside the store, ATTACH, COPY or load extensions.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import duckdb
+
+from sgmorph.errors import StoreError
+from sgmorph.store.listing import Listing
+from sgmorph.store.schema import TABLES, table_schema
+
+READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
+
+
+def _sql_str(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+def _view_sql(table: str, files: list[Path]) -> str:
+    schema = table_schema(table)
+    if not files:
+        return schema.empty_select()
+    paths = "[" + ", ".join(_sql_str(str(p.resolve())) for p in files) + "]"
+    hive = "true" if schema.partitioning else "false"
+    return (
+        f"SELECT * FROM read_parquet({paths}, hive_partitioning = {hive}, "
+        "hive_types_autocast = false, union_by_name = true)"
+    )
+
+
+def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
+    """An in-memory DuckDB connection with the five views, locked to reading the store."""
+    con = duckdb.connect(":memory:")
+    for table in TABLES:
+        con.execute(f"CREATE VIEW {table} AS {_view_sql(table, listing.files(table))}")
+    root = str(listing.root.resolve())
+    con.execute(f"SET allowed_directories = [{_sql_str(root)}]")
+    con.execute("SET enable_external_access = false")
+    con.execute("SET lock_configuration = true")
+    return con
+
+
+def check_read_only(sql: str) -> None:
+    """Refuse anything but one SELECT/EXPLAIN statement, naming what was refused."""
+    try:
+        statements = duckdb.extract_statements(sql)
+    except duckdb.Error as exc:
+        raise StoreError(f"store query: cannot parse SQL: {exc}") from None
+    if len(statements) != 1:
+        raise StoreError(f"store query runs exactly one statement, got {len(statements)}")
+    kind = statements[0].type
+    if kind not in READ_ONLY:
+        name = kind.name.replace("_STATEMENT", "")
+        if name == "LOAD":
+            name = "INSTALL/LOAD"
+        raise StoreError(f"store query is read-only: {name} statements are refused (use SELECT)")
+
+
+def run_query(con: duckdb.DuckDBPyConnection, sql: str) -> list[dict[str, Any]]:
+    """Rows of a read-only query as dicts; our errors for refused or failing SQL."""
+    check_read_only(sql)
+    try:
+        result = con.sql(sql)
+        return [] if result is None else result.to_arrow_table().to_pylist()
+    except duckdb.IOException:
+        raise  # a file of the listing went away (compaction): the Store retries on a fresh listing
+    except duckdb.PermissionException as exc:
+        raise StoreError(f"store query may only read the store's tables: {str(exc).splitlines()[0]}") from None
+    except duckdb.Error as exc:
+        raise StoreError(f"store query failed: {str(exc).splitlines()[0]}") from None

@@ -1,0 +1,138 @@
+"""Files of the store: names, atomic writes, locks, and the listing of committed files.
+
+Layout (docs/store.md)::
+
+    <root>/<table>/family=<F>/morphology=<M>/<batch>-v<major>.parquet   episodes, steps, morphologies
+    <root>/<table>/<batch>-v<major>.parquet                               models, proposals
+
+A file is written to `.tmp-<random>.partial` beside its final name, fsynced, renamed and
+the folder fsynced. No glob or listing of committed files matches a temporary name. A
+batch of episodes is two files with the same batch id: steps first, episodes last; a
+batch is committed once its episodes file exists. Compacted files (`<batch>-c-v1`) carry
+in their footer the list of batches they supersede.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import re
+import secrets
+import time
+from pathlib import Path
+from typing import Iterator
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sgmorph.errors import StoreError
+
+COMPRESSION = "lz4"
+ROW_GROUP_SIZE = 256 * 1024
+META_SUPERSEDES = b"sgmorph.supersedes"
+TMP_PREFIX = ".tmp-"
+TMP_SUFFIX = ".partial"
+LOCK_NAME = ".writers.lock"
+FILE_RE = re.compile(r"^(?P<batch>\d{19}-[0-9a-f]{8})(?P<compacted>-c)?-v(?P<major>\d+)\.parquet$")
+KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+def new_batch_id() -> str:
+    """Sortable, unique: nanoseconds since the epoch and 32 random bits."""
+    return f"{time.time_ns():019d}-{secrets.token_hex(4)}"
+
+
+def file_name(batch: str, major: int, compacted: bool = False) -> str:
+    return f"{batch}{'-c' if compacted else ''}-v{major}.parquet"
+
+
+def partition_dir(root: Path, table: str, family: str, morphology: str) -> Path:
+    for what, key in (("family", family), ("morphology id", morphology)):
+        if not KEY_RE.match(key):
+            raise StoreError(f"{what} {key!r} cannot be stored: use letters, digits and _ . + -")
+    return root / table / f"family={family}" / f"morphology={morphology}"
+
+
+def parse_partition(folder: Path) -> tuple[str, str] | None:
+    """(family, morphology) of a `family=F/morphology=M` folder, else None."""
+    fam, morph = folder.parent.name, folder.name
+    if fam.startswith("family=") and morph.startswith("morphology="):
+        return fam[len("family=") :], morph[len("morphology=") :]
+    return None
+
+
+def is_temporary(path: Path) -> bool:
+    return path.name.startswith(TMP_PREFIX) and path.name.endswith(TMP_SUFFIX)
+
+
+def fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes, bytes] | None = None) -> None:
+    """Write `table` to `path` so that `path` appears only complete: temp file, fsync, rename, fsync dir.
+
+    Refuses to replace an existing file (files are immutable).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if extra_metadata:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra_metadata})
+    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
+    try:
+        with open(tmp, "wb") as sink:
+            pq.write_table(
+                table,
+                sink,
+                compression=COMPRESSION,
+                row_group_size=ROW_GROUP_SIZE,
+                use_dictionary=[f.name for f in table.schema if pa.types.is_string(f.type)],
+                write_statistics=True,
+            )
+            sink.flush()
+            os.fsync(sink.fileno())
+        if path.exists():
+            raise StoreError(f"{path}: already exists; store files are never replaced")
+        os.rename(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def writers_lock(root: Path, exclusive: bool) -> Iterator[None]:
+    """Shared while writing (writers never wait on each other); exclusive to clean up leftovers,
+    so that the temporary files of a live writer are never taken for a crash's leftovers."""
+    root.mkdir(parents=True, exist_ok=True)
+    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def compact_lock(root: Path) -> Iterator[None]:
+    """One compaction at a time (two could supersede the same batches twice)."""
+    root.mkdir(parents=True, exist_ok=True)
+    fd = os.open(root / ".compact.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StoreError(f"{root}: another compaction is running") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def supersedes(path: Path) -> list[str]:
+    """Batches a compacted file replaces (read from its footer)."""
+    meta = pq.read_schema(path).metadata or {}
+    return json.loads(meta.get(META_SUPERSEDES, b"[]"))

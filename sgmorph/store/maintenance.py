@@ -1,0 +1,204 @@
+"""`store validate` and `store compact`: check every file against its schema and the episodes
+metadata; merge small batch files atomically; remove leftovers of interrupted writes."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from sgmorph.errors import StoreError
+from sgmorph.store.files import (
+    META_SUPERSEDES,
+    compact_lock,
+    file_name,
+    new_batch_id,
+    supersedes,
+    write_parquet_atomic,
+    writers_lock,
+)
+from sgmorph.store.listing import FILE_RE, Partition, list_store
+from sgmorph.store.schema import check_table, table_schema
+from sgmorph.store.store import Store
+
+COMPACT_TARGET_ROWS = 2_000_000
+"""compact merges consecutive batches of a morphology until a file holds about this many steps."""
+
+
+@dataclass
+class Report:
+    """What validate or compact found and did; `ok` is False when there are problems."""
+
+    problems: list[str] = field(default_factory=list)
+    leftovers: list[str] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    merged: list[str] = field(default_factory=list)
+    files: int = 0
+    episodes: int = 0
+    steps: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def as_dict(self) -> dict[str, object]:
+        return {"ok": self.ok, **self.__dict__}
+
+
+def _read(path: Path, report: Report) -> pa.Table | None:
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        report.problems.append(f"{path}: cannot read Parquet file: {exc}")
+        return None
+
+
+def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> None:
+    where = f"{part.family}/{part.morphology}"
+    if part.batches and len(part.morphology_files) != 1:
+        report.problems.append(f"{where}: expected one morphologies file, found {len(part.morphology_files)}")
+        return
+    if not part.morphology_files:
+        return
+    mpath = part.morphology_files[0]
+    mtable = _read(mpath, report)
+    report.files += 1
+    if mtable is None:
+        return
+    report.problems += check_table("morphologies", mtable.schema, str(mpath))
+    dof, dim = int(mtable["dof"][0].as_py()), len(mtable["design_names"][0].as_py())
+    for batch, epath, spath in zip(part.batches, part.episodes, part.steps):
+        report.files += 2
+        meta, steps = _read(epath, report), _read(spath, report)
+        if meta is None or steps is None:
+            continue
+        bad = check_table("episodes", meta.schema, str(epath)) + check_table("steps", steps.schema, str(spath), dof)
+        report.problems += bad
+        if bad:
+            continue
+        ids = meta["episode_id"].to_pylist()
+        dupes = seen_ids.intersection(ids) | {i for i, n in Counter(ids).items() if n > 1}
+        if dupes:
+            report.problems.append(f"{epath}: column 'episode_id': duplicate ids {sorted(dupes)[:3]}")
+        seen_ids.update(ids)
+        if not FILE_RE.match(epath.name)["compacted"] and set(meta["batch"].to_pylist()) != {batch}:  # type: ignore[index]
+            report.problems.append(f"{epath}: column 'batch' does not match the file's batch {batch}")
+        lengths = meta["num_steps"].to_numpy()
+        for col, want in (("design", dim), ("start.observation.global", 5), ("start.observation.nodes", 2 * dof)):
+            widths = pc.list_value_length(meta[col]).to_numpy()
+            if not np.all(widths == want):
+                report.problems.append(f"{epath}: column {col!r}: expected {want} values per row")
+        bad_source = set(meta["source"].to_pylist()) - {"sim", "lab"}
+        if bad_source:
+            report.problems.append(f"{epath}: column 'source': unknown values {sorted(bad_source)}")
+        if int(lengths.sum()) != steps.num_rows:
+            report.problems.append(
+                f"{spath}: {steps.num_rows} rows but column 'num_steps' of {epath.name} sums to {int(lengths.sum())}"
+            )
+            continue
+        expect_owner = np.repeat(np.array(ids, dtype=object), lengths)
+        if not np.array_equal(np.array(steps["episode_id"].to_pylist(), dtype=object), expect_owner):
+            report.problems.append(f"{spath}: column 'episode_id' does not follow the episodes of {epath.name}")
+        expect_frame = np.concatenate([np.arange(n) for n in lengths]) if len(lengths) else np.zeros(0)
+        if not np.array_equal(steps["frame_index"].to_numpy(), expect_frame):
+            report.problems.append(f"{spath}: column 'frame_index' is not 0, 1, ... within each episode")
+        report.episodes += meta.num_rows
+        report.steps += steps.num_rows
+
+
+def _remove_leftovers(store: Store, report: Report) -> None:
+    """Delete leftovers, holding the writers lock exclusively so no live writer's files go."""
+    with writers_lock(store.root, exclusive=True):
+        listing = list_store(store.root)
+        for path in listing.superseded + listing.leftovers:
+            path.unlink(missing_ok=True)
+            report.removed.append(str(path))
+    store.refresh()
+
+
+def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
+    """Check every committed file against its schema and the episodes metadata.
+
+    Leftovers of interrupted writes (temporary files, steps of uncommitted batches, files a
+    compaction superseded) are ignored by readers and listed, not counted as problems unless
+    `strict`; `fix` removes them.
+    """
+    report = Report()
+    try:
+        listing = list_store(store.root)
+    except StoreError as exc:
+        report.problems.append(str(exc))
+        return report
+    report.problems += [f"{p}: not a file of the store (unknown name)" for p in listing.unknown]
+    report.problems += [f"{p}: committed episodes file without its steps file" for p in listing.missing_steps]
+    seen: set[str] = set()
+    for key in sorted(listing.partitions):
+        _check_partition(listing.partitions[key], report, seen)
+    for table in ("models", "proposals"):
+        for path in listing.files(table):
+            report.files += 1
+            t = _read(path, report)
+            if t is not None:
+                report.problems += check_table(table, t.schema, str(path))
+    report.leftovers = [str(p) for p in listing.leftovers + listing.superseded]
+    if fix and report.leftovers:
+        _remove_leftovers(store, report)
+        report.leftovers = []
+    if strict and report.leftovers:
+        report.problems += [f"{p}: leftover of an interrupted write" for p in report.leftovers]
+    return report
+
+
+def _merge(part: Partition, group: list[int], dof: int) -> str:
+    """Write the batches at positions `group` as one compacted pair of files; return its batch."""
+    e_schema, s_schema = table_schema("episodes").arrow_schema(), table_schema("steps").arrow_schema(dof)
+    meta = pa.concat_tables([pq.read_table(part.episodes[i]).cast(e_schema) for i in group])
+    steps = pa.concat_tables([pq.read_table(part.steps[i]).cast(s_schema) for i in group])
+    gone = set()
+    for i in group:
+        gone.add(part.batches[i])
+        if FILE_RE.match(part.episodes[i].name)["compacted"]:  # type: ignore[index]
+            gone.update(supersedes(part.episodes[i]))
+    batch = new_batch_id()
+    name = file_name(batch, table_schema("steps").major, compacted=True)
+    write_parquet_atomic(part.steps[0].parent / name, steps)
+    write_parquet_atomic(part.episodes[0].parent / name, meta, {META_SUPERSEDES: json.dumps(sorted(gone)).encode()})
+    for i in group:  # superseded now; readers already ignore them
+        part.episodes[i].unlink(missing_ok=True)
+        part.steps[i].unlink(missing_ok=True)
+    return batch
+
+
+def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
+    """Merge consecutive small batch files of each morphology into files of about `target_rows`
+    steps (each merge commits like a write), then remove leftovers."""
+    report = Report()
+    with compact_lock(store.root):
+        listing = list_store(store.root)
+        for key in sorted(listing.partitions):
+            part = listing.partitions[key]
+            if len(part.batches) < 2:
+                continue
+            dof = int(pq.read_table(part.morphology_files[0], columns=["dof"])["dof"][0].as_py())
+            rows = [pq.read_metadata(p).num_rows for p in part.steps]
+            groups: list[list[int]] = [[]]
+            total = 0
+            for i, n in enumerate(rows):
+                if groups[-1] and total + n > target_rows:
+                    groups.append([])
+                    total = 0
+                groups[-1].append(i)
+                total += n
+            for group in (g for g in groups if len(g) > 1):
+                with writers_lock(store.root, exclusive=False):
+                    batch = _merge(part, group, dof)
+                report.merged.append(f"{key[0]}/{key[1]}: {len(group)} batches -> {batch}")
+                report.files += len(group)
+        _remove_leftovers(store, report)
+    return report

@@ -1,0 +1,238 @@
+"""The experience store: one folder of immutable Parquet files (docs/store.md).
+
+    store = Store("sgmorph-store")
+    ids = store.write_episodes(morphology, design, [episode, ...])
+    t = store.load_transitions("crawler", "cr3")
+    rows = store.query("SELECT morphology, count(*) FROM episodes GROUP BY ALL")
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Sequence
+
+import duckdb
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import sgmorph
+from sgmorph.errors import StoreError
+from sgmorph.morphology import Morphology, design_id
+from sgmorph.store import catalog, loading
+from sgmorph.store.episode import Episode, batch_tables, morphology_table
+from sgmorph.store.files import file_name, new_batch_id, partition_dir, write_parquet_atomic, writers_lock
+from sgmorph.store.listing import Listing, Partition, list_store
+from sgmorph.store.schema import table_schema
+
+Filters = dict[str, Any]
+
+
+def spec_hash(morphology: Morphology) -> str:
+    """Hash of what fixes the shapes and meaning of a morphology's data: graph and design space."""
+    space = morphology.design_space
+    key = json.dumps([list(morphology.graph.nodes), list(morphology.graph.parents), space.names,
+                      space.low.tolist(), space.high.tolist()])
+    return hashlib.sha1(key.encode()).hexdigest()[:16]
+
+
+class Store:
+    """A store rooted at `root` (created on first write). Reads see the files committed when the
+    store was first read; `refresh()` lists again (every write refreshes)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self._listing: Listing | None = None
+        self._con: duckdb.DuckDBPyConnection | None = None
+
+    def __repr__(self) -> str:
+        return f"Store({str(self.root)!r})"
+
+    # -- listing ---------------------------------------------------------------------------
+
+    @property
+    def listing(self) -> Listing:
+        if self._listing is None:
+            if self.root.exists() and not self.root.is_dir():
+                raise StoreError(f"{self.root}: is not a folder")
+            self._listing = list_store(self.root)
+        return self._listing
+
+    def refresh(self) -> None:
+        """Forget the listing and the catalog so the next read sees newly committed files."""
+        self._listing = None
+        if self._con is not None:
+            self._con.close()
+            self._con = None
+
+    def snapshot(self) -> str:
+        """Id of the set of committed files (save it with a checkpoint to name its data)."""
+        return self.listing.snapshot_id
+
+    def _partition(self, family: str, morphology_id: str) -> tuple[Partition, int]:
+        part = self.listing.partitions.get((family, morphology_id))
+        if part is None or not part.batches:
+            raise StoreError(f"the store {self.root} holds no episodes of {family}/{morphology_id}")
+        if not part.morphology_files:
+            raise StoreError(f"{self.root}: {family}/{morphology_id} has episodes but no morphologies file")
+        dof = pq.read_table(part.morphology_files[0], columns=["dof"])["dof"][0].as_py()
+        return part, int(dof)
+
+    # -- writing ---------------------------------------------------------------------------
+
+    def _ensure_morphology(self, morphology: Morphology) -> None:
+        folder = partition_dir(self.root, "morphologies", morphology.family, morphology.id)
+        digest = spec_hash(morphology)
+        path = folder / f"m{digest}-v{table_schema('morphologies').major}.parquet"
+        if path.exists():
+            return
+        others = sorted(folder.glob("m*-v*.parquet")) if folder.is_dir() else []
+        if others:
+            raise StoreError(
+                f"the store holds {morphology.family}/{morphology.id} with a different graph or design "
+                f"space ({others[0].name}); give the changed morphology a new id"
+            )
+        try:
+            write_parquet_atomic(path, morphology_table(morphology, digest))
+        except StoreError:
+            if not path.exists():  # a concurrent writer committing the same morphology is fine
+                raise
+
+    def write_episodes(self, morphology: Morphology, design: Sequence[float] | np.ndarray,
+                       episodes: Sequence[Episode]) -> list[str]:
+        """Commit episodes of one robot (G, ξ) as one batch; return their episode ids.
+
+        Steps file first, episodes file last: the batch is visible only when both are complete.
+        Raises StoreError (and writes nothing) if an episode has a wrong shape or bad values.
+        """
+        if not episodes:
+            return []
+        x = morphology.validate_design(design)
+        batch = new_batch_id()
+        steps, meta, ids = batch_tables(morphology, x, list(episodes), batch)
+        name = file_name(batch, table_schema("steps").major)
+        with writers_lock(self.root, exclusive=False):
+            self._ensure_morphology(morphology)
+            write_parquet_atomic(partition_dir(self.root, "steps", morphology.family, morphology.id) / name, steps)
+            write_parquet_atomic(partition_dir(self.root, "episodes", morphology.family, morphology.id) / name, meta)
+        self.refresh()
+        return ids
+
+    def _append(self, table_name: str, rows: list[dict[str, Any]]) -> None:
+        schema = table_schema(table_name)
+        known = {c.name for c in schema.columns}
+        now = time.time_ns()
+        prepared = []
+        for row in rows:
+            out = {k: v for k, v in row.items() if k in known and k not in ("extra", "metrics", "config")}
+            out.setdefault("created_at", now)
+            out.setdefault("sgmorph_version", sgmorph.__version__)
+            for key in ("metrics", "config"):
+                if key in known:
+                    out[key] = json.dumps(row.get(key, {}), sort_keys=True, default=str)
+            out["extra"] = json.dumps({k: v for k, v in row.items() if k not in known}, sort_keys=True, default=str)
+            missing = [c.name for c in schema.columns if not c.nullable and out.get(c.name) is None]
+            if missing:
+                raise StoreError(f"{table_name} row is missing {', '.join(missing)}")
+            prepared.append(out)
+        try:
+            table = pa.Table.from_pylist(prepared, schema=schema.arrow_schema())
+        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            raise StoreError(f"{table_name} rows do not fit the schema: {exc}") from None
+        with writers_lock(self.root, exclusive=False):
+            write_parquet_atomic(self.root / table_name / file_name(new_batch_id(), schema.major), table)
+        self.refresh()
+
+    def register_model(self, record: dict[str, Any]) -> str:
+        """Append a checkpoint record (kind and path required; model_id made if absent); return its id."""
+        record = {"model_id": f"m{new_batch_id()}", **record}
+        self._append("models", [record])
+        return str(record["model_id"])
+
+    def models(self) -> list[dict[str, Any]]:
+        """Registered checkpoints, oldest first."""
+        return self.query("SELECT * FROM models ORDER BY created_at, model_id")
+
+    def append_proposals(self, rows: list[dict[str, Any]]) -> str:
+        """Append the ranked designs of one propose run; return its proposal_set id.
+
+        Each row needs rank, family, morphology, dof, design, params, score; design_id is derived.
+        """
+        pset = next((r["proposal_set"] for r in rows if "proposal_set" in r), f"p{new_batch_id()}")
+        full = []
+        for r in rows:
+            row = {**r, "proposal_set": pset, "design_id": design_id(np.asarray(r["design"]))}
+            row["params"] = json.dumps(r.get("params", {}), sort_keys=True)
+            full.append(row)
+        self._append("proposals", full)
+        return pset
+
+    # -- reading ---------------------------------------------------------------------------
+
+    def query(self, sql: str) -> list[dict[str, Any]]:
+        """Rows of one read-only SQL statement over the five views (StoreError otherwise)."""
+        catalog.check_read_only(sql)
+        for attempt in range(3):
+            if self._con is None:
+                self._con = catalog.open_catalog(self.listing)
+            try:
+                return catalog.run_query(self._con, sql)
+            except duckdb.IOException as exc:
+                self.refresh()  # a compaction removed files of our listing
+                if attempt == 2:
+                    raise StoreError(f"store query failed: {str(exc).splitlines()[0]}") from None
+        raise AssertionError("unreachable")
+
+    def load_transitions(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
+                         source: str | None = None, since: datetime | int | None = None,
+                         until: datetime | int | None = None) -> loading.Transitions:
+        """All stored transitions of one morphology as torch tensors, optionally filtered by
+        design ids, source ('sim'/'lab') and creation time (since ≤ created_at < until)."""
+        part, dof = self._partition(family, morphology_id)
+        return loading.load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until)
+
+    def start_states(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
+                     source: str | None = None, since: datetime | int | None = None,
+                     until: datetime | int | None = None) -> tuple[Any, Any]:
+        """Step-0 observations (s0_global [E, 5], s0_nodes [E, N, 2]) of all stored episodes of
+        one graph, whatever their design (the s0 of the design objective)."""
+        part, dof = self._partition(family, morphology_id)
+        return loading.start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until)
+
+    def replay(self, keys: Sequence[tuple[str, str]] | None = None, **filters: Any) -> loading.Replay:
+        """Transitions of several morphologies (all stored ones by default) for random batches."""
+        chosen = list(keys) if keys is not None else [k for k, p in sorted(self.listing.partitions.items()) if p.batches]
+        return loading.Replay({k: self.load_transitions(k[0], k[1], **filters) for k in chosen})
+
+    def morphologies(self, family: str | None = None) -> list[dict[str, Any]]:
+        """One dict per stored morphology: family, morphology, dof, designs, episodes, steps."""
+        where = "" if family is None else f"WHERE e.family = {catalog._sql_str(family)}"
+        return self.query(
+            "SELECT e.family, e.morphology, any_value(m.dof) AS dof, count(DISTINCT e.design_id) AS designs, "
+            "count(*) AS episodes, sum(e.num_steps)::BIGINT AS steps FROM episodes e "
+            f"LEFT JOIN morphologies m USING (family, morphology) {where} GROUP BY ALL ORDER BY ALL"
+        )
+
+    def designs(self, family: str, morphology_id: str) -> list[dict[str, Any]]:
+        """One dict per stored design of a morphology: design_id, design, episodes, steps,
+        mean_return, best_return, sources — best mean return first."""
+        return self.query(
+            "SELECT design_id, any_value(design) AS design, count(*) AS episodes, sum(num_steps)::BIGINT AS steps, "
+            'avg("return") AS mean_return, max("return") AS best_return, '
+            "list(DISTINCT source ORDER BY source) AS sources FROM episodes "
+            f"WHERE family = {catalog._sql_str(family)} AND morphology = {catalog._sql_str(morphology_id)} "
+            "GROUP BY design_id ORDER BY mean_return DESC, design_id"
+        )
+
+    def summary(self) -> list[dict[str, Any]]:
+        """Per morphology and design: episodes, steps, mean and best return, sources (store info)."""
+        return self.query(
+            "SELECT family, morphology, design_id, any_value(design) AS design, count(*) AS episodes, "
+            'sum(num_steps)::BIGINT AS steps, avg("return") AS mean_return, max("return") AS best_return, '
+            "list(DISTINCT source ORDER BY source) AS sources FROM episodes GROUP BY ALL "
+            "ORDER BY family, morphology, mean_return DESC"
+        )
