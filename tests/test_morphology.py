@@ -167,3 +167,15 @@ def test_invalid_json_names_the_line(tmp_path: Path) -> None:
     path.write_text('{"schema_version": "1.0",\n "name": }')
     with pytest.raises(SpecError, match="line 2"):
         load_family(str(path))
+
+
+def test_to_dgl_is_optional() -> None:
+    m = get_morphology("halfcheetah", "hc4")
+    try:
+        import dgl  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="pip install dgl"):
+            m.to_dgl()
+    else:  # pragma: no cover - DGL is not installed by the set-up
+        g = m.to_dgl()
+        assert g.num_nodes() == 4 and g.num_edges() == len(m.graph.edges()[1])
