@@ -6,6 +6,7 @@ import typer
 
 from sgmorph_cli import common
 from sgmorph_cli import sim_cmd
+from sgmorph_cli import store_cmd
 
 app = typer.Typer(
     name="sgmorph",
@@ -22,6 +23,7 @@ def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks o
 
 
 sim_cmd.register(app)
+store_cmd.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,163 @@
+"""Commands about the experience store: `store info|query|validate|compact` and `collect`."""
+
+from __future__ import annotations
+
+import datetime as dt
+import decimal
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.markup import escape
+from rich.table import Table
+
+from sgmorph.store import Store, compact, validate
+from sgmorph_cli import common
+
+
+def jsonable(value: Any) -> Any:
+    """Query values as JSON: times as ISO 8601 strings, decimals as numbers."""
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, decimal.Decimal):
+        return int(value) if value == value.to_integral_value() else float(value)
+    if isinstance(value, (dt.datetime, dt.date, dt.time)) or hasattr(value, "isoformat"):
+        return value.isoformat()
+    if isinstance(value, bytes):
+        return value.hex()
+    return value
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return "" if value is None else str(jsonable(value))
+
+
+def _print_rows(rows: list[dict[str, Any]], title: str | None = None) -> None:
+    table = Table(title=title, title_justify="left")
+    for col in rows[0] if rows else []:
+        table.add_column(col, overflow="fold")
+    for row in rows:
+        table.add_row(*(escape(_fmt(v)) for v in row.values()))
+    common.console.print(table)
+
+
+def _print_report(report: Any, json_out: bool, verb: str) -> None:
+    if json_out:
+        common.print_json(report.as_dict())
+    else:
+        for line in report.merged:
+            common.console.print(f"merged {line}")
+        for path in report.removed:
+            common.console.print(f"removed {path}")
+        for path in report.leftovers:
+            common.console.print(f"[yellow]leftover[/] {path} (ignored by readers; remove with --fix)")
+        for problem in report.problems:
+            common.err_console.print(f"[bold red]problem:[/] {problem}", highlight=False, soft_wrap=True)
+        if report.ok and verb == "compact":
+            common.console.print(f"compact: ok ({report.files} files merged, {len(report.removed)} leftovers removed)")
+        elif report.ok:
+            common.console.print(f"validate: ok ({report.files} files, {report.episodes} episodes, {report.steps} steps)")
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    store_app = typer.Typer(help="Inspect, query, validate and compact the experience store.", no_args_is_help=True)
+    app.add_typer(store_app, name="store")
+
+    @store_app.command("info")
+    def info(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+        """Episodes, steps, mean and best return and sources per morphology and design."""
+        rows = common.run(lambda: Store(common.store_path(store)).summary())
+        if json_out:
+            common.print_json(jsonable(rows))
+            return
+        if not rows:
+            common.console.print(f"the store {common.store_path(store)} holds no episodes")
+        keys = sorted({(r["family"], r["morphology"]) for r in rows})
+        for fam, morph in keys:
+            mine = [{k: v for k, v in r.items() if k not in ("family", "morphology")} for r in rows
+                    if (r["family"], r["morphology"]) == (fam, morph)]
+            _print_rows(mine, title=f"{fam}/{morph}")
+
+    @store_app.command("query")
+    def query(
+        sql: str = typer.Argument(..., help="One read-only SQL statement over episodes, steps, morphologies, models, proposals."),
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Run a read-only SQL query (DuckDB) over the store's views."""
+        rows = common.run(lambda: Store(common.store_path(store)).query(sql))
+        if json_out:
+            common.print_json(jsonable(rows))
+        else:
+            _print_rows(rows)
+
+    @store_app.command("validate")
+    def validate_cmd(
+        store: Path = common.StoreOption,
+        fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes."),
+        strict: bool = typer.Option(False, "--strict", help="Count leftovers as problems."),
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Check every file against its schema and the episodes metadata; exit 1 on problems."""
+        report = common.run(lambda: validate(Store(common.store_path(store)), fix=fix, strict=strict))
+        _print_report(report, json_out, "validate")
+
+    @store_app.command("compact")
+    def compact_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+        """Merge small batch files of each morphology atomically and remove leftovers."""
+        report = common.run(lambda: compact(Store(common.store_path(store))))
+        _print_report(report, json_out, "compact")
+
+    @app.command("collect")
+    def collect_cmd(
+        env: str = typer.Option(..., "--env", help="Family name (or path of a family .json)."),
+        morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
+        design: str = typer.Option("random", "--design", help="v1,v2,... in the order of the design parameters, or random."),
+        episodes: int = typer.Option(10, "--episodes", min=1, help="Number of episodes."),
+        policy: str = typer.Option("random", "--policy", help="Policy that acts: random."),
+        seed: int = typer.Option(None, "--seed", help="Seed of the design sample, the policy and the resets."),
+        max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
+        flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Run a policy on a PyBullet robot (G, ξ) and commit its episodes to the store."""
+        from sgmorph.collect import collect, make_policy
+        from sgmorph.morphology import get_morphology
+
+        def work() -> dict[str, Any]:
+            morph = get_morphology(env, morphology)
+            chosen = common.parse_design(design)
+            if chosen != "random":
+                chosen = morph.validate_design(chosen).tolist()
+            columns = (TextColumn("episode"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
+                       TextColumn("steps {task.fields[steps]}  return {task.fields[ret]}"))
+            with Progress(*columns, console=common.err_console, transient=json_out) as bar:
+                task = bar.add_task("collect", total=episodes, steps=0, ret="-")
+
+                def show(event: dict[str, Any]) -> None:
+                    bar.update(task, completed=event["episode"], steps=event["steps"], ret=f"{event['return']:.3f}")
+                    if event["committed"]:
+                        bar.console.print(f"committed {len(event['committed'])} episodes: {' '.join(event['committed'])}",
+                                          highlight=False, soft_wrap=True)
+
+                return collect(Store(common.store_path(store)), morph, chosen, episodes,
+                               make_policy(policy, morph, seed), seed, progress=show,
+                               flush_every=flush_every, max_steps=max_steps)
+
+        result = common.run(work)
+        if json_out:
+            common.print_json(result)
+        else:
+            for key, value in result.items():
+                if key != "episode_ids":
+                    common.console.print(f"{key}: {escape(_fmt(value))}", highlight=False)
