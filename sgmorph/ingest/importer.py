@@ -1,0 +1,210 @@
+"""`sgmorph import`: read a lab recording with its mapping, check everything, then write all
+its episodes to the store in one atomic batch (or, with dry_run, only report them)."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+import sgmorph
+from sgmorph.errors import ImportDataError
+from sgmorph.ingest.assemble import EpisodeBuilder
+from sgmorph.ingest.hdf5 import read_hdf5
+from sgmorph.ingest.mapping import GLOBAL_FIELDS, Mapping, load_mapping
+from sgmorph.ingest.recording import Segment, needs
+from sgmorph.ingest.rosbag import read_rosbag
+from sgmorph.ingest.tabular import read_table
+from sgmorph.ingest.validate import check_nodes, check_unmapped_joints, check_width
+from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.sim.env import CONTROL_DT
+from sgmorph.store import Episode, Store
+
+FORMATS = ("rosbag2", "mcap", "csv", "parquet", "hdf5")
+READERS: dict[str, Callable[..., list[Segment]]] = {
+    "rosbag2": read_rosbag, "mcap": read_rosbag, "csv": read_table, "parquet": read_table, "hdf5": read_hdf5,
+}  # fmt: skip
+SUFFIXES = {".db3": "rosbag2", ".mcap": "mcap", ".csv": "csv", ".parquet": "parquet", ".h5": "hdf5", ".hdf5": "hdf5"}
+
+
+@dataclass
+class ImportReport:
+    """What was (or, with dry_run, would be) imported."""
+
+    path: str
+    format: str
+    family: str
+    morphology: str
+    design: list[float]
+    episodes: int
+    steps: int
+    duration_s: float
+    fields: dict[str, dict[str, float]]
+    content_hash: str
+    mapping_hash: str
+    dry_run: bool
+    episode_ids: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def detect_format(path: Path) -> str:
+    """The format of a file or folder from its name (a folder: a ROS 2 bag, or the files in it)."""
+    if path.is_dir():
+        if (path / "metadata.yaml").exists():
+            storage = next((SUFFIXES[p.suffix] for p in path.iterdir() if p.suffix in (".db3", ".mcap")), None)
+            if storage:
+                return storage
+        kinds = {SUFFIXES[p.suffix.lower()] for p in path.iterdir() if p.suffix.lower() in SUFFIXES}
+        if len(kinds) == 1:
+            return kinds.pop()
+        raise ImportDataError(f"{path}: cannot tell the format of this folder; give --format")
+    fmt = SUFFIXES.get(path.suffix.lower())
+    if fmt is None:
+        raise ImportDataError(f"{path}: unknown file type '{path.suffix}'; give --format ({', '.join(FORMATS)})")
+    return fmt
+
+
+def source_files(path: Path, fmt: str) -> list[Path]:
+    """The files to read: a bag (folder or file), or each table/HDF5 file of a folder (one segment each)."""
+    if not path.exists():
+        raise ImportDataError(f"{path}: no such file or folder")
+    if fmt in ("rosbag2", "mcap") or path.is_file():
+        return [path]
+    files = sorted(p for p in path.iterdir() if SUFFIXES.get(p.suffix.lower()) == fmt)
+    if not files:
+        raise ImportDataError(f"{path}: no {fmt} files in this folder")
+    return files
+
+
+def content_hash(path: Path) -> str:
+    """sha256 over the bytes of a file, or of every file of a folder (with their relative names)."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        digest.update(str(f.relative_to(path) if path.is_dir() else f.name).encode() + b"\0")
+        with f.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+    return "sha256:" + digest.hexdigest()
+
+
+def resolve_robot(mapping: Mapping, env: str | None, morphology_id: str | None,
+                  design: Sequence[float] | str | None) -> tuple[Morphology, np.ndarray]:
+    """--env/--morphology/--design, else the mapping's `robot` defaults; a design is required."""
+    env = env or mapping.robot.get("env")
+    morphology_id = morphology_id or mapping.robot.get("morphology")
+    design = design if design is not None else mapping.robot.get("design")
+    if not env or not morphology_id:
+        raise ImportDataError(f"{mapping.path}: give --env and --morphology (or robot.env and robot.morphology in the mapping)")
+    morphology = get_morphology(env, morphology_id)
+    if design is None or isinstance(design, str):
+        raise ImportDataError("give the recorded robot's --design (a lab robot has one design; 'random' is not allowed)")
+    return morphology, morphology.validate_design(design)
+
+
+def _stats(episodes: list[Episode], morphology: Morphology) -> dict[str, dict[str, float]]:
+    def row(v: np.ndarray) -> dict[str, float]:
+        return {"min": float(v.min()), "max": float(v.max()), "mean": float(v.mean())}
+
+    g = np.concatenate([e.obs_global for e in episodes])
+    n = np.concatenate([e.obs_nodes for e in episodes])
+    a = np.concatenate([e.action for e in episodes])
+    out = {f"global.{k}": row(g[:, i]) for i, k in enumerate(GLOBAL_FIELDS)}
+    for j, node in enumerate(morphology.graph.nodes):
+        out[f"{node}.position"] = row(n[:, j, 0])
+        out[f"{node}.velocity"] = row(n[:, j, 1])
+        out[f"{node}.action"] = row(a[:, j])
+    out["reward"] = row(np.concatenate([e.reward for e in episodes]))
+    return out
+
+
+def read_episodes(path: Path, fmt: str, mapping: Mapping, morphology: Morphology) -> tuple[list[Episode], list[str]]:
+    """Every episode of a recording, fully checked (ImportDataError on the first problem)."""
+    check_nodes(mapping, morphology)
+    rate = mapping.control_rate_hz or 1.0 / CONTROL_DT
+    builder = EpisodeBuilder(mapping, morphology, rate)
+    want = needs(mapping)
+    episodes: list[Episode] = []
+    skipped: list[str] = []
+    n = morphology.dof
+    for file in source_files(path, fmt):
+        for segment in READERS[fmt](file, mapping, want):
+            joint_names = {s.joint for ns in mapping.nodes.values() for s in (ns.position, ns.velocity) if s and s.joint}
+            command_names = {ns.command.joint for ns in mapping.nodes.values() if ns.command and ns.command.joint}
+            check_unmapped_joints(segment, mapping.joint_topic, joint_names, mapping.joint_ignore, "joints")
+            if mapping.action_topic != mapping.joint_topic:
+                check_unmapped_joints(segment, mapping.action_topic, command_names, mapping.action_ignore, "action")
+            check_width(segment, [ns.command for ns in mapping.nodes.values() if ns.command], n, f"the action of {n} nodes")
+            state_sigs = list(mapping.global_signals.values()) + [
+                s for ns in mapping.nodes.values() for s in (ns.position, ns.velocity) if s]
+            if mapping.values == "observation":
+                check_width(segment, state_sigs, 5 + 2 * n, f"an observation of {morphology.id} (5 + 2×{n})")
+            t0 = min(int(s.time_ns[0]) for s in segment.streams.values() if s.time_ns is not None and len(s.time_ns)) \
+                if any(s.time_ns is not None for s in segment.streams.values()) else 0
+            for k, rows in enumerate(builder.slices(segment)):
+                episode, reason = builder.build(segment, rows, k, t0)
+                if episode is None:
+                    skipped.append(reason or "")
+                else:
+                    episode.provenance["segment"] = segment.where
+                    episode.provenance["episode_in_file"] = k
+                    episodes.append(episode)
+    if not episodes:
+        raise ImportDataError(f"{path}: no episode with at least {mapping.min_steps} steps" + (f" ({skipped[0]})" if skipped else ""))
+    return episodes, skipped
+
+
+def already_imported(store: Store, digest: str) -> int:
+    """Number of stored episodes imported from a recording with this content hash."""
+    if not store.root.exists():
+        return 0
+    rows = store.query(
+        "SELECT count(*) AS n FROM episodes WHERE json_extract_string(provenance, '$.content_hash') = "
+        f"'{digest}'"
+    )
+    return int(rows[0]["n"]) if rows else 0
+
+
+def import_recording(path: str | Path, mapping_path: str | Path, store: Store | None, fmt: str = "auto",
+                     env: str | None = None, morphology_id: str | None = None,
+                     design: Sequence[float] | str | None = None, dry_run: bool = False,
+                     force: bool = False) -> ImportReport:
+    """Import one recording (file or folder). Nothing is written unless every check passes."""
+    path = Path(path)
+    mapping = load_mapping(mapping_path)
+    fmt = detect_format(path) if fmt == "auto" else fmt
+    if fmt not in READERS:
+        raise ImportDataError(f"unknown format {fmt!r} (known: auto, {', '.join(FORMATS)})")
+    morphology, x = resolve_robot(mapping, env, morphology_id, design)
+    digest = content_hash(path)
+    if store is not None and not force and not dry_run:
+        count = already_imported(store, digest)
+        if count:
+            raise ImportDataError(f"{path}: already imported ({count} episodes with content hash {digest[:19]}…); use --force to import it again")
+    episodes, skipped = read_episodes(path, fmt, mapping, morphology)
+    now = datetime.now(timezone.utc).isoformat()
+    for ep in episodes:
+        ep.provenance.update({
+            "importer": "sgmorph import", "source_path": str(path.resolve()), "format": fmt,
+            "content_hash": digest, "mapping_path": str(Path(mapping_path).resolve()), "mapping_hash": mapping.hash,
+            "import_time": now, "sgmorph_version": sgmorph.__version__,
+        })
+    ids: list[str] = []
+    if not dry_run:
+        if store is None:
+            raise ImportDataError("no store to import into")
+        ids = store.write_episodes(morphology, x, episodes)
+    steps = sum(len(e) for e in episodes)
+    return ImportReport(
+        path=str(path), format=fmt, family=morphology.family, morphology=morphology.id, design=[float(v) for v in x],
+        episodes=len(episodes), steps=steps, duration_s=steps * (1.0 / (mapping.control_rate_hz or 1.0 / CONTROL_DT)),
+        fields=_stats(episodes, morphology), content_hash=digest, mapping_hash=mapping.hash, dry_run=dry_run,
+        episode_ids=ids, skipped=skipped,
+    )
