@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from sgmorph_cli import common
+from sgmorph_cli import import_cmd
 from sgmorph_cli import sim_cmd
 from sgmorph_cli import store_cmd
 
@@ -24,6 +25,7 @@ def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks o
 
 sim_cmd.register(app)
 store_cmd.register(app)
+import_cmd.register(app)
 
 
 def main() -> None:
