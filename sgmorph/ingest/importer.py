@@ -19,7 +19,7 @@ from sgmorph.ingest.mapping import GLOBAL_FIELDS, Mapping, load_mapping
 from sgmorph.ingest.recording import Segment, needs
 from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_table
-from sgmorph.ingest.validate import check_nodes, check_unmapped_joints, check_width
+from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.sim.env import CONTROL_DT
 from sgmorph.store import Episode, Store
@@ -133,23 +133,11 @@ def read_episodes(path: Path, fmt: str, mapping: Mapping, morphology: Morphology
     want = needs(mapping)
     episodes: list[Episode] = []
     skipped: list[str] = []
-    n = morphology.dof
     for file in source_files(path, fmt):
         for segment in READERS[fmt](file, mapping, want):
-            joint_names = {s.joint for ns in mapping.nodes.values() for s in (ns.position, ns.velocity) if s and s.joint}
-            command_names = {ns.command.joint for ns in mapping.nodes.values() if ns.command and ns.command.joint}
-            check_unmapped_joints(segment, mapping.joint_topic, joint_names, mapping.joint_ignore, "joints")
-            if mapping.action_topic != mapping.joint_topic:
-                check_unmapped_joints(segment, mapping.action_topic, command_names, mapping.action_ignore, "action")
-            check_width(segment, [ns.command for ns in mapping.nodes.values() if ns.command], n, f"the action of {n} nodes")
-            state_sigs = list(mapping.global_signals.values()) + [
-                s for ns in mapping.nodes.values() for s in (ns.position, ns.velocity) if s]
-            if mapping.values == "observation":
-                check_width(segment, state_sigs, 5 + 2 * n, f"an observation of {morphology.id} (5 + 2×{n})")
-            t0 = min(int(s.time_ns[0]) for s in segment.streams.values() if s.time_ns is not None and len(s.time_ns)) \
-                if any(s.time_ns is not None for s in segment.streams.values()) else 0
+            check_segment(segment, mapping, morphology)
             for k, rows in enumerate(builder.slices(segment)):
-                episode, reason = builder.build(segment, rows, k, t0)
+                episode, reason = builder.build(segment, rows, k, segment.start_ns)
                 if episode is None:
                     skipped.append(reason or "")
                 else:

@@ -36,6 +36,12 @@ class Segment:
     label: str | None = None
 
     @property
+    def start_ns(self) -> int:
+        """The earliest timestamp of any stream (0 when rows are steps); messages give times from it."""
+        starts = [int(s.time_ns[0]) for s in self.streams.values() if s.time_ns is not None and len(s.time_ns)]
+        return min(starts, default=0)
+
+    @property
     def where(self) -> str:
         return self.file if self.label is None else f"{self.file}:{self.label}"
 

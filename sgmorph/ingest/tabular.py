@@ -44,15 +44,12 @@ def read_table(path: Path, mapping: Mapping, needs: dict[str, Need]) -> list[Seg
     fields: dict[str, np.ndarray] = {}
     for name in columns:
         col = table.column(name)
-        if col.null_count:
-            row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
-            raise ImportDataError(f"{path}: row {row}: column '{name}' is empty (truncated file?)")
         if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
             if name != mapping.split_field:
                 raise ImportDataError(f"{path}: column '{name}' holds text, not numbers")
             fields[name] = np.unique(col.to_numpy(zero_copy_only=False), return_inverse=True)[1]
         else:
-            fields[name] = col.to_numpy(zero_copy_only=False).astype(np.float64)
+            fields[name] = col.cast(pa.float64()).to_numpy(zero_copy_only=False)  # empty cells and 'NaN' -> NaN
     time_ns = None
     if mapping.time_field is not None:
         fields.pop(mapping.time_field)

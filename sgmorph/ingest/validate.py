@@ -10,7 +10,7 @@ import numpy as np
 
 from sgmorph.errors import ImportDataError
 from sgmorph.ingest.mapping import Mapping, Signal
-from sgmorph.ingest.recording import Segment, stream_label
+from sgmorph.ingest.recording import Segment, lookup, stream_label
 from sgmorph.morphology import Morphology
 
 
@@ -105,3 +105,21 @@ def check_width(segment: Segment, sigs: list[Signal], expected: int, what: str) 
                 f"{segment.where}: {stream_label(topic)} field '{name}' has {values.shape[1]} columns, "
                 f"but {what} needs {expected}"
             )
+
+
+def check_segment(segment: Segment, mapping: Mapping, morphology: Morphology) -> None:
+    """The per-file checks: mapped joints present, no unmapped joints, vector widths."""
+    nodes = mapping.nodes.values()
+    for sig in (s for ns in nodes for s in (ns.position, ns.velocity, ns.command)):
+        if sig is not None and sig.joint is not None:
+            lookup(segment, sig)  # raises for a mapped joint missing from the recording
+    joint_names = {s.joint for ns in nodes for s in (ns.position, ns.velocity) if s and s.joint}
+    command_names = {ns.command.joint for ns in nodes if ns.command and ns.command.joint}
+    check_unmapped_joints(segment, mapping.joint_topic, joint_names, mapping.joint_ignore, "joints")
+    if mapping.action_topic != mapping.joint_topic:
+        check_unmapped_joints(segment, mapping.action_topic, command_names, mapping.action_ignore, "action")
+    n = morphology.dof
+    check_width(segment, [ns.command for ns in nodes if ns.command], n, f"the action of {n} nodes")
+    if mapping.values == "observation":
+        states = list(mapping.global_signals.values()) + [s for ns in nodes for s in (ns.position, ns.velocity) if s]
+        check_width(segment, states, 5 + 2 * n, f"an observation of {morphology.id} (5 + 2×{n})")
