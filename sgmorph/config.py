@@ -1,0 +1,176 @@
+"""Every hyperparameter of the learning core in one place, the paper's values as defaults.
+
+The defaults are the Appendix table "Hyperparameters" of the paper: (a) MLP SAC,
+(b) Graph-SAC, (c) Transfer Learning. A config file (JSON or YAML) and command-line
+overrides (`--set section.key=value`) change them; the resulting config is saved with
+every checkpoint (see sgmorph.nn.checkpoint).
+
+Example config file (YAML)::
+
+    graph_sac:
+      iterations: 2000
+    distill:
+      iterations: 5000
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+from sgmorph.errors import SgmorphError
+
+
+class ConfigError(SgmorphError):
+    """A config file or override names an unknown key or holds a value of the wrong type."""
+
+
+@dataclass
+class SACConfig:
+    """MLP SAC, the specialist (paper, Appendix table (a))."""
+
+    gamma: float = 0.975
+    tau: float = 0.01
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    alpha: float = 0.01
+    """Temperature before division: the specialist uses alpha / N for N action dimensions."""
+    batch_size: int = 256
+    hidden: tuple[int, ...] = (200, 200, 200)
+    train_iters: int = 1000
+    """Updates after each episode in `collect --policy sac`."""
+    replay_size: int = 1_000_000
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+
+
+@dataclass
+class GraphSACConfig:
+    """Graph-SAC, the generalist (paper, Appendix table (b))."""
+
+    gamma: float = 0.975
+    tau: float = 0.01
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    alpha: float = 0.01
+    batch_per_graph: int = 128
+    graphs_per_batch: int = 5
+    """Each batch: batch_per_graph transitions from each of graphs_per_batch (G, ξ) pairs."""
+    hidden_state: int = 64
+    message_size: int = 64
+    rounds: int = 4
+    output_hidden: tuple[int, ...] = (256, 256)
+    iterations: int = 10_000
+    """Updates made by one `train-generalist` run."""
+    iters_per_episode: int = 100
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+
+
+@dataclass
+class DistillConfig:
+    """GNN-to-MLP transfer (paper, Appendix table (c))."""
+
+    iterations: int = 20_000
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    batch_size: int = 256
+    dataset_size: int = 200_000
+    """Number of imagined states (stored states of the same graph, design replaced)."""
+    stored_action_fraction: float = 0.5
+    """Share of imagined (s, a) pairs whose action is the stored one; the rest sample the GNN policy."""
+    chunk_size: int = 8192
+    """Imagined states per GNN forward pass when computing the targets."""
+
+
+@dataclass
+class LearningConfig:
+    """The whole learning core: one section per algorithm."""
+
+    sac: SACConfig = field(default_factory=SACConfig)
+    graph_sac: GraphSACConfig = field(default_factory=GraphSACConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
+    num_threads: int = 0
+    """torch intra-op threads; 0 leaves torch's default."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-serialisable dict (tuples become lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "LearningConfig":
+        """Build a config from a (possibly partial) nested dict; unknown keys are an error."""
+        return _apply(cls(), data, "")
+
+
+def _coerce(value: Any, current: Any, where: str) -> Any:
+    if isinstance(current, bool):
+        if isinstance(value, bool):
+            return value
+    elif isinstance(current, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif isinstance(current, float):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif isinstance(current, tuple):
+        if isinstance(value, (list, tuple)) and all(isinstance(v, int) and v > 0 for v in value):
+            return tuple(value)
+    raise ConfigError(f"config {where}: expected {type(current).__name__}, got {value!r}")
+
+
+def _apply(obj: Any, data: dict[str, Any], prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {prefix or '(top level)'}: expected a mapping, got {data!r}")
+    names = {f.name for f in dataclasses.fields(obj)}
+    changes: dict[str, Any] = {}
+    for key, value in data.items():
+        where = f"{prefix}{key}"
+        if key not in names:
+            raise ConfigError(f"config: unknown key {where!r} (known: {', '.join(sorted(names))})")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            changes[key] = _apply(current, value, where + ".")
+        else:
+            changes[key] = _coerce(value, current, where)
+    return dataclasses.replace(obj, **changes)
+
+
+def parse_override(text: str) -> dict[str, Any]:
+    """'graph_sac.iterations=500' -> {'graph_sac': {'iterations': 500}} (value parsed as YAML)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r} must look like section.key=value")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"override {text!r}: cannot parse the value") from None
+    nested: dict[str, Any] = {}
+    node = nested
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return nested
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> LearningConfig:
+    """The paper's defaults, then the config file (JSON or YAML) if given, then each override."""
+    config = LearningConfig()
+    if path is not None:
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text())  # YAML is a superset of JSON
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read config file: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid JSON/YAML: {exc}") from None
+        config = _apply(config, data or {}, "")
+    for text in overrides:
+        config = _apply(config, parse_override(text), "")
+    return config

@@ -1,0 +1,101 @@
+"""The message-passing GNN of the paper (section "Background: Graph Neural Networks").
+
+Per node i and round t (h_0 = 0, T = 4 rounds):
+
+    m^j_t     = tanh(W_h h^j_t + W_e e_{j->i} + b_m)             message net, size 64
+    m̂^i_t     = sum over edges j->i of m^j_t                       sum aggregation
+    h^i_{t+1} = tanh(W_x [s^i, ξ^i] + W_m m̂^i_t + W_s h^i_t + b)   processing net, size 64
+    o^i       = MLP(h^i_T), hidden (256, 256), ReLU                  output net
+
+The processing and message nets are one tanh layer each; their first layer is split
+by input so the node-input term W_x x is computed once for all rounds, and W_h h is
+computed per node before it is gathered onto the edges.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from sgmorph.nn.graph_batch import GraphBatch
+from sgmorph.nn.heads import split_mean_log_std
+from sgmorph.nn.mlp import MLP, linear
+
+
+def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
+    """Sum aggregation m̂^i = sum of the messages on edges into node i: [edges, M] -> [nodes, M]."""
+    return messages.new_zeros(num_nodes, messages.shape[-1]).index_add_(0, dst, messages)
+
+
+class MessagePassing(nn.Module):
+    """Processing and message nets, repeated for `rounds` rounds: node inputs -> h_T [nodes, hidden]."""
+
+    def __init__(self, in_features: int, hidden_state: int, message_size: int, rounds: int) -> None:
+        super().__init__()
+        if rounds < 1:
+            raise ValueError("message passing needs at least one round")
+        self.rounds = rounds
+        self.process_input = nn.Linear(in_features, hidden_state)
+        self.process_message = nn.Linear(message_size, hidden_state, bias=False)
+        self.process_state = nn.Linear(hidden_state, hidden_state, bias=False)
+        self.message_state = nn.Linear(hidden_state, message_size, bias=False)
+        self.message_edge = nn.Linear(1, message_size)
+
+    def forward(self, x: Tensor, batch: GraphBatch, detach: bool = False) -> Tensor:
+        """Run the message-passing rounds over the whole batch at once."""
+        s = batch.structure
+        xp = linear(self.process_input, x, detach)  # [nodes, H], the same in every round
+        ep = linear(self.message_edge, s.edge_attr.to(x.dtype), detach)  # [edges, M]
+        messages = torch.tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
+        h = torch.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), detach))
+        for _ in range(self.rounds - 1):
+            messages = torch.tanh(ep + linear(self.message_state, h, detach).index_select(0, s.src))
+            m_hat = aggregate(messages, s.dst, x.shape[0])
+            h = torch.tanh(xp + linear(self.process_message, m_hat, detach) + linear(self.process_state, h, detach))
+        return h
+
+
+class GraphPolicy(nn.Module):
+    """Per-node tanh-Gaussian policy: one (mean, log-std) per node, i.e. per joint."""
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden_state: int = 64,
+        message_size: int = 64,
+        rounds: int = 4,
+        output_hidden: tuple[int, ...] = (256, 256),
+        log_std_bounds: tuple[float, float] = (-20.0, 2.0),
+    ) -> None:
+        super().__init__()
+        self.gnn = MessagePassing(in_features, hidden_state, message_size, rounds)
+        self.output = MLP(hidden_state, output_hidden, 2)
+        self.log_std_bounds = log_std_bounds
+
+    def forward(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
+        """(mean [nodes], log_std [nodes]) of the pre-tanh Gaussian of every node's action."""
+        out = self.output(self.gnn(batch.x, batch))
+        mean, log_std = split_mean_log_std(out, *self.log_std_bounds)
+        return mean.squeeze(-1), log_std.squeeze(-1)
+
+
+class GraphQ(nn.Module):
+    """Twin per-node Q networks (node input ++ the node's action); Q of a transition = node average."""
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden_state: int = 64,
+        message_size: int = 64,
+        rounds: int = 4,
+        output_hidden: tuple[int, ...] = (256, 256),
+        k: int = 2,
+    ) -> None:
+        super().__init__()
+        self.gnns = nn.ModuleList(MessagePassing(in_features + 1, hidden_state, message_size, rounds) for _ in range(k))
+        self.outputs = nn.ModuleList(MLP(hidden_state, output_hidden, 1) for _ in range(k))
+
+    def forward(self, batch: GraphBatch, action: Tensor, detach: bool = False) -> Tensor:
+        """Node-level Q values [K, nodes] for per-node actions [nodes]; detach keeps weights out of autograd."""
+        x = torch.cat([batch.x, action.unsqueeze(-1)], dim=-1)
+        return torch.stack([out(gnn(x, batch, detach), detach).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])

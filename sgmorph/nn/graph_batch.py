@@ -1,0 +1,159 @@
+"""Batches of transitions from several morphology graphs as one flat node tensor.
+
+The nodes of every transition are laid out one after another (transition-major, node
+order of the graph inside), and one global edge index joins them. A batch is made of
+*groups*: all transitions of one group share a graph. The index tensors of a group
+layout are built with tensor arithmetic (edge index of the graph + node offset per
+transition, no Python loop over transitions) and cached, so the per-step cost of a
+batch is only the concatenation of its node features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sgmorph.morphology import DesignSpace, MorphGraph, Morphology
+
+
+@dataclass(frozen=True)
+class GraphStructure:
+    """Index tensors of a batch layout: which nodes exchange messages and which transition owns a node."""
+
+    src: Tensor
+    """[E] int64 source node of each edge."""
+    dst: Tensor
+    """[E] int64 target node of each edge."""
+    edge_attr: Tensor
+    """[E, 1] float32 direction feature (+1 parent->child, -1 child->parent, 0 torso siblings)."""
+    graph_of_node: Tensor
+    """[num_nodes] int64 index of the transition a node belongs to."""
+    groups: tuple[tuple[int, int], ...]
+    """(transitions, nodes per transition) of each group, in order."""
+
+    @property
+    def num_graphs(self) -> int:
+        return sum(m for m, _ in self.groups)
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.graph_of_node.shape[0])
+
+
+@lru_cache(maxsize=512)
+def graph_structure(layout: tuple[tuple[MorphGraph, int], ...]) -> GraphStructure:
+    """The (cached) index tensors for groups of (graph, number of transitions)."""
+    src, dst, attr, owner = [], [], [], []
+    node_offset = graph_offset = 0
+    for graph, m in layout:
+        n = graph.num_nodes
+        edge_index, direction = graph.edges()
+        ei = torch.from_numpy(edge_index)
+        offsets = torch.arange(m, dtype=torch.int64).mul_(n).add_(node_offset).unsqueeze(1)  # [m, 1]
+        src.append((ei[0].unsqueeze(0) + offsets).reshape(-1))
+        dst.append((ei[1].unsqueeze(0) + offsets).reshape(-1))
+        attr.append(torch.from_numpy(direction).repeat(m))
+        owner.append(torch.arange(graph_offset, graph_offset + m).repeat_interleave(n))
+        node_offset += m * n
+        graph_offset += m
+    return GraphStructure(
+        src=torch.cat(src),
+        dst=torch.cat(dst),
+        edge_attr=torch.cat(attr).unsqueeze(1),
+        graph_of_node=torch.cat(owner),
+        groups=tuple((m, g.num_nodes) for g, m in layout),
+    )
+
+
+def node_inputs(obs_global: Tensor, obs_nodes: Tensor, design_features: Tensor) -> Tensor:
+    """Per-node GNN input s^g ++ s^i ++ ξ^i: [M, 5], [M, N, 2], [M, N, d] or [N, d] -> [M * N, 5 + 2 + d]."""
+    m, n, _ = obs_nodes.shape
+    g = obs_global.unsqueeze(1).expand(m, n, obs_global.shape[-1])
+    f = design_features.expand(m, n, design_features.shape[-1])
+    return torch.cat([g, obs_nodes, f], dim=-1).reshape(m * n, -1)
+
+
+def design_features(design_space: DesignSpace, designs: Tensor | np.ndarray) -> Tensor:
+    """Per-node normalised design features ξ^i in torch: designs [..., dim] -> [..., N, d] float32."""
+    designs = torch.as_tensor(designs, dtype=torch.float32)
+    low = torch.as_tensor(design_space.low, dtype=torch.float32)
+    high = torch.as_tensor(design_space.high, dtype=torch.float32)
+    unit = 2.0 * (designs - low) / (high - low) - 1.0
+    return unit.reshape(*unit.shape[:-1], len(design_space.node_names), design_space.params_per_node)
+
+
+@dataclass(frozen=True)
+class GraphGroup:
+    """Transitions that share one graph: observations and the per-node design features."""
+
+    graph: MorphGraph
+    obs_global: Tensor
+    """[M, 5]"""
+    obs_nodes: Tensor
+    """[M, N, 2]"""
+    design_features: Tensor
+    """[M, N, d], or [N, d] when all M transitions share one design."""
+
+
+@dataclass(frozen=True)
+class GraphBatch:
+    """Node inputs x [num_nodes, F] of a batch of transitions and its index tensors."""
+
+    x: Tensor
+    structure: GraphStructure
+
+    @classmethod
+    def from_groups(cls, groups: Sequence[GraphGroup]) -> "GraphBatch":
+        """One batch from several groups (graphs may differ between groups)."""
+        layout = tuple((g.graph, int(g.obs_nodes.shape[0])) for g in groups)
+        x = torch.cat([node_inputs(g.obs_global, g.obs_nodes, g.design_features) for g in groups])
+        return cls(x, graph_structure(layout))
+
+    @classmethod
+    def from_morphology(
+        cls, morphology: Morphology, obs_global: Tensor, obs_nodes: Tensor, design_features: Tensor
+    ) -> "GraphBatch":
+        """A batch of M transitions of one morphology (obs_global [M, 5], obs_nodes [M, N, 2])."""
+        return cls.from_groups([GraphGroup(morphology.graph, obs_global, obs_nodes, design_features)])
+
+    @classmethod
+    def from_design_grid(
+        cls, graph: MorphGraph, design_features: Tensor, obs_global: Tensor, obs_nodes: Tensor
+    ) -> "GraphBatch":
+        """All P x K pairs of P designs ([P, N, d]) and K states ([K, 5], [K, N, 2]); transition p * K + k."""
+        p, k = design_features.shape[0], obs_global.shape[0]
+        group = GraphGroup(
+            graph,
+            obs_global.repeat(p, 1),
+            obs_nodes.repeat(p, 1, 1),
+            design_features.repeat_interleave(k, dim=0),
+        )
+        return cls.from_groups([group])
+
+    def with_x(self, x: Tensor) -> "GraphBatch":
+        """The same layout with other node inputs (e.g. next states)."""
+        return GraphBatch(x, self.structure)
+
+    @property
+    def num_graphs(self) -> int:
+        return self.structure.num_graphs
+
+    def node_mean(self, values: Tensor) -> Tensor:
+        """Average per-node values [..., num_nodes] over the nodes of each transition -> [..., num_graphs]."""
+        groups = self.structure.groups
+        if len(groups) == 1:  # one graph: a plain reshape
+            m, n = groups[0]
+            return values.reshape(*values.shape[:-1], m, n).mean(dim=-1)
+        parts = values.split([m * n for m, n in groups], dim=-1)
+        lead = values.shape[:-1]
+        return torch.cat([v.reshape(*lead, m, n).mean(dim=-1) for v, (m, n) in zip(parts, groups)], dim=-1)
+
+    def split_nodes(self, values: Tensor) -> list[Tensor]:
+        """Per-node values [num_nodes] back to one [M, N] tensor per group."""
+        sizes = [m * n for m, n in self.structure.groups]
+        return [v.reshape(m, n) for v, (m, n) in zip(values.split(sizes), self.structure.groups)]

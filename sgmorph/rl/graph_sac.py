@@ -1,0 +1,164 @@
+"""Graph-SAC, the generalist (paper, "Graph Soft Actor Critic"; Appendix table (b)).
+
+The losses are those of SAC, taken at node level: every node's Q regresses to a target
+made of the *node-averaged* target Q and that node's own log-probability (Eq. GNN::value),
+and the policy maximises the node-averaged Q minus the node-averaged α log π
+(Eq. GNN::policy). Each batch mixes graphs (128 transitions from each of 5 (G, ξ) pairs)
+and is one GraphBatch, so one forward pass handles all of them.
+
+API for the design advisor (Eq. mopt)::
+
+    gen = Generalist.load(folder)                     # or a freshly trained one
+    feats = design_features(morphology.design_space, designs)          # [P, N, d]
+    batch = GraphBatch.from_design_grid(morphology.graph, feats, s0_global, s0_nodes)
+    mean, log_std = gen.policy(batch)                 # per node, P*K transitions
+    q = gen.q(batch, torch.tanh(mean))                # [P*K], node-averaged, min of twins
+    # or in one call, chunked:  gen.design_q_values(morphology, designs, s0_global, s0_nodes) -> [P, K]
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sgmorph.config import GraphSACConfig
+from sgmorph.morphology import Morphology
+from sgmorph.nn.gnn import GraphPolicy, GraphQ
+from sgmorph.nn.graph_batch import GraphBatch, design_features
+from sgmorph.nn.heads import sample_tanh_gaussian
+from sgmorph.rl.replay import GraphTransitions
+from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
+
+GLOBAL_DIM = 5
+"""Torso state given to every node (MorphEnv.GLOBAL_DIM)."""
+NODE_DIM = 2
+"""Joint position and velocity of a node (MorphEnv.NODE_DIM)."""
+
+
+def graph_q_target(
+    batch: GraphBatch,
+    reward: Tensor,
+    terminated: Tensor,
+    next_q: Tensor,
+    next_log_prob: Tensor,
+    gamma: float,
+    alpha: float,
+) -> Tensor:
+    """Per-node soft target of Eq. GNN::value:
+    y_i = r + γ (1 - done) (1/N Σ_j Q̂_j(s', a') - α log π_i(a'_i | s')).
+
+    next_q [transitions] is the node-averaged target Q (min over the twins), next_log_prob [nodes].
+    """
+    owner = batch.structure.graph_of_node
+    return reward[owner] + gamma * (1.0 - terminated[owner]) * (next_q[owner] - alpha * next_log_prob)
+
+
+def graph_q_loss(batch: GraphBatch, q_nodes: Tensor, target_nodes: Tensor) -> Tensor:
+    """Eq. GNN::value: E_(G,ξ) E_transitions [1/N Σ_i ||Q_i(s, a) - y_i||²], summed over twins [K, nodes]."""
+    per_transition = batch.node_mean((q_nodes - target_nodes).square())  # [K, transitions]
+    return per_transition.mean(dim=-1).sum()
+
+
+def graph_policy_loss(batch: GraphBatch, q_of_policy_action: Tensor, log_prob_nodes: Tensor, alpha: float) -> Tensor:
+    """Eq. GNN::policy: E [ -1/N Σ_i Q_i(s, π(s)) + α 1/N Σ_i log π_i(a_i | s) ], a ~ π reparameterised.
+
+    q_of_policy_action [transitions] is already node-averaged (min over the twins). The paper
+    prints the entropy term with a minus sign; as in SAC (Eq. SAC::policy) it is +α log π.
+    """
+    return (alpha * batch.node_mean(log_prob_nodes) - q_of_policy_action).mean()
+
+
+class Generalist:
+    """Graph-SAC actor and twin critic shared by every morphology of one family.
+
+    Node input = s^g (5) ++ s^i (2) ++ ξ^i (params_per_node) (++ a^i for Q).
+    """
+
+    def __init__(self, params_per_node: int, config: GraphSACConfig | None = None) -> None:
+        self.config = c = config or GraphSACConfig()
+        self.params_per_node = params_per_node
+        in_features = GLOBAL_DIM + NODE_DIM + params_per_node
+        sizes = dict(hidden_state=c.hidden_state, message_size=c.message_size, rounds=c.rounds, output_hidden=c.output_hidden)
+        self.actor = GraphPolicy(in_features, log_std_bounds=(c.log_std_min, c.log_std_max), **sizes)
+        self.critic = GraphQ(in_features, **sizes)
+        self.critic_target = GraphQ(in_features, **sizes)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.optimizer = make_adam([(self.actor.parameters(), c.actor_lr), (self.critic.parameters(), c.critic_lr)])
+
+    def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
+        """(mean, log_std) [nodes] of each node's pre-tanh Gaussian; the mean action is tanh(mean)."""
+        return self.actor(batch)
+
+    def q(self, batch: GraphBatch, action: Tensor, reduce: str = "min", target: bool = False) -> Tensor:
+        """Node-averaged Q [transitions] of per-node actions [nodes]: min (or mean) over the twins."""
+        net = self.critic_target if target else self.critic
+        q = batch.node_mean(net(batch, action))
+        return q.min(dim=0).values if reduce == "min" else q.mean(dim=0)
+
+    @torch.no_grad()
+    def act(self, batch: GraphBatch, deterministic: bool = False) -> Tensor:
+        """Per-node actions [nodes] in [-1, 1]."""
+        return sample_tanh_gaussian(*self.policy(batch), deterministic=deterministic)[0]
+
+    def update(self, t: GraphTransitions) -> dict[str, float]:
+        """One Graph-SAC update (Eqs. GNN::value and GNN::policy) of actor, twin critic and targets."""
+        c = self.config
+        batch = t.batch
+        with torch.no_grad():
+            next_batch = t.next_batch
+            next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
+            next_q = self.q(next_batch, next_action, target=True)
+            target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
+        q_loss = graph_q_loss(batch, self.critic(batch, t.action), target)
+        action, log_prob = sample_tanh_gaussian(*self.policy(batch))
+        q_pi = batch.node_mean(self.critic(batch, action, detach=True)).min(dim=0).values
+        policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
+        self.optimizer.zero_grad(set_to_none=True)
+        (q_loss + policy_loss).backward()
+        self.optimizer.step()
+        soft_update(self.critic_target, self.critic, c.tau)
+        q_value, pl, ql = torch.stack([q_pi.mean(), policy_loss, q_loss]).tolist()
+        return {"q_loss": ql, "policy_loss": pl, "q": q_value}
+
+    @torch.no_grad()
+    def design_q_values(
+        self,
+        morphology: Morphology,
+        designs: np.ndarray | Tensor,
+        start_global: Tensor,
+        start_nodes: Tensor,
+        chunk_transitions: int = 16384,
+    ) -> Tensor:
+        """Node-averaged Q of the mean policy action for every (design, start state) pair -> [P, K].
+
+        designs [P, dim] (raw values), start_global [K, 5], start_nodes [K, N, 2]; the P x K
+        pairs are evaluated in batched forward passes of at most ~chunk_transitions transitions.
+        """
+        feats = design_features(morphology.design_space, designs)
+        k = start_global.shape[0]
+        per_chunk = max(1, chunk_transitions // max(1, k))
+        rows = []
+        for f in feats.split(per_chunk):
+            batch = GraphBatch.from_design_grid(morphology.graph, f, start_global.float(), start_nodes.float())
+            mean, _ = self.policy(batch)
+            rows.append(self.q(batch, torch.tanh(mean)).reshape(f.shape[0], k))
+        return torch.cat(rows)
+
+    def tensors(self) -> dict[str, Tensor]:
+        """All weights, targets and optimiser state, for a checkpoint."""
+        return module_tensors(self._modules(), self.optimizer)
+
+    def load_tensors(self, tensors: dict[str, Tensor]) -> None:
+        """Inverse of tensors()."""
+        load_module_tensors(self._modules(), self.optimizer, tensors)
+
+    def describe(self) -> dict[str, Any]:
+        """Shapes needed to rebuild the networks from a checkpoint."""
+        return {"params_per_node": self.params_per_node}
+
+    def _modules(self) -> dict[str, torch.nn.Module]:
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}

@@ -1,0 +1,162 @@
+"""In-memory replay buffers: a flat one for the specialist, one of (G, ξ) buckets for the generalist."""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from sgmorph.morphology import MorphGraph
+from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, node_inputs
+
+
+def flat_obs(obs_global: Tensor, obs_nodes: Tensor) -> Tensor:
+    """The specialist's flat observation: global (5) then node-major (q, qdot) pairs -> [M, 5 + 2N]."""
+    return torch.cat([obs_global, obs_nodes.reshape(obs_nodes.shape[0], -1)], dim=-1)
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A batch of flat transitions for MLP SAC."""
+
+    obs: Tensor
+    action: Tensor
+    reward: Tensor
+    next_obs: Tensor
+    terminated: Tensor
+
+
+class ReplayBuffer:
+    """A fixed-capacity ring buffer of flat transitions (float32, terminated as 0/1)."""
+
+    def __init__(self, obs_dim: int, action_dim: int, capacity: int) -> None:
+        self.capacity = capacity
+        self.obs = torch.zeros(capacity, obs_dim)
+        self.action = torch.zeros(capacity, action_dim)
+        self.reward = torch.zeros(capacity)
+        self.next_obs = torch.zeros(capacity, obs_dim)
+        self.terminated = torch.zeros(capacity)
+        self.size = 0
+        self._next = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs: Tensor, action: Tensor, reward: Tensor, next_obs: Tensor, terminated: Tensor) -> None:
+        """Append M transitions (all arguments have M rows), overwriting the oldest when full."""
+        m = obs.shape[0]
+        if m > self.capacity:
+            obs, action, reward, next_obs, terminated = (
+                t[-self.capacity :] for t in (obs, action, reward, next_obs, terminated)
+            )
+            m = self.capacity
+        idx = (torch.arange(m) + self._next) % self.capacity
+        self.obs[idx] = obs.float()
+        self.action[idx] = action.float()
+        self.reward[idx] = reward.float()
+        self.next_obs[idx] = next_obs.float()
+        self.terminated[idx] = terminated.float()
+        self._next = (self._next + m) % self.capacity
+        self.size = min(self.size + m, self.capacity)
+
+    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
+        """Uniformly random transitions (with replacement)."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = torch.randint(self.size, (batch_size,), generator=generator)
+        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
+
+
+@dataclass(frozen=True)
+class GraphTransitions:
+    """A Graph-SAC batch: states as a GraphBatch, next-state node inputs in the same layout."""
+
+    batch: GraphBatch
+    next_x: Tensor
+    """[nodes, F] node inputs of s_{t+1}."""
+    action: Tensor
+    """[nodes] each node's action."""
+    reward: Tensor
+    """[transitions]"""
+    terminated: Tensor
+    """[transitions] 0/1"""
+
+    @property
+    def next_batch(self) -> GraphBatch:
+        return self.batch.with_x(self.next_x)
+
+
+@dataclass(frozen=True)
+class Bucket:
+    """All stored transitions of one (G, ξ) pair."""
+
+    key: str
+    graph: MorphGraph
+    design_features: Tensor  # [N, d]
+    obs_global: Tensor  # [M, 5]
+    obs_nodes: Tensor  # [M, N, 2]
+    action: Tensor  # [M, N]
+    reward: Tensor  # [M]
+    next_obs_global: Tensor
+    next_obs_nodes: Tensor
+    terminated: Tensor  # [M] float 0/1
+
+    def __len__(self) -> int:
+        return int(self.reward.shape[0])
+
+
+class GraphReplay:
+    """The generalist's replay: buckets of (G, ξ); a batch takes the same number of transitions
+    from each of several buckets (paper: 128 from the current morphology + 4 random ones)."""
+
+    def __init__(self, buckets: Sequence[Bucket]) -> None:
+        self.buckets = [b for b in buckets if len(b) > 0]
+        if not self.buckets:
+            raise ValueError("the generalist's replay needs at least one non-empty bucket")
+
+    def __len__(self) -> int:
+        return sum(len(b) for b in self.buckets)
+
+    def choose(self, count: int, current: int | None, rng: random.Random) -> list[int]:
+        """`count` bucket indices: `current` first (if given), the rest random, distinct where possible."""
+        chosen = [] if current is None else [current]
+        others = [i for i in range(len(self.buckets)) if i != current]
+        need = count - len(chosen)
+        if len(others) >= need:
+            chosen += rng.sample(others, need)
+        else:
+            chosen += others + rng.choices(range(len(self.buckets)), k=need - len(others))
+        return chosen
+
+    def sample(
+        self,
+        per_bucket: int,
+        buckets: int,
+        current: int | None = None,
+        rng: random.Random | None = None,
+        generator: torch.Generator | None = None,
+    ) -> GraphTransitions:
+        """`per_bucket` random transitions from each of `buckets` buckets, as one GraphTransitions."""
+        rng = rng or random.Random()
+        picks = [self.buckets[i] for i in self.choose(buckets, current, rng)]
+        idx = [torch.randint(len(b), (per_bucket,), generator=generator) for b in picks]
+        return transitions_of(picks, idx)
+
+
+def transitions_of(buckets: Sequence[Bucket], idx: Sequence[Tensor]) -> GraphTransitions:
+    """Rows `idx[k]` of bucket k, as one batch (groups in bucket order)."""
+    groups = [GraphGroup(b.graph, b.obs_global[i], b.obs_nodes[i], b.design_features) for b, i in zip(buckets, idx)]
+    batch = GraphBatch.from_groups(groups)
+    next_x = torch.cat(
+        [node_inputs(b.next_obs_global[i], b.next_obs_nodes[i], b.design_features) for b, i in zip(buckets, idx)]
+    )
+    return GraphTransitions(
+        batch=batch,
+        next_x=next_x,
+        action=torch.cat([b.action[i].reshape(-1) for b, i in zip(buckets, idx)]),
+        reward=torch.cat([b.reward[i] for b, i in zip(buckets, idx)]),
+        terminated=torch.cat([b.terminated[i] for b, i in zip(buckets, idx)]),
+    )

@@ -1,0 +1,110 @@
+"""MLP Soft Actor-Critic, the specialist (paper, "Background: Soft Actor Critic"; Appendix table (a)).
+
+Read top to bottom: the two losses (Eq. SAC::value, Eq. SAC::policy), then the
+networks and the update. Both losses are computed from the same batch before one
+optimiser step (as in rlkit, the code base of the paper's authors): the policy loss
+sees the critic through detached weights, so one backward pass serves both.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from sgmorph.config import SACConfig
+from sgmorph.nn.heads import sample_tanh_gaussian, split_mean_log_std
+from sgmorph.nn.mlp import MLP, TwinMLP
+from sgmorph.rl.replay import Batch
+from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
+
+
+def sac_q_target(
+    reward: Tensor, terminated: Tensor, next_q: Tensor, next_log_prob: Tensor, gamma: float, alpha: float
+) -> Tensor:
+    """The soft TD target of Eq. SAC::value: r + γ (1 - done) (min Q̂(s', a') - α log π(a' | s'))."""
+    return reward + gamma * (1.0 - terminated) * (next_q - alpha * next_log_prob)
+
+
+def sac_q_loss(q: Tensor, target: Tensor) -> Tensor:
+    """Eq. SAC::value: 1/2 ||Q(s, a) - target||², averaged over the batch, summed over the twin Qs [K, B]."""
+    return 0.5 * (q - target).square().mean(dim=-1).sum()
+
+
+def sac_policy_loss(q_of_policy_action: Tensor, log_prob: Tensor, alpha: float) -> Tensor:
+    """Eq. SAC::policy: -Q(s, a) + α log π(a | s) with a ~ π(· | s) reparameterised, batch mean."""
+    return (alpha * log_prob - q_of_policy_action).mean()
+
+
+class Specialist:
+    """MLP SAC for one robot: tanh-Gaussian actor, twin Q critic (one ensemble module) with targets.
+
+    Observations are the flat [5 + 2N] vectors of the simulator; actions are [N] in [-1, 1].
+    α = config.alpha / N (paper: α_MLP = α_GNN / N).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, config: SACConfig | None = None) -> None:
+        self.config = config or SACConfig()
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.alpha = self.config.alpha / action_dim
+        self.actor = MLP(obs_dim, self.config.hidden, 2 * action_dim)
+        self.critic = TwinMLP(obs_dim + action_dim, self.config.hidden, 1)
+        self.critic_target = TwinMLP(obs_dim + action_dim, self.config.hidden, 1)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.optimizer = make_adam(
+            [(self.actor.parameters(), self.config.actor_lr), (self.critic.parameters(), self.config.critic_lr)]
+        )
+
+    def policy(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """(mean, log_std) [B, N] of the pre-tanh Gaussian."""
+        c = self.config
+        return split_mean_log_std(self.actor(obs), c.log_std_min, c.log_std_max)
+
+    def q(self, obs: Tensor, action: Tensor, target: bool = False) -> Tensor:
+        """Twin Q values [2, B] (of the target networks with target=True)."""
+        net = self.critic_target if target else self.critic
+        return net(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, deterministic: bool = False) -> Tensor:
+        """Actions [B, N] in [-1, 1] for observations [B, obs_dim]."""
+        return sample_tanh_gaussian(*self.policy(obs), deterministic=deterministic)[0]
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One SAC update of actor, twin critic and targets from one batch; returns the losses."""
+        c = self.config
+        with torch.no_grad():
+            next_action, next_log_prob = sample_tanh_gaussian(*self.policy(batch.next_obs))
+            next_q = self.q(batch.next_obs, next_action, target=True).min(dim=0).values
+            target = sac_q_target(
+                batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, self.alpha
+            )
+        q_loss = sac_q_loss(self.q(batch.obs, batch.action), target)
+        action, log_prob = sample_tanh_gaussian(*self.policy(batch.obs))
+        sa = torch.cat([batch.obs, action], dim=-1)
+        q_pi = self.critic(sa, detach=True).squeeze(-1).min(dim=0).values
+        policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
+        self.optimizer.zero_grad(set_to_none=True)
+        (q_loss + policy_loss).backward()
+        self.optimizer.step()
+        soft_update(self.critic_target, self.critic, c.tau)
+        q_value, pl, ql = torch.stack([q_pi.mean(), policy_loss, q_loss]).tolist()
+        return {"q_loss": ql, "policy_loss": pl, "q": q_value}
+
+    def tensors(self) -> dict[str, Tensor]:
+        """All weights, target and optimiser state, for a checkpoint."""
+        return module_tensors(
+            {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}, self.optimizer
+        )
+
+    def load_tensors(self, tensors: dict[str, Tensor]) -> None:
+        """Inverse of tensors()."""
+        load_module_tensors(
+            {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}, self.optimizer, tensors
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """Shapes needed to rebuild the networks from a checkpoint."""
+        return {"obs_dim": self.obs_dim, "action_dim": self.action_dim}

@@ -1,0 +1,118 @@
+"""The GNN: relabelling invariance, mixed-graph batches, tanh-Gaussian maths."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sgmorph.morphology import TORSO, MorphGraph, load_family
+from sgmorph.nn.gnn import GraphPolicy, GraphQ
+from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
+from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
+
+SMALL = dict(hidden_state=16, message_size=16, rounds=4, output_hidden=(32, 32))
+D = 2  # design params per node
+F_IN = 5 + 2 + D
+
+
+def nets(seed: int = 0) -> tuple[GraphPolicy, GraphQ]:
+    torch.manual_seed(seed)
+    return GraphPolicy(F_IN, **SMALL).double(), GraphQ(F_IN, **SMALL).double()
+
+
+def random_inputs(n: int, m: int, seed: int) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(seed)
+    return (
+        torch.randn(m, 5, generator=g, dtype=torch.float64),
+        torch.randn(m, n, 2, generator=g, dtype=torch.float64),
+        torch.rand(n, D, generator=g, dtype=torch.float64) * 2 - 1,
+        torch.rand(m, n, generator=g, dtype=torch.float64) * 2 - 1,
+    )
+
+
+@st.composite
+def trees_and_orders(draw: st.DrawFn) -> tuple[MorphGraph, list[int]]:
+    n = draw(st.integers(2, 7))
+    parents = [TORSO] + [draw(st.integers(-1, i - 1)) for i in range(1, n)]
+    order = draw(st.permutations(list(range(n))))
+    return MorphGraph(tuple(f"j{i}" for i in range(n)), tuple(parents)), list(order)
+
+
+@settings(max_examples=25, deadline=None)
+@given(trees_and_orders(), st.integers(0, 10_000))
+def test_gnn_is_invariant_to_relabelling_the_nodes(graph_order: tuple[MorphGraph, list[int]], seed: int) -> None:
+    graph, order = graph_order
+    policy, q = nets()
+    g, nodes, feats, action = random_inputs(graph.num_nodes, 3, seed)
+    batch = GraphBatch.from_groups([GraphGroup(graph, g, nodes, feats)])
+    relabelled = GraphBatch.from_groups([GraphGroup(graph.permuted(order), g, nodes[:, order], feats[order])])
+    with torch.no_grad():
+        mean, log_std = policy(batch)
+        mean_p, log_std_p = policy(relabelled)
+        q_mean = batch.node_mean(q(batch, action.reshape(-1)))
+        q_mean_p = relabelled.node_mean(q(relabelled, action[:, order].reshape(-1)))
+    n = graph.num_nodes
+    torch.testing.assert_close(mean_p.reshape(3, n), mean.reshape(3, n)[:, order])
+    torch.testing.assert_close(log_std_p.reshape(3, n), log_std.reshape(3, n)[:, order])
+    torch.testing.assert_close(q_mean_p, q_mean)
+
+
+def test_batch_mixing_graphs_equals_each_graph_alone() -> None:
+    family = load_family("crawler")
+    policy, q = nets(1)
+    groups, actions = [], []
+    for k, morph in enumerate(family.morphologies):
+        g, nodes, _, action = random_inputs(morph.dof, 4 + k, seed=k)
+        feats = design_features(morph.design_space, morph.design_space.sample(seed=k)).double()
+        groups.append(GraphGroup(morph.graph, g, nodes, feats))
+        actions.append(action)
+    mixed = GraphBatch.from_groups(groups)
+    with torch.no_grad():
+        mean, _ = policy(mixed)
+        qm = mixed.node_mean(q(mixed, torch.cat([a.reshape(-1) for a in actions])))
+        alone_mean = [policy(GraphBatch.from_groups([grp]))[0] for grp in groups]
+        alone_q = [
+            GraphBatch.from_groups([grp]).node_mean(q(GraphBatch.from_groups([grp]), a.reshape(-1)))
+            for grp, a in zip(groups, actions)
+        ]
+    torch.testing.assert_close(mean, torch.cat(alone_mean))
+    torch.testing.assert_close(qm, torch.cat(alone_q, dim=-1))
+    assert [t.shape for t in mixed.split_nodes(mean)] == [(4 + k, m.dof) for k, m in enumerate(family.morphologies)]
+
+
+def test_design_grid_orders_pairs_design_major() -> None:
+    morph = load_family("halfcheetah").morphology("hc3b")
+    torch.manual_seed(0)
+    policy = GraphPolicy(5 + 2 + 1, **SMALL).double()
+    g, nodes, _, _ = random_inputs(3, 4, seed=3)
+    designs = morph.design_space.sample(2, seed=0)
+    feats = design_features(morph.design_space, designs).double()
+    grid = GraphBatch.from_design_grid(morph.graph, feats, g, nodes)
+    with torch.no_grad():
+        mean = policy(grid)[0].reshape(2, 4, 3)
+        second = policy(GraphBatch.from_morphology(morph, g, nodes, feats[1]))[0].reshape(4, 3)
+    torch.testing.assert_close(mean[1], second)
+
+
+def test_tanh_gaussian_log_prob_matches_torch_distributions() -> None:
+    torch.manual_seed(0)
+    mean, log_std = torch.randn(1000, dtype=torch.float64), torch.randn(1000, dtype=torch.float64) * 0.5
+    action, log_prob = sample_tanh_gaussian(mean, log_std)
+    dist = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean, log_std.exp()), [torch.distributions.TanhTransform()]
+    )
+    torch.testing.assert_close(log_prob, dist.log_prob(action.clamp(-1 + 1e-12, 1 - 1e-12)), rtol=1e-6, atol=1e-4)
+    det, _ = sample_tanh_gaussian(mean, log_std, deterministic=True)
+    torch.testing.assert_close(det, torch.tanh(mean))
+
+
+def test_gaussian_kl_matches_torch_distributions() -> None:
+    torch.manual_seed(0)
+    mp, lp, mq, lq = (torch.randn(50, dtype=torch.float64) for _ in range(4))
+    normal = torch.distributions.Normal
+    expected = torch.distributions.kl_divergence(normal(mp, lp.exp()), normal(mq, lq.exp()))
+    torch.testing.assert_close(gaussian_kl(mp, lp, mq, lq), expected)
+    assert math.isclose(float(gaussian_kl(mp, lp, mp, lp).abs().max()), 0.0, abs_tol=1e-12)
