@@ -23,6 +23,10 @@ DTYPES = {
 }  # fmt: skip
 
 
+CHUNK = 1 << 16
+"""Messages per gather when their layouts differ (bounds the index array's memory)."""
+
+
 class NonUniformLayout(Exception):
     """The messages do not share one layout (different sequence lengths or names)."""
 
@@ -40,6 +44,8 @@ class _Walk:
         self.base = starts + 4  # CDR alignment is relative to the end of the encapsulation header
         self.pos = self.base.copy()
         self.out: dict[str, Any] = {}
+        lengths = ends - starts
+        self.fixed_length = int(lengths[0]) if len(lengths) and np.all(lengths == lengths[0]) else 0
 
     def align(self, size: int, where: np.ndarray | None = None) -> None:
         if size <= 1:
@@ -53,10 +59,21 @@ class _Walk:
             raise CorruptMessage(int(np.argmax(self.pos + nbytes > self.ends)))
 
     def gather(self, dtype: str, count: int) -> np.ndarray:
+        """`count` values of `dtype` at every message's position: a strided view when all
+        messages have one length and the field one offset, else a gather in chunks."""
         size = np.dtype(dtype).itemsize
-        self._check(size * count)
-        idx = self.pos[:, None] + np.arange(size * count)
-        values = self.buf[idx].view(dtype).reshape(len(self.pos), count)
+        nbytes = size * count
+        self._check(nbytes)
+        n = len(self.pos)
+        rel = self.pos - (self.base - 4)
+        if self.fixed_length and np.all(rel == rel[0]):
+            rows = self.buf[: n * self.fixed_length].reshape(n, self.fixed_length)
+            values = np.ascontiguousarray(rows[:, rel[0] : rel[0] + nbytes]).view(dtype)
+        else:
+            values = np.empty((n, count), dtype=dtype)
+            for lo in range(0, n, CHUNK):
+                idx = self.pos[lo : lo + CHUNK, None] + np.arange(nbytes)
+                values[lo : lo + CHUNK] = self.buf[idx].view(dtype).reshape(-1, count)
         return values if count != 1 else values[:, 0]
 
     def uint32(self) -> np.ndarray:
@@ -72,7 +89,7 @@ class _Walk:
         if wanted:
             if np.any(length != length[0]):
                 raise NonUniformLayout
-            region = self.buf[self.pos[:, None] + np.arange(length[0])]
+            region = self.gather("u1", int(length[0])).reshape(len(self.pos), -1)
             if np.any(region != region[0]):
                 raise NonUniformLayout
             first = region[0].tobytes()

@@ -28,7 +28,7 @@ class Place:
     def at(self, row: int, t_ns: int) -> str:
         return (
             f"{self.segment.where}: episode {self.episode}, row {row} (t={(t_ns - self.t0_ns) / 1e9:.3f} s): "
-            f"{stream_label(self.topic)} field '{self.field}' ({self.sig.where})"
+            f"{f'topic {self.topic} field' if self.topic else 'column'} '{self.field}' ({self.sig.where})"
         )
 
 
