@@ -23,3 +23,7 @@ class StoreError(SgmorphError):
 
 class ImportDataError(SgmorphError):
     """A lab recording or its mapping file cannot be imported (names the file, place and field)."""
+
+
+class AdvisorError(SgmorphError):
+    """The design advisor cannot do what was asked (no generalist, no start states, a bad --fix)."""

@@ -1,0 +1,151 @@
+"""The design objective o(ξ, G) of the paper (section "Morphology Optimization", Eq. mopt).
+
+    o(ξ, G) = E_{s0} [ 1/N Σ_i Q_i(s0, a, ξ, G) ],   a_i = tanh(mean of π_i(s0, ξ, G))
+
+The expectation runs over start states s0: step-0 observations of stored episodes of the
+same graph, whatever their design (paper, Appendix "Continuous Design Optimization").
+`Objective` evaluates it for many designs at once: all designs x all start states go
+through the generalist's policy and twin critic in batched forward passes, chunked so
+that each pass stays small (about `chunk_transitions` transitions), without autograd.
+The score of a design is the objective under the pessimistic twin (min over the twin Q
+heads per start state, as Graph-SAC's own policy loss uses it); its uncertainty is the
+twin disagreement max_k Q_k - min_k Q_k averaged over the start states.
+
+`Objective.differentiable` gives the same value with autograd, for gradient ascent on ξ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sgmorph.errors import AdvisorError
+from sgmorph.morphology import Morphology
+from sgmorph.nn.graph_batch import GraphBatch, design_features
+
+DEFAULT_CHUNK = 4096
+"""Transitions per forward pass (measured in bench/objective.py)."""
+
+
+class GeneralistNets(Protocol):
+    """What the objective needs of a generalist (sgmorph.rl.graph_sac.Generalist has it)."""
+
+    def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
+        """(mean, log_std) [nodes] of every node's pre-tanh Gaussian."""
+        ...
+
+    def critic(self, batch: GraphBatch, action: Tensor) -> Tensor:
+        """Node-level Q values [K, nodes] of the K twin heads for per-node actions [nodes]."""
+        ...
+
+
+@dataclass(frozen=True)
+class ObjectiveValues:
+    """Objective of P designs: score [P] (Eq. mopt, pessimistic twin) and uncertainty [P]."""
+
+    score: np.ndarray
+    uncertainty: np.ndarray
+
+
+def node_averaged_q(
+    generalist: GeneralistNets, morphology: Morphology, features: Tensor, start_global: Tensor, start_nodes: Tensor
+) -> Tensor:
+    """The integrand of Eq. mopt for P designs x S start states: 1/N Σ_i Q_i(s0, π_mean(s0, ξ, G), ξ, G).
+
+    features [P, N, d] (normalised design features), start_global [S, 5], start_nodes [S, N, 2]
+    -> [K, P, S], one value per twin head, design and start state.
+    """
+    batch = GraphBatch.from_design_grid(morphology.graph, features, start_global, start_nodes)
+    mean, _ = generalist.policy(batch)
+    q = batch.node_mean(generalist.critic(batch, torch.tanh(mean)))  # [K, P * S]
+    return q.reshape(q.shape[0], features.shape[0], start_global.shape[0])
+
+
+def mopt(pair_q: Tensor) -> tuple[Tensor, Tensor]:
+    """Eq. mopt: o(ξ, G) = E_{s0}[node-averaged Q], the expectation as the mean over start states.
+
+    pair_q [K, P, S] from node_averaged_q -> (score [P] with min over the twin heads per start
+    state, twin disagreement [P] = mean over start states of max_k Q_k - min_k Q_k).
+    """
+    low = pair_q.min(dim=0).values
+    return low.mean(dim=-1), (pair_q.max(dim=0).values - low).mean(dim=-1)
+
+
+class Objective:
+    """o(ξ, G) for one morphology, a generalist and a fixed set of start states."""
+
+    def __init__(
+        self,
+        generalist: GeneralistNets,
+        morphology: Morphology,
+        start_global: Tensor,
+        start_nodes: Tensor,
+        chunk_transitions: int = DEFAULT_CHUNK,
+    ) -> None:
+        if start_global.shape[0] == 0:
+            raise AdvisorError(f"{morphology.family}/{morphology.id} has no start states")
+        if start_nodes.shape[1:] != (morphology.dof, 2):
+            raise AdvisorError(
+                f"start states of shape {tuple(start_nodes.shape)} do not fit {morphology.family}/{morphology.id} "
+                f"({morphology.dof} nodes)"
+            )
+        self.generalist = generalist
+        self.morphology = morphology
+        self.space = morphology.design_space
+        self.start_global = start_global.float()
+        self.start_nodes = start_nodes.float()
+        self.chunk_transitions = chunk_transitions
+
+    @property
+    def num_start_states(self) -> int:
+        return int(self.start_global.shape[0])
+
+    def _chunks(self, num_designs: int) -> tuple[int, int]:
+        """(designs, start states) per forward pass so that each holds about chunk_transitions transitions."""
+        states = min(self.num_start_states, self.chunk_transitions)
+        return max(1, min(num_designs, self.chunk_transitions // states)), states
+
+    def _sums(self, features: Tensor) -> tuple[Tensor, Tensor]:
+        """Sums over start states of the min-twin Q and the twin disagreement, chunk by chunk -> [P], [P]."""
+        p = features.shape[0]
+        p_step, s_step = self._chunks(p)
+        score = features.new_zeros(p)
+        spread = features.new_zeros(p)
+        for p0 in range(0, p, p_step):
+            for s0 in range(0, self.num_start_states, s_step):
+                q = node_averaged_q(
+                    self.generalist,
+                    self.morphology,
+                    features[p0 : p0 + p_step],
+                    self.start_global[s0 : s0 + s_step],
+                    self.start_nodes[s0 : s0 + s_step],
+                )
+                s, u = mopt(q)
+                n = q.shape[-1]
+                score[p0 : p0 + p_step] += s * n
+                spread[p0 : p0 + p_step] += u * n
+        return score, spread
+
+    def evaluate(self, designs: np.ndarray | Tensor) -> ObjectiveValues:
+        """Score and uncertainty of designs [P, dim] (raw values within the bounds), without autograd."""
+        designs = torch.as_tensor(np.asarray(designs, dtype=np.float64).reshape(-1, self.space.dim))
+        with torch.inference_mode():
+            score, spread = self._sums(design_features(self.space, designs))
+        n = self.num_start_states
+        return ObjectiveValues((score / n).double().numpy(), (spread / n).double().numpy())
+
+    def __call__(self, designs: np.ndarray | Tensor) -> np.ndarray:
+        """Scores [P] of designs [P, dim]."""
+        return self.evaluate(designs).score
+
+    def differentiable(self, designs: Tensor) -> Tensor:
+        """Scores [P] of designs [P, dim] with autograd to the designs (for gradient ascent on ξ).
+
+        The generalist's weights are not changed; gradients to them are the caller's to ignore.
+        """
+        score, _ = self._sums(design_features(self.space, designs))
+        return score / self.num_start_states
