@@ -102,8 +102,10 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
                 f"{spath}: {steps.num_rows} rows but column 'num_steps' of {epath.name} sums to {int(lengths.sum())}"
             )
             continue
-        expect_owner = np.repeat(np.array(ids, dtype=object), lengths)
-        if not np.array_equal(np.array(steps["episode_id"].to_pylist(), dtype=object), expect_owner):
+        owner = steps["episode_id"].combine_chunks().dictionary_encode()  # dictionary in order of appearance
+        if owner.dictionary.to_pylist() != ids or not np.array_equal(
+            owner.indices.to_numpy(), np.repeat(np.arange(len(ids)), lengths)
+        ):
             report.problems.append(f"{spath}: column 'episode_id' does not follow the episodes of {epath.name}")
         expect_frame = np.concatenate([np.arange(n) for n in lengths]) if len(lengths) else np.zeros(0)
         if not np.array_equal(steps["frame_index"].to_numpy(), expect_frame):

@@ -13,7 +13,7 @@ import json
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import duckdb
 import numpy as np
@@ -23,11 +23,14 @@ import pyarrow.parquet as pq
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
-from sgmorph.store import catalog, loading
+from sgmorph.store import catalog
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
 from sgmorph.store.files import file_name, new_batch_id, partition_dir, write_parquet_atomic, writers_lock
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import table_schema
+
+if TYPE_CHECKING:  # torch is imported only when training data is loaded (fast CLI start)
+    from sgmorph.store import loading
 
 Filters = dict[str, Any]
 
@@ -192,6 +195,8 @@ class Store:
                          until: datetime | int | None = None) -> loading.Transitions:
         """All stored transitions of one morphology as torch tensors, optionally filtered by
         design ids, source ('sim'/'lab') and creation time (since ≤ created_at < until)."""
+        from sgmorph.store import loading
+
         part, dof = self._partition(family, morphology_id)
         return loading.load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until)
 
@@ -200,11 +205,15 @@ class Store:
                      until: datetime | int | None = None) -> tuple[Any, Any]:
         """Step-0 observations (s0_global [E, 5], s0_nodes [E, N, 2]) of all stored episodes of
         one graph, whatever their design (the s0 of the design objective)."""
+        from sgmorph.store import loading
+
         part, dof = self._partition(family, morphology_id)
         return loading.start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until)
 
     def replay(self, keys: Sequence[tuple[str, str]] | None = None, **filters: Any) -> loading.Replay:
         """Transitions of several morphologies (all stored ones by default) for random batches."""
+        from sgmorph.store import loading
+
         chosen = list(keys) if keys is not None else [k for k, p in sorted(self.listing.partitions.items()) if p.batches]
         return loading.Replay({k: self.load_transitions(k[0], k[1], **filters) for k in chosen})
 
