@@ -8,9 +8,11 @@ steps files whose episodes are all filtered out are not read.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from datetime import datetime
-from typing import Sequence
+from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -82,51 +84,62 @@ def _as_ns(value: datetime | int | None) -> pa.Scalar | None:
     return pa.scalar(int(value), pa.timestamp("ns", tz="UTC"))
 
 
-def read_episodes(
-    part: Partition,
-    design_ids: Sequence[str] | None = None,
-    source: str | None = None,
-    since: datetime | int | None = None,
-    until: datetime | int | None = None,
-) -> list[tuple[int, pa.Table, pa.Array]]:
-    """[(file position, episodes table, keep mask)] of a partition's batches with any episode kept."""
+FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "created_at", "until": "created_at"}
+
+
+def _read(path: Path, table: str, columns: list[str]) -> pa.Table:
+    pf = pq.ParquetFile(path)
+    check_version(table, pf.schema_arrow.metadata, str(path))
+    return pf.read(columns=columns)
+
+
+def _keep(table: pa.Table, filters: dict[str, Any]) -> np.ndarray | None:
+    """Boolean mask of the episodes that pass the filters (None: all of them)."""
+    mask = None
+    tests = {
+        "design_ids": lambda v: pc.is_in(table["design_id"], value_set=pa.array(list(v), pa.string())),
+        "source": lambda v: pc.equal(table["source"], v),
+        "since": lambda v: pc.greater_equal(table["created_at"], _as_ns(v)),
+        "until": lambda v: pc.less(table["created_at"], _as_ns(v)),
+    }
+    for name, value in filters.items():
+        if value is not None:
+            test = tests[name](value).to_numpy(zero_copy_only=False)
+            mask = test if mask is None else mask & test
+    return mask
+
+
+def read_episodes(part: Partition, columns: list[str], **filters: Any) -> list[tuple[int, pa.Table, np.ndarray | None]]:
+    """[(file position, episodes table with `columns`, keep mask or None)] of a partition's
+    batches with any episode kept. Files are read in parallel (pyarrow releases the GIL)."""
+    wanted = columns + sorted({FILTER_COLUMNS[k] for k, v in filters.items() if v is not None} - set(columns))
+    with ThreadPoolExecutor(min(8, max(1, len(part.episodes)))) as pool:
+        tables = list(pool.map(lambda path: _read(path, "episodes", wanted), part.episodes))
     out = []
-    for pos, path in enumerate(part.episodes):
-        pf = pq.ParquetFile(path)
-        check_version("episodes", pf.schema_arrow.metadata, str(path))
-        table = pf.read()
-        mask = pa.array(np.ones(table.num_rows, dtype=bool))
-        if design_ids is not None:
-            mask = pc.and_(mask, pc.is_in(table["design_id"], value_set=pa.array(list(design_ids), pa.string())))
-        if source is not None:
-            mask = pc.and_(mask, pc.equal(table["source"], source))
-        if since is not None:
-            mask = pc.and_(mask, pc.greater_equal(table["created_at"], _as_ns(since)))
-        if until is not None:
-            mask = pc.and_(mask, pc.less(table["created_at"], _as_ns(until)))
-        if pc.any(mask).as_py():
-            out.append((pos, table, mask))
+    for pos, table in enumerate(tables):
+        keep = _keep(table, filters)
+        if keep is None or keep.any():
+            out.append((pos, table, keep))
     return out
 
 
-def load_partition(part: Partition, num_nodes: int, **filters: object) -> Transitions:
+def load_partition(part: Partition, num_nodes: int, **filters: Any) -> Transitions:
     """All kept transitions of one partition (see Store.load_transitions)."""
-    chosen = read_episodes(part, **filters)  # type: ignore[arg-type]
-    steps_parts, designs, masks = [], [], []
-    for pos, meta, keep in chosen:
-        pf = pq.ParquetFile(part.steps[pos])
-        check_version("steps", pf.schema_arrow.metadata, str(part.steps[pos]))
-        table = pf.read(columns=list(STEP_COLUMNS))
+    chosen = read_episodes(part, ["design", "num_steps"], **filters)
+    with ThreadPoolExecutor(min(4, max(1, len(chosen)))) as pool:
+        steps = list(pool.map(lambda c: _read(part.steps[c[0]], "steps", list(STEP_COLUMNS)), chosen))
+    steps_parts, designs = [], []
+    for (pos, meta, keep), table in zip(chosen, steps):
         lengths = meta["num_steps"].to_numpy()
         if int(lengths.sum()) != table.num_rows:
             raise StoreError(f"{part.steps[pos]}: {table.num_rows} rows but its episodes file says {lengths.sum()}")
         design = np.asarray(meta["design"].combine_chunks().flatten().to_numpy(), dtype=np.float32)
-        design = design.reshape(meta.num_rows, -1)
-        row_keep = np.repeat(keep.to_numpy(zero_copy_only=False), lengths)
-        if not row_keep.all():
-            table = table.filter(pa.array(row_keep))
+        design = np.repeat(design.reshape(meta.num_rows, -1), lengths, axis=0)
+        if keep is not None and not keep.all():
+            row_keep = np.repeat(keep, lengths)
+            table, design = table.filter(pa.array(row_keep)), design[row_keep]
         steps_parts.append(table)
-        designs.append(np.repeat(design, lengths, axis=0)[row_keep])
+        designs.append(design)
     if not steps_parts:
         raise StoreError(f"no stored transitions of {part.family}/{part.morphology} match the filters")
     table = pa.concat_tables(steps_parts)
@@ -144,17 +157,17 @@ def load_partition(part: Partition, num_nodes: int, **filters: object) -> Transi
     )
 
 
-def start_states_of(part: Partition, num_nodes: int, **filters: object) -> tuple[torch.Tensor, torch.Tensor]:
+def start_states_of(part: Partition, num_nodes: int, **filters: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """(s0_global [E, 5], s0_nodes [E, N, 2]) of the kept episodes of one partition."""
-    chosen = read_episodes(part, **filters)  # type: ignore[arg-type]
+    chosen = read_episodes(part, ["start.observation.global", "start.observation.nodes"], **filters)
     if not chosen:
         raise StoreError(f"no stored episodes of {part.family}/{part.morphology} match the filters")
-    tables = [meta.filter(keep) for _, meta, keep in chosen]
-    table = pa.concat_tables(tables)
+    table = pa.concat_tables([meta if keep is None else meta.filter(pa.array(keep)) for _, meta, keep in chosen])
     e = table.num_rows
-    g = np.array(table["start.observation.global"].combine_chunks().flatten().to_numpy())
-    nodes = np.array(table["start.observation.nodes"].combine_chunks().flatten().to_numpy())
-    return torch.from_numpy(g.reshape(e, GLOBAL_DIM)), torch.from_numpy(nodes.reshape(e, num_nodes, NODE_DIM))
+    g = table["start.observation.global"].combine_chunks().flatten().to_numpy()
+    nodes = table["start.observation.nodes"].combine_chunks().flatten().to_numpy()
+    return (torch.from_numpy(g.reshape(e, GLOBAL_DIM).copy()),
+            torch.from_numpy(nodes.reshape(e, num_nodes, NODE_DIM).copy()))
 
 
 class Replay:
