@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import typer
 
+from sgmorph_cli import advisor_cmd
 from sgmorph_cli import common
 from sgmorph_cli import import_cmd
+from sgmorph_cli import learn_cmd
 from sgmorph_cli import sim_cmd
 from sgmorph_cli import store_cmd
 
@@ -26,6 +28,8 @@ def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks o
 sim_cmd.register(app)
 store_cmd.register(app)
 import_cmd.register(app)
+advisor_cmd.register(app)
+learn_cmd.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,130 @@
+"""Commands of the design advisor: `propose` ranks the candidate robots, `landscape` maps a
+graph's design space (docs/advisor.md)."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import typer
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sgmorph_cli import common
+
+
+@contextlib.contextmanager
+def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
+    """A rich progress bar per graph, fed by the advisor's progress(morphology, done, total)."""
+    columns = (TextColumn("PSO {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=common.err_console, transient=hidden, disable=hidden) as bar:
+        tasks: dict[str, Any] = {}
+
+        def show(morphology: str, done: int, total: int) -> None:
+            if morphology not in tasks:
+                tasks[morphology] = bar.add_task(morphology, total=total)
+            bar.update(tasks[morphology], completed=done)
+
+        yield show
+
+
+def print_proposal(rows: list[dict[str, Any]], title: str) -> None:
+    """The ranking as a table: rank, graph, DoF, design by parameter name, score, uncertainty, experience."""
+    table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left")
+    width = max((len(f"{name}=0.000") for r in rows for name in r["params"]), default=6)
+    for col in ("rank", "graph", "DoF", "design", "score", "twin gap", "episodes", "designs"):
+        table.add_column(col, justify="left" if col in ("graph", "design") else "right", overflow="fold",
+                         min_width=width if col == "design" else None)
+    for r in rows:
+        table.add_row(
+            f"{r['rank']}{'*' if r['selected'] else ''}",
+            escape(r["morphology"]),
+            str(r["dof"]),
+            escape("\n".join(f"{name}={value:.3f}" for name, value in r["params"].items())),
+            f"{r['score']:.4g}",
+            f"{r['uncertainty']:.3g}",
+            str(r["experience"]["episodes"]),
+            str(r["experience"]["designs"]),
+        )
+    common.console.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("propose")
+    def propose(
+        env: str = typer.Option(None, "--env", help="Family (default: that of the latest generalist)."),
+        top: int = typer.Option(3, "--top", help="Show and record the best K candidates."),
+        json_out: bool = common.JsonOption,
+        select: str = typer.Option("greedy", "--select", help="greedy, or rank: p(r) ∝ log(k+2) − log(r)."),
+        fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
+        graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
+        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
+        particles: int = typer.Option(80, "--particles", help="PSO particles per graph."),
+        pso_iters: int = typer.Option(50, "--pso-iters", help="PSO iterations per graph."),
+        start_states: int = typer.Option(64, "--start-states", help="Start states per graph in the objective."),
+        seed: int = typer.Option(0, "--seed", help="Seed of PSO, start-state subset and selection."),
+        store: Path = common.StoreOption,
+    ) -> None:
+        """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
+        from sgmorph.design.advisor import parse_fixes
+        from sgmorph.design.advisor import propose as run_propose
+        from sgmorph.store import Store
+
+        if select not in ("greedy", "rank"):
+            raise typer.BadParameter("must be greedy or rank", param_hint="--select")
+
+        def action() -> Any:
+            with pso_progress(hidden=json_out) as show:
+                return run_propose(
+                    Store(common.store_path(store)),
+                    env,
+                    top=top,
+                    select=select,  # type: ignore[arg-type]
+                    fixes=parse_fixes(fix),
+                    graphs=[g.strip() for g in graphs.split(",") if g.strip()] if graphs else None,
+                    model_id=model,
+                    particles=particles,
+                    pso_iters=pso_iters,
+                    start_states=start_states,
+                    seed=seed,
+                    progress=show,
+                )
+
+        proposal = common.run(action)
+        rows = proposal.rows(top)
+        if json_out:
+            common.print_json(rows)
+            return
+        print_proposal(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})")
+        common.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
+
+    @app.command("landscape")
+    def landscape(
+        env: str = typer.Option(..., "--env", help="Family."),
+        morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) to map."),
+        out: Path = typer.Option(Path("landscape.png"), "-o", "--out", help="PNG file to write."),
+        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
+        particles: int = typer.Option(80, "--particles", help="PSO particles (their designs are mapped too)."),
+        pso_iters: int = typer.Option(10, "--pso-iters", help="PSO iterations."),
+        start_states: int = typer.Option(64, "--start-states", help="Start states in the objective."),
+        resolution: int = typer.Option(60, "--resolution", help="Grid points per axis of the map."),
+        seed: int = typer.Option(0, "--seed", help="Seed of PSO and start-state subset."),
+        store: Path = common.StoreOption,
+    ) -> None:
+        """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
+        from sgmorph.design.advisor import map_design_space
+        from sgmorph.store import Store
+
+        def action() -> Path:
+            with pso_progress(hidden=False) as show:
+                return map_design_space(
+                    Store(common.store_path(store)), env, morphology, out, model, particles, pso_iters,
+                    start_states, resolution, seed, progress=show,
+                )
+
+        common.console.print(f"wrote {common.run(action)}")
+
+
+__all__ = ["register"]

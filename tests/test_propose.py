@@ -1,0 +1,132 @@
+"""`propose` and the objective on a real store with a real (freshly initialised) generalist checkpoint."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from sgmorph.collect import RandomPolicy, collect
+from sgmorph.config import LearningConfig
+from sgmorph.design.generalist import find_generalist, load_generalist
+from sgmorph.design.objective import Objective
+from sgmorph.morphology import load_family
+from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.models import save_model
+from sgmorph.store import Store
+from sgmorph_cli.app import app
+
+TINY = ["--particles", "6", "--pso-iters", "3", "--start-states", "8"]
+GRAPHS = ("hc2", "hc3b")
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """'data': episodes of hc2 (2 designs) and hc3b (1 design), no model; 'full': the same plus a generalist."""
+    root = tmp_path_factory.mktemp("advisor") / "store"
+    store = Store(root)
+    fam = load_family("halfcheetah")
+    for k, (mid, design) in enumerate([("hc2", "random"), ("hc2", [0.3, 0.5]), ("hc3b", "random")]):
+        m = fam.morphology(mid)
+        collect(store, m, design, episodes=3, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=4)
+    data = root.parent / "data-only"
+    shutil.copytree(root, data)
+    torch.manual_seed(0)
+    save_model(Store(root), "generalist", Generalist(1), {"family": "halfcheetah", "morphologies": list(GRAPHS)},
+               LearningConfig())
+    return {"data": data, "full": root}
+
+
+def invoke(*args: str) -> tuple[int, str, str]:
+    result = CliRunner().invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_objective_on_a_real_checkpoint_matches_the_generalist(stores):
+    store = Store(stores["full"])
+    m = load_family("halfcheetah").morphology("hc3b")
+    gen = load_generalist(store, find_generalist(store, "halfcheetah", None), m)
+    s0_global, s0_nodes = store.start_states("halfcheetah", "hc3b")
+    assert s0_global.shape == (3, 5)
+    designs = m.design_space.sample(5, seed=0)
+    values = Objective(gen, m, s0_global, s0_nodes, chunk_transitions=4).evaluate(designs)
+    with torch.no_grad():
+        per_pair = gen.design_q_values(m, designs, s0_global.float(), s0_nodes.float())  # [P, K], min of twins
+    np.testing.assert_allclose(values.score, per_pair.mean(dim=1).numpy(), rtol=1e-5, atol=1e-6)
+    assert np.all(values.uncertainty >= 0) and np.any(values.uncertainty > 0)
+    assert len(set(np.round(values.score, 7))) == 5  # the design changes the value
+
+
+def test_propose_json_matches_design_md(stores):
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--store", str(stores["full"]), *TINY)
+    assert code == 0, err
+    rows = json.loads(out)
+    assert [r["rank"] for r in rows] == [1, 2]
+    assert [r["score"] for r in rows] == sorted((r["score"] for r in rows), reverse=True)
+    store = Store(stores["full"])
+    model_id = store.models()[-1]["model_id"]
+    experience = {r["morphology"]: r for r in store.morphologies("halfcheetah")}
+    for r in rows:
+        m = load_family("halfcheetah").morphology(r["morphology"])
+        assert {"rank", "env", "morphology", "dof", "design", "params", "score", "uncertainty", "experience",
+                "model", "selected"} <= set(r)
+        assert r["env"] == "halfcheetah" and r["dof"] == m.dof and r["model"] == model_id
+        assert list(r["params"]) == m.design_space.names and list(r["params"].values()) == r["design"]
+        m.validate_design(r["design"])
+        assert r["experience"] == {"episodes": experience[m.id]["episodes"], "designs": experience[m.id]["designs"]}
+        assert isinstance(r["score"], float) and r["uncertainty"] >= 0
+    assert {r["morphology"] for r in rows} == set(GRAPHS)
+    assert [r["selected"] for r in rows] == [True, False]
+    recorded = store.query("SELECT rank, morphology, score, model_id FROM proposals ORDER BY created_at, rank")
+    assert [(p["rank"], p["morphology"], p["model_id"]) for p in recorded[-2:]] == [
+        (r["rank"], r["morphology"], model_id) for r in rows
+    ]
+
+
+def test_propose_is_seeded_and_table_output(stores):
+    args = ("propose", "--env", "halfcheetah", "--top", "1", "--json", "--store", str(stores["full"]), *TINY)
+    assert json.loads(invoke(*args)[1]) == json.loads(invoke(*args)[1])
+    code, out, _ = invoke("propose", "--top", "2", "--store", str(stores["full"]), *TINY)  # family of the model
+    assert code == 0 and "hc2" in out and "hc3b" in out and "1*" in out and "bthigh.length=" in out
+
+
+def test_fix_is_respected(stores):
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--fix", "bthigh.length=0.4",
+                            "--fix", "bshin.length=0.21", "--store", str(stores["full"]), *TINY)
+    assert code == 0, err
+    rows = {r["morphology"]: r for r in json.loads(out)}
+    assert rows["hc2"]["params"]["bthigh.length"] == 0.4 and rows["hc3b"]["params"]["bthigh.length"] == 0.4
+    assert rows["hc3b"]["params"]["bshin.length"] == 0.21  # hc2 has no bshin: the pin does not apply there
+
+
+def test_rank_selection_marks_one_row(stores):
+    code, out, _ = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--select", "rank",
+                          "--seed", "3", "--store", str(stores["full"]), *TINY)
+    assert code == 0 and sum(r["selected"] for r in json.loads(out)) == 1
+
+
+@pytest.mark.parametrize(
+    ("which", "extra", "message"),
+    [
+        ("data", [], "no generalist"),
+        ("full", ["--graphs", "hc4"], "no start states for halfcheetah/hc4"),
+        ("full", ["--fix", "tail.length=0.3"], "--fix tail.length"),
+        ("full", ["--fix", "bthigh.length=9"], "outside"),
+        ("full", ["--fix", "bthigh.length"], "NAME=VALUE"),
+        ("full", ["--model", "nope"], "no model 'nope'"),
+    ],
+)
+def test_propose_errors_are_one_line_and_exit_1(stores, which, extra, message):
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--store", str(stores[which]), *TINY, *extra)
+    assert code == 1
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_propose_on_an_empty_store_is_an_error(tmp_path):
+    code, _, err = invoke("propose", "--store", str(tmp_path / "empty"), *TINY)
+    assert code == 1 and "no generalist" in err
