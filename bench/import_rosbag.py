@@ -69,7 +69,7 @@ def recording(cache: Path, storage: str, minutes: float) -> Path:
     bag = cache / f"hc6-{minutes:g}min-{storage}-bag"
     if not (bag / "metadata.yaml").exists():
         shutil.rmtree(bag, ignore_errors=True)
-        count = int(np.ceil(minutes * 60 / (STEPS * export.CONTROL_DT + export.EPISODE_GAP_S)))
+        count = int(np.ceil(minutes * 60 / (STEPS * export.CONTROL_DT)))  # `minutes` of data, plus 1 s gaps
         start = time.perf_counter()
         export.write_rosbag(bag, get_morphology("halfcheetah", "hc6"), synthetic_episodes(6, count), storage,
                             joint_hz=500, imu_hz=200, odom_hz=100)
