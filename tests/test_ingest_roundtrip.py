@@ -159,3 +159,28 @@ def test_joints_matched_by_name_when_message_order_changes(robot, tmp_path: Path
             out.write(conns[conn.id], t, raw)
     got, _ = read_episodes(tmp_path / "shuffled", "rosbag2", load_mapping(DATASETS / "rosbag.mapping.yaml"), morphology)
     assert_same(got, episodes[:1])
+
+
+def test_header_stamps_instead_of_receive_times(robot, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Receive times lag the sensors by a random latency; time.source header undoes it."""
+    morphology, episodes = robot
+    src = export.write_rosbag(tmp_path / "src", morphology, episodes[:1], "sqlite3", joint_hz=4 * RATE, imu_hz=3 * RATE)
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ts.register(export.get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
+    from rosbags.rosbag2 import Reader
+
+    rng = np.random.default_rng(1)
+    with Reader(src) as reader, Writer(tmp_path / "late", version=9) as out:
+        conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
+        for conn, t, raw in reader.messages():
+            late = int(rng.uniform(0.2e6, 1.5e6)) if conn.topic in ("/joint_states", "/imu", "/odom") else 0
+            out.write(conns[conn.id], t + late, raw)
+    text = (DATASETS / "rosbag.mapping.yaml").read_text()
+    (tmp_path / "MotorCommand.msg").write_text(export.COMMAND_DEF)
+    for source in ("header", "bag"):
+        (tmp_path / f"{source}.yaml").write_text(text.replace("time: {source: bag}", f"time: {{source: {source}}}"))
+    got, _ = read_episodes(tmp_path / "late", "rosbag2", load_mapping(tmp_path / "header.yaml"), morphology)
+    assert_same(got, episodes[:1])
+    late, _ = read_episodes(tmp_path / "late", "rosbag2", load_mapping(tmp_path / "bag.yaml"), morphology)
+    n = min(len(late[0]), len(episodes[0]))
+    assert np.max(np.abs(late[0].obs_nodes[:n] - episodes[0].obs_nodes[:n])) > 1e-4

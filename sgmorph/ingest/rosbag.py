@@ -78,7 +78,8 @@ def _decode_topic(
     wanted = _expand(typestore, msgtype, set(need.fields))
     if need.by_name:
         wanted.add("name")
-    if mapping.time_source == "header":
+    use_header = mapping.time_source == "header" and "header" in dict(typestore.fielddefs[msgtype][1])
+    if use_header:
         wanted |= {"header.stamp.sec", "header.stamp.nanosec"}
     try:
         try:
@@ -93,7 +94,7 @@ def _decode_topic(
         raise ImportDataError(f"{path}: topic '{topic}' ({msgtype}) has no field {exc.args[0]}") from None
     except Exception as exc:  # rosbags' deserializer raises SerdeError, struct.error and others
         raise ImportDataError(f"{path}: topic '{topic}': cannot decode a message (truncated or corrupt?): {exc}") from None
-    if mapping.time_source == "header":
+    if use_header:
         time_ns = cols.pop("header.stamp.sec").astype(np.int64) * 1_000_000_000 + cols.pop("header.stamp.nanosec")
     else:
         time_ns = np.asarray(stamps, dtype=np.int64)
