@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -9,8 +10,8 @@ import h5py
 import numpy as np
 import pyarrow.csv as pacsv
 import pytest
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 from typer.testing import CliRunner
 
 from sgmorph.ingest import export
@@ -123,9 +124,7 @@ def test_dimensions_that_do_not_match_the_morphology(store: Path, tmp_path: Path
 def test_empty_topic(store: Path, tmp_path: Path) -> None:
     ts = get_typestore(Stores.ROS2_HUMBLE)
     src = DATASETS / "hc3b-run.mcap-bag"
-    from rosbags.rosbag2 import Reader
-
-    ts.register(export.get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
+    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
     with Reader(src) as reader, Writer(tmp_path / "no-imu", version=9, storage_plugin=StoragePlugin.MCAP) as out:
         conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
         for conn, t, raw in reader.messages():
@@ -174,8 +173,6 @@ def test_dry_run_reports_and_writes_nothing(tmp_path: Path) -> None:
                                       str(DATASETS / "minari.mapping.yaml"), "--store", str(root), "--dry-run", "--json"])
     assert result.exit_code == 0, result.output
     assert not root.exists()
-    import json
-
     report = json.loads(result.output)
     assert report["dry_run"] and report["episodes"] == 2 and report["steps"] == 160
     assert report["duration_s"] == pytest.approx(160 * export.CONTROL_DT)

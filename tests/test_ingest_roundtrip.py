@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rosbags.rosbag2 import Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.rosbag2 import Reader, Writer
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from sgmorph.ingest import export, import_recording, load_mapping, read_episodes
 from sgmorph.ingest.assemble import quaternion_pitch
@@ -18,7 +18,7 @@ from sgmorph.ingest.samples import DESIGN, simulate
 from sgmorph.morphology import get_morphology
 from sgmorph.sim.env import LINEAR_VELOCITY_SCALE
 from sgmorph.sim.reward import FALL_REWARD, locomotion_reward
-from sgmorph.store import Store
+from sgmorph.store import Episode, Store
 
 DATASETS = Path(__file__).resolve().parent.parent / "datasets"
 FIELDS = ("obs_global", "obs_nodes", "action", "reward", "next_obs_global", "next_obs_nodes")
@@ -101,7 +101,7 @@ def test_computed_reward_and_termination(robot, tmp_path: Path) -> None:  # type
 def test_falls_end_the_episode(robot, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     morphology, episodes = robot
     ep = episodes[0]
-    tipped = export.Episode(**{**ep.__dict__, "next_obs_global": ep.next_obs_global.copy(), "obs_global": ep.obs_global.copy()})
+    tipped = Episode(**{**ep.__dict__, "next_obs_global": ep.next_obs_global.copy(), "obs_global": ep.obs_global.copy()})
     tipped.next_obs_global[9, 2] = tipped.obs_global[10, 2] = 1.4  # the state after step 9 is a fall
     path = export.write_parquet(tmp_path / "run.parquet", morphology, [tipped])
     text = (DATASETS / "parquet.mapping.yaml").read_text() + "terminated: {compute: pitch}\n"
@@ -143,9 +143,7 @@ def test_joints_matched_by_name_when_message_order_changes(robot, tmp_path: Path
     morphology, episodes = robot
     src = export.write_rosbag(tmp_path / "src", morphology, episodes[:1], "sqlite3", joint_hz=2 * RATE, imu_hz=RATE)
     ts = get_typestore(Stores.ROS2_HUMBLE)
-    ts.register(export.get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
-    from rosbags.rosbag2 import Reader
-
+    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
     rng = np.random.default_rng(0)
     with Reader(src) as reader, Writer(tmp_path / "shuffled", version=9) as out:
         conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
@@ -166,9 +164,7 @@ def test_header_stamps_instead_of_receive_times(robot, tmp_path: Path) -> None: 
     morphology, episodes = robot
     src = export.write_rosbag(tmp_path / "src", morphology, episodes[:1], "sqlite3", joint_hz=4 * RATE, imu_hz=3 * RATE)
     ts = get_typestore(Stores.ROS2_HUMBLE)
-    ts.register(export.get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
-    from rosbags.rosbag2 import Reader
-
+    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
     rng = np.random.default_rng(1)
     with Reader(src) as reader, Writer(tmp_path / "late", version=9) as out:
         conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
