@@ -21,7 +21,7 @@ from sgmorph.store.schema import TABLES, table_schema
 READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
 
 
-def _sql_str(text: str) -> str:
+def sql_str(text: str) -> str:
     return "'" + text.replace("'", "''") + "'"
 
 
@@ -29,7 +29,7 @@ def _view_sql(table: str, files: list[Path]) -> str:
     schema = table_schema(table)
     if not files:
         return schema.empty_select()
-    paths = "[" + ", ".join(_sql_str(str(p.resolve())) for p in files) + "]"
+    paths = "[" + ", ".join(sql_str(str(p.resolve())) for p in files) + "]"
     hive = "true" if schema.partitioning else "false"
     return (
         f"SELECT * FROM read_parquet({paths}, hive_partitioning = {hive}, "
@@ -43,7 +43,7 @@ def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     for table in TABLES:
         con.execute(f"CREATE VIEW {table} AS {_view_sql(table, listing.files(table))}")
     root = str(listing.root.resolve())
-    con.execute(f"SET allowed_directories = [{_sql_str(root)}]")
+    con.execute(f"SET allowed_directories = [{sql_str(root)}]")
     con.execute("SET enable_external_access = false")
     con.execute("SET lock_configuration = true")
     return con

@@ -219,7 +219,7 @@ class Store:
 
     def morphologies(self, family: str | None = None) -> list[dict[str, Any]]:
         """One dict per stored morphology: family, morphology, dof, designs, episodes, steps."""
-        where = "" if family is None else f"WHERE e.family = {catalog._sql_str(family)}"
+        where = "" if family is None else f"WHERE e.family = {catalog.sql_str(family)}"
         return self.query(
             "SELECT e.family, e.morphology, any_value(m.dof) AS dof, count(DISTINCT e.design_id) AS designs, "
             "count(*) AS episodes, sum(e.num_steps)::BIGINT AS steps FROM episodes e "
@@ -233,7 +233,7 @@ class Store:
             "SELECT design_id, any_value(design) AS design, count(*) AS episodes, sum(num_steps)::BIGINT AS steps, "
             'avg("return") AS mean_return, max("return") AS best_return, '
             "list(DISTINCT source ORDER BY source) AS sources FROM episodes "
-            f"WHERE family = {catalog._sql_str(family)} AND morphology = {catalog._sql_str(morphology_id)} "
+            f"WHERE family = {catalog.sql_str(family)} AND morphology = {catalog.sql_str(morphology_id)} "
             "GROUP BY design_id ORDER BY mean_return DESC, design_id"
         )
 
