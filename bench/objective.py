@@ -3,7 +3,9 @@ states on a 6-node graph (halfcheetah hc6), against a plain reference measured i
 
 Reference: all 80 x 256 pairs in one unchunked forward pass with autograd enabled (the
 generalist's parameters require gradients, as during training). Ours: Objective.evaluate
-(chunked forward passes, inference mode), for several chunk sizes.
+(chunked forward passes, inference mode) in float32 for several chunk sizes, and with
+bfloat16 autocast at the default chunk size (its largest deviation from the reference is
+reported beside the spread of the scores over the designs).
 
     .venv/bin/python bench/objective.py [--repeats 3] [--chunks 1024,2048,4096,8192,16384]
 """
@@ -54,16 +56,23 @@ def main() -> None:
     g = torch.Generator().manual_seed(0)
     s0_global, s0_nodes = torch.randn(args.states, 5, generator=g), torch.randn(args.states, m.dof, 2, generator=g)
     chunks = [int(c) for c in args.chunks.split(",")]
-    objectives = {c: Objective(gen, m, s0_global, s0_nodes, chunk_transitions=c) for c in chunks}
-    times: dict[str, list[float]] = {"reference": []} | {f"chunk {c}": [] for c in chunks}
-    objectives[chunks[0]].evaluate(designs[:2])  # warm-up (thread pool, allocator)
+    objectives = {f"float32 chunk {c}": Objective(gen, m, s0_global, s0_nodes, c) for c in chunks}
+    objectives[f"bfloat16 chunk {DEFAULT_CHUNK}"] = Objective(gen, m, s0_global, s0_nodes, DEFAULT_CHUNK, "bfloat16")
+    times: dict[str, list[float]] = {"reference": []} | {name: [] for name in objectives}
+    for obj in objectives.values():
+        obj.evaluate(designs[:2])  # warm-up (thread pool, allocator, oneDNN kernels)
+    bf16_error = 0.0
     for _ in range(args.repeats):  # interleaved, so that load from other processes hits all alike
         t, ref = timed(lambda: reference(gen, m, designs, s0_global, s0_nodes))
         times["reference"].append(t)
-        for c, obj in objectives.items():
+        for name, obj in objectives.items():
             t, ours = timed(lambda: obj.evaluate(designs))
-            times[f"chunk {c}"].append(t)
-            assert torch.allclose(torch.as_tensor(ours.score).float(), ref.detach(), atol=1e-4), "values differ"
+            times[name].append(t)
+            error = float((torch.as_tensor(ours.score).float() - ref.detach()).abs().max())
+            if obj.precision == "float32":
+                assert error < 1e-4, f"{name}: values differ from the reference by {error}"
+            else:
+                bf16_error = max(bf16_error, error)
     med = {k: statistics.median(v) for k, v in times.items()}
     result = {
         "designs": args.designs,
@@ -72,7 +81,9 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "load_average": os.getloadavg(),
         "median_s": med,
-        "speedup_default_chunk": med["reference"] / med[f"chunk {DEFAULT_CHUNK}"] if DEFAULT_CHUNK in chunks else None,
+        "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
+        "bfloat16_max_abs_error": bf16_error,
+        "score_std_over_designs": float(ref.detach().std()),
         "all_s": times,
     }
     print(json.dumps(result, indent=2))

@@ -65,6 +65,8 @@ def register(app: typer.Typer) -> None:
         pso_iters: int = typer.Option(50, "--pso-iters", help="PSO iterations per graph."),
         start_states: int = typer.Option(64, "--start-states", help="Start states per graph in the objective."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO, start-state subset and selection."),
+        precision: str = typer.Option(None, "--precision", help="Objective precision in the search: float32 or "
+                                      "bfloat16 (default: bfloat16 where the CPU has it natively)."),
         store: Path = common.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
@@ -89,6 +91,7 @@ def register(app: typer.Typer) -> None:
                     pso_iters=pso_iters,
                     start_states=start_states,
                     seed=seed,
+                    precision=precision,
                     progress=show,
                 )
 
@@ -111,6 +114,8 @@ def register(app: typer.Typer) -> None:
         start_states: int = typer.Option(64, "--start-states", help="Start states in the objective."),
         resolution: int = typer.Option(60, "--resolution", help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO and start-state subset."),
+        precision: str = typer.Option(None, "--precision", help="Objective precision of the map: float32 or "
+                                      "bfloat16 (default: bfloat16 where the CPU has it natively)."),
         store: Path = common.StoreOption,
     ) -> None:
         """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
@@ -121,7 +126,7 @@ def register(app: typer.Typer) -> None:
             with pso_progress(hidden=False) as show:
                 return map_design_space(
                     Store(common.store_path(store)), env, morphology, out, model, particles, pso_iters,
-                    start_states, resolution, seed, progress=show,
+                    start_states, resolution, seed, precision, progress=show,
                 )
 
         common.console.print(f"wrote {common.run(action)}")

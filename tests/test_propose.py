@@ -15,6 +15,7 @@ from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.generalist import find_generalist, load_generalist
 from sgmorph.design.objective import Objective
+from sgmorph.errors import AdvisorError
 from sgmorph.morphology import load_family
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import save_model
@@ -60,6 +61,10 @@ def test_objective_on_a_real_checkpoint_matches_the_generalist(stores):
     np.testing.assert_allclose(values.score, per_pair.mean(dim=1).numpy(), rtol=1e-5, atol=1e-6)
     assert np.all(values.uncertainty >= 0) and np.any(values.uncertainty > 0)
     assert len(set(np.round(values.score, 7))) == 5  # the design changes the value
+    low = Objective(gen, m, s0_global, s0_nodes, precision="bfloat16").evaluate(designs)
+    np.testing.assert_allclose(low.score, values.score, atol=2e-3)
+    with pytest.raises(AdvisorError, match="precision"):
+        Objective(gen, m, s0_global, s0_nodes, precision="float16")
 
 
 def test_propose_json_matches_design_md(stores):

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from sgmorph.design.generalist import find_generalist, load_generalist
-from sgmorph.design.objective import DEFAULT_CHUNK, GeneralistNets, Objective
+from sgmorph.design.objective import DEFAULT_CHUNK, GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
@@ -151,20 +151,24 @@ def optimise_pool(
     start_states: int = DEFAULT_START_STATES,
     seed: int = 0,
     chunk_transitions: int = DEFAULT_CHUNK,
+    precision: str | None = None,
     progress: Progress | None = None,
 ) -> list[Candidate]:
-    """PSO per graph of the pool; the candidates ranked best first."""
+    """PSO per graph of the pool (objective in `precision`, default search_precision()); the
+    candidates, scored in float32, ranked best first."""
+    precision = precision or search_precision()
     experience = {r["morphology"]: r for r in store.morphologies(pool[0].family)} if pool else {}
     candidates = []
     for k, (morphology, pinned) in enumerate(zip(pool, pinned_spaces(pool, fixes or {}))):
         s0_global, s0_nodes = sample_start_states(store, morphology, start_states, seed + k)
         objective = Objective(generalist, morphology, s0_global, s0_nodes, chunk_transitions)
+        search_objective = Objective(generalist, morphology, s0_global, s0_nodes, chunk_transitions, precision)
 
         def tick(i: int, best: float, mid: str = morphology.id) -> None:
             if progress is not None:
                 progress(mid, i + 1, pso_iters)
 
-        search = optimise_design(objective, pinned, particles, pso_iters, seed + k, tick)
+        search = optimise_design(search_objective, pinned, particles, pso_iters, seed + k, tick)
         values = objective.evaluate(search.design[None])
         info = experience.get(morphology.id, {})
         candidates.append(
@@ -194,6 +198,7 @@ def propose(
     pso_iters: int = 50,
     start_states: int = DEFAULT_START_STATES,
     seed: int = 0,
+    precision: str | None = None,
     record: bool = True,
     progress: Progress | None = None,
 ) -> Proposal:
@@ -210,7 +215,8 @@ def propose(
     family = family or str(model["family"])
     pool = candidate_pool(store, family, graphs)
     generalist = load_generalist(store, model, pool[0])
-    ranking = optimise_pool(generalist, store, pool, fixes, particles, pso_iters, start_states, seed, progress=progress)
+    ranking = optimise_pool(generalist, store, pool, fixes, particles, pso_iters, start_states, seed,
+                            precision=precision, progress=progress)
     selected = select_rank(len(ranking), select, np.random.default_rng(seed))
     proposal = Proposal(family, str(model["model_id"]), ranking, selected)
     if not record:
@@ -219,7 +225,7 @@ def propose(
     rows = []
     for row in proposal.rows(top):
         row["family"], row["model_id"] = row.pop("env"), row.pop("model")
-        rows.append({**row, "snapshot": snapshot, "selection": select})
+        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": precision or search_precision()})
     return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows))
 
 
@@ -234,6 +240,7 @@ def map_design_space(
     start_states: int = DEFAULT_START_STATES,
     resolution: int = 60,
     seed: int = 0,
+    precision: str | None = None,
     progress: Progress | None = None,
 ) -> Path:
     """`landscape`: the objective of one graph over the PCA plane of its stored designs and the
@@ -245,15 +252,17 @@ def map_design_space(
     (morphology,) = candidate_pool(store, family, [morphology_id])
     generalist = load_generalist(store, model, morphology)
     (best,) = optimise_pool(
-        generalist, store, [morphology], None, particles, pso_iters, start_states, seed, progress=progress
+        generalist, store, [morphology], None, particles, pso_iters, start_states, seed, precision=precision,
+        progress=progress,
     )
     stored = np.array([r["design"] for r in store.designs(family, morphology_id)], dtype=np.float64)
     land = design_landscape(
-        Objective(generalist, morphology, *sample_start_states(store, morphology, start_states, seed)),
+        Objective(generalist, morphology, *sample_start_states(store, morphology, start_states, seed),
+                  precision=precision or search_precision()),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,
-        f"{family}/{morphology_id}: predicted o(ξ, G) ({model['model_id']})",
+        f"{family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {model['model_id']}",
         resolution,
     )
     return plot_landscape(land, out)

@@ -30,6 +30,16 @@ from sgmorph.nn.graph_batch import GraphBatch, design_features
 DEFAULT_CHUNK = 4096
 """Transitions per forward pass (measured in bench/objective.py)."""
 
+PRECISIONS = ("float32", "bfloat16")
+"""float32, or bfloat16 autocast for the networks' matrix products (values accumulated in float32)."""
+
+
+def search_precision() -> str:
+    """The default precision of the design search: bfloat16 where the CPU multiplies bfloat16
+    natively (oneDNN reports support), else float32. Reported scores are always float32."""
+    supported = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return "bfloat16" if supported is not None and supported() else "float32"
+
 
 class GeneralistNets(Protocol):
     """What the objective needs of a generalist (sgmorph.rl.graph_sac.Generalist has it)."""
@@ -85,7 +95,10 @@ class Objective:
         start_global: Tensor,
         start_nodes: Tensor,
         chunk_transitions: int = DEFAULT_CHUNK,
+        precision: str = "float32",
     ) -> None:
+        if precision not in PRECISIONS:
+            raise AdvisorError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
         if start_global.shape[0] == 0:
             raise AdvisorError(f"{morphology.family}/{morphology.id} has no start states")
         if start_nodes.shape[1:] != (morphology.dof, 2):
@@ -99,6 +112,7 @@ class Objective:
         self.start_global = start_global.float()
         self.start_nodes = start_nodes.float()
         self.chunk_transitions = chunk_transitions
+        self.precision = precision
 
     @property
     def num_start_states(self) -> int:
@@ -117,14 +131,15 @@ class Objective:
         spread = features.new_zeros(p)
         for p0 in range(0, p, p_step):
             for s0 in range(0, self.num_start_states, s_step):
-                q = node_averaged_q(
-                    self.generalist,
-                    self.morphology,
-                    features[p0 : p0 + p_step],
-                    self.start_global[s0 : s0 + s_step],
-                    self.start_nodes[s0 : s0 + s_step],
-                )
-                s, u = mopt(q)
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+                    q = node_averaged_q(
+                        self.generalist,
+                        self.morphology,
+                        features[p0 : p0 + p_step],
+                        self.start_global[s0 : s0 + s_step],
+                        self.start_nodes[s0 : s0 + s_step],
+                    )
+                s, u = mopt(q.float())
                 n = q.shape[-1]
                 score[p0 : p0 + p_step] += s * n
                 spread[p0 : p0 + p_step] += u * n

@@ -111,6 +111,7 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
         if not land.inside.all():
             ax.contour(land.grid_x, land.grid_y, land.inside.astype(float), levels=[0.5], colors="black",
                        linestyles="dotted", linewidths=1.0)
+            ax.plot([], [], color="black", linestyle="dotted", label="edge of the design space")
         styles: dict[str, dict[str, Any]] = {
             "stored designs": {"marker": "o", "s": 36, "facecolors": "none", "edgecolors": "white", "linewidths": 1.2},
             "PSO particles": {"marker": ".", "s": 6, "c": "black", "alpha": 0.35},
@@ -121,7 +122,7 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
         fig.colorbar(image, ax=ax, label="predicted performance o(ξ, G)")
         ax.set_xlabel(f"PC 1 ({100 * land.explained[0]:.0f}% of variance)")
         ax.set_ylabel(f"PC 2 ({100 * land.explained[1]:.0f}% of variance)")
-        ax.set_title(land.title)
+        ax.set_title(land.title, fontsize=10)
         ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
         os.close(fd)
