@@ -7,6 +7,7 @@ import decimal
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.markup import escape
@@ -123,7 +124,9 @@ def register(app: typer.Typer) -> None:
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
         design: str = typer.Option("random", "--design", help="v1,v2,... in the order of the design parameters, or random."),
         episodes: int = typer.Option(10, "--episodes", min=1, help="Number of episodes."),
-        policy: str = typer.Option("random", "--policy", help="Policy that acts: random."),
+        policy: str = typer.Option("random", "--policy", help="Policy that acts: random, or sac (a specialist trained online)."),
+        from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: first distill the specialist from the newest generalist."),
+        train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
         seed: int = typer.Option(None, "--seed", help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
@@ -150,8 +153,16 @@ def register(app: typer.Typer) -> None:
                         bar.console.print(f"committed {len(event['committed'])} episodes: {' '.join(event['committed'])}",
                                           highlight=False, soft_wrap=True)
 
+                if policy == "sac":
+                    from sgmorph.rl.specialist_policy import specialist_policy
+
+                    chosen = morph.design_space.sample(seed=seed).tolist() if chosen == "random" else chosen
+                    acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen),
+                                               train_iters=train_iters, from_generalist=from_generalist, seed=seed)
+                else:
+                    acting = make_policy(policy, morph, seed)
                 return collect(Store(common.store_path(store)), morph, chosen, episodes,
-                               make_policy(policy, morph, seed), seed, progress=show,
+                               acting, seed, progress=show,
                                flush_every=flush_every, max_steps=max_steps)
 
         result = common.run(work)

@@ -1,0 +1,121 @@
+"""Commands of the learning core: `train-generalist` (Graph-SAC on the store) and `distill`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from sgmorph.config import LearningConfig, load_config
+from sgmorph.store import Store
+from sgmorph_cli import common
+
+ConfigOption = typer.Option(None, "--config", help="JSON or YAML file of hyperparameters (sections sac, graph_sac, distill).")
+SetOption = typer.Option(None, "--set", help="Override one hyperparameter, e.g. --set graph_sac.alpha=0.02 (repeatable).")
+
+
+def _progress(json_out: bool, label: str) -> Progress:
+    columns = (TextColumn(label), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(), TextColumn("{task.fields[losses]}"))
+    return Progress(*columns, console=common.err_console, transient=json_out)
+
+
+def _losses(metrics: dict[str, float]) -> str:
+    return "  ".join(f"{k} {v:.4g}" for k, v in metrics.items())
+
+
+def _config(config_file: Path | None, overrides: list[str] | None) -> LearningConfig:
+    config = load_config(config_file, overrides or [])
+    if config.num_threads > 0:
+        import torch
+
+        torch.set_num_threads(config.num_threads)
+    return config
+
+
+def _print_result(result: dict[str, Any], json_out: bool) -> None:
+    if json_out:
+        common.print_json(result)
+        return
+    for key, value in result.items():
+        common.console.print(f"{key}: {_losses(value) if isinstance(value, dict) else value}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train-generalist")
+    def train_generalist_cmd(
+        env: str = typer.Option(None, "--env", help="Family to train (default: every family in the store)."),
+        morphology: list[str] = typer.Option(None, "--morphology", help="Only these stored morphologies (repeatable)."),
+        iterations: int = typer.Option(None, "--iterations", min=1, help="Graph-SAC updates (default graph_sac.iterations, 10000)."),
+        resume: bool = typer.Option(False, "--resume", help="Continue the newest generalist of the family (weights and optimiser)."),
+        seed: int = typer.Option(None, "--seed", help="Seed of the batches and the initial weights."),
+        config_file: Path = ConfigOption,
+        overrides: list[str] = SetOption,
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
+        from sgmorph.rl.training import NoDataError, train_generalist
+
+        def work() -> list[dict[str, Any]]:
+            config = _config(config_file, overrides)
+            st = Store(common.store_path(store))
+            families = [env] if env else sorted({r["family"] for r in st.morphologies()})
+            if not families:
+                raise NoDataError(f"the store {st.root} holds no episodes; run `sgmorph collect` first")
+            results = []
+            total = iterations or config.graph_sac.iterations
+            for family in families:
+                with _progress(json_out, f"train-generalist {family}") as bar:
+                    task = bar.add_task("train", total=total, losses="")
+
+                    def show(it: int, metrics: dict[str, float]) -> None:
+                        bar.update(task, completed=it, losses=_losses(metrics))
+
+                    results.append(train_generalist(st, family, config, iterations, resume, morphology, seed, show))
+            return results
+
+        results = common.run(work)
+        if json_out:
+            common.print_json(results)
+        else:
+            for r in results:
+                _print_result(r, False)
+
+    @app.command("distill")
+    def distill_cmd(
+        env: str = typer.Option(..., "--env", help="Family name (or path of a family .json)."),
+        morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
+        design: str = typer.Option(..., "--design", help="v1,v2,... in the order of the design parameters, or random."),
+        generalist: str = typer.Option(None, "--generalist", help="Model id of the generalist (default: the newest of the family)."),
+        iterations: int = typer.Option(None, "--iterations", min=1, help="Transfer updates (default distill.iterations, 20000)."),
+        dataset_size: int = typer.Option(None, "--dataset-size", min=1, help="Imagined states (default 200000)."),
+        seed: int = typer.Option(None, "--seed", help="Seed of the design sample, the imagined states and the weights."),
+        config_file: Path = ConfigOption,
+        overrides: list[str] = SetOption,
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Pre-train a specialist (MLP SAC) for a new (G, ξ) from the generalist (GNN-to-MLP transfer)."""
+        from sgmorph.morphology import get_morphology
+        from sgmorph.rl.training import distill_specialist
+
+        def work() -> dict[str, Any]:
+            extra = [f"distill.iterations={iterations}"] if iterations else []
+            extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
+            config = _config(config_file, (overrides or []) + extra)
+            morph = get_morphology(env, morphology)
+            parsed = common.parse_design(design)
+            x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
+            with _progress(json_out, f"distill {env}/{morphology}") as bar:
+                task = bar.add_task("distill", total=config.distill.iterations, losses="")
+
+                def show(it: int, metrics: dict[str, float]) -> None:
+                    bar.update(task, completed=it, losses=_losses(metrics))
+
+                result = distill_specialist(Store(common.store_path(store)), morph, np.asarray(x), config, generalist, seed, show)
+            return {"design": x.tolist(), **result}
+
+        _print_result(common.run(work), json_out)

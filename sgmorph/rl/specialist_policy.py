@@ -1,0 +1,76 @@
+"""The specialist as a `collect` policy: acts with the MLP SAC actor and trains online after
+every episode (`--train-iters` updates; paper: 1,000), optionally warm-started by distillation."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sgmorph.config import LearningConfig
+from sgmorph.morphology import Morphology, design_id
+from sgmorph.rl.replay import ReplayBuffer, flat_obs
+from sgmorph.rl.sac import Specialist
+from sgmorph.rl.models import load_specialist, model_folder
+from sgmorph.rl.training import distill_specialist
+from sgmorph.store import Episode, Store
+
+
+class SpecialistPolicy:
+    """`act(obs)` with the specialist; `observe(episode)` adds the episode to its replay and trains."""
+
+    name = "sac"
+
+    def __init__(self, specialist: Specialist, train_iters: int, seed: int | None = None) -> None:
+        self.specialist = specialist
+        self.train_iters = train_iters
+        self.replay = ReplayBuffer(specialist.obs_dim, specialist.action_dim, specialist.config.replay_size)
+        self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """A sampled (or mean) action [N] in [-1, 1] for a flat observation [5 + 2N]."""
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+        return self.specialist.act(x, deterministic)[0].numpy()
+
+    def add(self, obs_global: torch.Tensor, obs_nodes: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+            next_obs_global: torch.Tensor, next_obs_nodes: torch.Tensor, terminated: torch.Tensor) -> None:
+        """Append transitions (the store's split observations) to the replay."""
+        self.replay.add(flat_obs(obs_global, obs_nodes), action, reward,
+                        flat_obs(next_obs_global, next_obs_nodes), terminated.float())
+
+    def observe(self, episode: Episode) -> dict[str, float] | None:
+        """Add the episode, then run `train_iters` SAC updates; return the last losses."""
+        t = {k: torch.as_tensor(np.asarray(getattr(episode, k))) for k in
+             ("obs_global", "obs_nodes", "action", "reward", "next_obs_global", "next_obs_nodes", "terminated")}
+        self.add(**{k: v.float() if k != "terminated" else v for k, v in t.items()})
+        metrics = None
+        for _ in range(self.train_iters):
+            metrics = self.specialist.update(self.replay.sample(self.specialist.config.batch_size, self.generator))
+        return metrics
+
+
+def specialist_policy(
+    store: Store,
+    morphology: Morphology,
+    design: np.ndarray,
+    config: LearningConfig | None = None,
+    train_iters: int | None = None,
+    from_generalist: bool = False,
+    seed: int | None = None,
+) -> SpecialistPolicy:
+    """The policy of `collect --policy sac`: a fresh specialist, or one distilled from the newest
+    generalist (`from_generalist`); its replay starts with the stored episodes of this (G, ξ)."""
+    config = config or LearningConfig()
+    if seed is not None:
+        torch.manual_seed(seed)
+    if from_generalist:
+        result = distill_specialist(store, morphology, design, config, seed=seed)
+        record = next(r for r in store.models() if r["model_id"] == result["model_id"])
+        specialist, _ = load_specialist(model_folder(store, record))
+    else:
+        specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac)
+    iters = config.sac.train_iters if train_iters is None else train_iters
+    policy = SpecialistPolicy(specialist, iters, seed)
+    if any(r["morphology"] == morphology.id for r in store.morphologies(morphology.family)):
+        t = store.load_transitions(morphology.family, morphology.id, design_ids=[design_id(design)])
+        policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
+    return policy

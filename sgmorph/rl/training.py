@@ -1,0 +1,149 @@
+"""Training runs over the store: the generalist on every stored morphology of a family,
+and the distillation of a specialist for a new (G, ξ). Both save a checkpoint and register it."""
+
+from __future__ import annotations
+
+import random
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from sgmorph.config import LearningConfig
+from sgmorph.errors import SgmorphError
+from sgmorph.morphology import Morphology, design_id, get_morphology
+from sgmorph.nn.graph_batch import design_features
+from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
+from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
+from sgmorph.rl.replay import Bucket, GraphReplay
+from sgmorph.store import Store
+
+
+class NoDataError(SgmorphError):
+    """The store holds no experience to learn from for the request."""
+
+
+def buckets_of(store: Store, morphology: Morphology) -> list[Bucket]:
+    """All stored transitions of one graph as (G, ξ) buckets, one per design."""
+    t = store.load_transitions(morphology.family, morphology.id)
+    if len(t) == 0:
+        return []
+    designs, inverse = torch.unique(t.design, dim=0, return_inverse=True)
+    out = []
+    for k, design in enumerate(designs):
+        idx = (inverse == k).nonzero().squeeze(1)
+        out.append(
+            Bucket(
+                key=f"{morphology.id}/{design_id(design.double().numpy())}",
+                graph=morphology.graph,
+                design_features=design_features(morphology.design_space, design),
+                obs_global=t.obs_global[idx],
+                obs_nodes=t.obs_nodes[idx],
+                action=t.action[idx],
+                reward=t.reward[idx],
+                next_obs_global=t.next_obs_global[idx],
+                next_obs_nodes=t.next_obs_nodes[idx],
+                terminated=t.terminated[idx].float(),
+            )
+        )
+    return out
+
+
+def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None) -> tuple[GraphReplay, list[str]]:
+    """The generalist's replay over every stored morphology of `family` (or only those listed)."""
+    stored = [r["morphology"] for r in store.morphologies(family)]
+    chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
+    buckets = [b for m in chosen for b in buckets_of(store, get_morphology(family, m))]
+    if not buckets:
+        raise NoDataError(
+            f"the store {store.root} holds no transitions of family {family!r}"
+            + (f" for morphologies {', '.join(morphology_ids)}" if morphology_ids else "")
+            + "; run `sgmorph collect` first"
+        )
+    return GraphReplay(buckets), chosen
+
+
+def train_generalist(
+    store: Store,
+    family: str,
+    config: LearningConfig | None = None,
+    iterations: int | None = None,
+    resume: bool = False,
+    morphology_ids: Sequence[str] | None = None,
+    seed: int | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) the family's generalist with Graph-SAC on all its stored experience.
+
+    Returns {"model_id", "family", "iterations", "morphologies", "metrics"}.
+    """
+    config = config or LearningConfig()
+    if seed is not None:
+        torch.manual_seed(seed)
+    replay, morphologies = family_replay(store, family, morphology_ids)
+    params_per_node = get_morphology(family, morphologies[0]).design_space.params_per_node
+    parent, done_before = None, 0
+    if resume:
+        record = find_model(store, "generalist", family)
+        gen, meta = load_generalist(model_folder(store, record))
+        gen.config = config.graph_sac  # lets --set change e.g. the iteration count of a resumed run
+        parent, done_before = record["model_id"], int(meta.get("iterations_total", 0))
+    else:
+        gen = Generalist(params_per_node, config.graph_sac)
+    c = config.graph_sac
+    n = c.iterations if iterations is None else iterations
+    rng = random.Random(seed)
+    metrics: dict[str, float] = {}
+    for it in range(1, n + 1):
+        metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
+        if progress is not None:
+            progress(it, metrics)
+    meta = {
+        "family": family,
+        "morphologies": morphologies,
+        "buckets": [b.key for b in replay.buckets],
+        "transitions": len(replay),
+        "iterations": n,
+        "iterations_total": done_before + n,
+        "parent": parent,
+        "seed": seed,
+    }
+    model_id = save_model(store, "generalist", gen, meta, config, metrics)
+    return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics}
+
+
+def distill_specialist(
+    store: Store,
+    morphology: Morphology,
+    design: np.ndarray,
+    config: LearningConfig | None = None,
+    generalist_id: str | None = None,
+    seed: int | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Pre-train a specialist for (G, ξ) from the family's newest generalist (or `generalist_id`).
+
+    Returns {"model_id", "generalist", "imagined_states", "metrics"}.
+    """
+    config = config or LearningConfig()
+    generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    if seed is not None:
+        torch.manual_seed(seed)
+    record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
+    gen, _ = load_generalist(model_folder(store, record))
+    transitions = store.load_transitions(morphology.family, morphology.id)
+    states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
+    specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
+    meta = {
+        "family": morphology.family,
+        "morphology": morphology.id,
+        "morphologies": [morphology.id],
+        "design": [float(v) for v in design],
+        "design_id": design_id(design),
+        "generalist": record["model_id"],
+        "imagined_states": len(states),
+        "seed": seed,
+    }
+    model_id = save_model(store, "specialist", specialist, meta, config, metrics)
+    return {"model_id": model_id, "generalist": record["model_id"], "imagined_states": len(states), "metrics": metrics}
