@@ -34,11 +34,14 @@ def save_model(
     config: LearningConfig,
     metrics: dict[str, float] | None = None,
 ) -> str:
-    """Write the checkpoint folder and register it in the store; return its model id."""
+    """Write the checkpoint folder and register it in the store; return its model id.
+
+    meta["store_snapshot"] should be the snapshot taken when the training data was read.
+    """
     family = meta["family"]
     model_id = new_model_id(kind, family)
     rel = Path(MODELS_DIR) / model_id
-    snapshot = store.snapshot()
+    snapshot = meta.get("store_snapshot") or store.snapshot()
     full = {
         "model_id": model_id,
         "kind": kind,

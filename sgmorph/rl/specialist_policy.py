@@ -10,7 +10,8 @@ from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
-from sgmorph.rl.models import load_specialist, model_folder
+from sgmorph.nn.checkpoint import CheckpointError
+from sgmorph.rl.models import find_model, load_specialist, model_folder
 from sgmorph.rl.training import distill_specialist
 from sgmorph.store import Episode, Store
 
@@ -48,6 +49,17 @@ class SpecialistPolicy:
         return metrics
 
 
+def _distilled(store: Store, morphology: Morphology, design: np.ndarray, config: LearningConfig,
+               seed: int | None) -> Specialist:
+    """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`), else distil one now."""
+    try:
+        record = find_model(store, "specialist", morphology.family, morphology=morphology, design=design)
+    except CheckpointError:
+        model_id = distill_specialist(store, morphology, design, config, seed=seed)["model_id"]
+        record = find_model(store, "specialist", morphology.family, model_id=model_id)
+    return load_specialist(model_folder(store, record))[0]
+
+
 def specialist_policy(
     store: Store,
     morphology: Morphology,
@@ -57,20 +69,21 @@ def specialist_policy(
     from_generalist: bool = False,
     seed: int | None = None,
 ) -> SpecialistPolicy:
-    """The policy of `collect --policy sac`: a fresh specialist, or one distilled from the newest
-    generalist (`from_generalist`); its replay starts with the stored episodes of this (G, ξ)."""
+    """The policy of `collect --policy sac`: a fresh specialist, or (`from_generalist`) the one
+    distilled for this (G, ξ) by `sgmorph distill`, distilled now from the newest generalist if
+    there is none; its replay starts with the stored episodes of this (G, ξ)."""
     config = config or LearningConfig()
     if seed is not None:
         torch.manual_seed(seed)
     if from_generalist:
-        result = distill_specialist(store, morphology, design, config, seed=seed)
-        record = next(r for r in store.models() if r["model_id"] == result["model_id"])
-        specialist, _ = load_specialist(model_folder(store, record))
+        specialist = _distilled(store, morphology, design, config, seed)
     else:
         specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac)
     iters = config.sac.train_iters if train_iters is None else train_iters
     policy = SpecialistPolicy(specialist, iters, seed)
-    if any(r["morphology"] == morphology.id for r in store.morphologies(morphology.family)):
-        t = store.load_transitions(morphology.family, morphology.id, design_ids=[design_id(design)])
+    stored = any(r["morphology"] == morphology.id for r in store.morphologies(morphology.family))
+    did = design_id(design)
+    if stored and any(r["design_id"] == did for r in store.designs(morphology.family, morphology.id)):
+        t = store.load_transitions(morphology.family, morphology.id, design_ids=[did])
         policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
     return policy

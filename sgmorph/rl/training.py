@@ -81,6 +81,7 @@ def train_generalist(
     config = config or LearningConfig()
     if seed is not None:
         torch.manual_seed(seed)
+    snapshot = store.snapshot()
     replay, morphologies = family_replay(store, family, morphology_ids)
     params_per_node = get_morphology(family, morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
@@ -108,6 +109,7 @@ def train_generalist(
         "iterations_total": done_before + n,
         "parent": parent,
         "seed": seed,
+        "store_snapshot": snapshot,
     }
     model_id = save_model(store, "generalist", gen, meta, config, metrics)
     return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics}
@@ -132,6 +134,7 @@ def distill_specialist(
         torch.manual_seed(seed)
     record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
     gen, _ = load_generalist(model_folder(store, record))
+    snapshot = store.snapshot()
     transitions = store.load_transitions(morphology.family, morphology.id)
     states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
     specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
@@ -144,6 +147,7 @@ def distill_specialist(
         "generalist": record["model_id"],
         "imagined_states": len(states),
         "seed": seed,
+        "store_snapshot": snapshot,
     }
     model_id = save_model(store, "specialist", specialist, meta, config, metrics)
     return {"model_id": model_id, "generalist": record["model_id"], "imagined_states": len(states), "metrics": metrics}

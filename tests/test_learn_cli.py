@@ -1,0 +1,85 @@
+"""train-generalist, distill and collect --policy sac end to end on a real store filled by the simulator."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from sgmorph.collect import RandomPolicy, collect
+from sgmorph.morphology import get_morphology
+from sgmorph.rl.models import load_generalist, load_specialist, model_folder
+from sgmorph.store import Store
+from sgmorph_cli.app import app
+
+SMALL = [
+    "--set", "graph_sac.hidden_state=8", "--set", "graph_sac.message_size=8", "--set", "graph_sac.rounds=2",
+    "--set", "graph_sac.output_hidden=[16]", "--set", "graph_sac.batch_per_graph=16", "--set", "sac.hidden=[16]",
+]
+
+
+@pytest.fixture(autouse=True)
+def one_thread() -> Iterator[None]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Path:
+    root = tmp_path / "store"
+    for k, mid in enumerate(("cr3", "cr4")):
+        morph = get_morphology("crawler", mid)
+        collect(Store(root), morph, "random", 2, RandomPolicy(morph.dof, seed=k), seed=k, max_steps=30)
+    return root
+
+
+def run(*args: str) -> object:
+    result = CliRunner().invoke(app, list(args))
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_train_resume_distill_and_collect_with_the_specialist(store: Path) -> None:
+    before = Store(store).snapshot()
+    (first,) = run("train-generalist", "--env", "crawler", "--iterations", "5", "--seed", "0", "--store", str(store), "--json", *SMALL)
+    st = Store(store)
+    record = next(r for r in st.models() if r["model_id"] == first["model_id"])
+    gen, meta = load_generalist(model_folder(st, record))
+    assert meta["morphologies"] == ["cr3", "cr4"] and meta["store_snapshot"] == before
+    assert meta["config"]["graph_sac"]["hidden_state"] == 8 and meta["config"]["graph_sac"]["gamma"] == 0.975
+
+    (again,) = run("train-generalist", "--env", "crawler", "--iterations", "3", "--resume", "--store", str(store), "--json", *SMALL)
+    _, meta2 = load_generalist(model_folder(Store(store), {"path": f"checkpoints/{again['model_id']}"}))
+    assert meta2["parent"] == first["model_id"] and meta2["iterations_total"] == 8
+
+    design = "0.3,0.1,0.4,-0.2,0.5,0.0,0.3,0.2"
+    out = run("distill", "--env", "crawler", "--morphology", "cr4", "--design", design, "--iterations", "30",
+              "--dataset-size", "40", "--seed", "1", "--store", str(store), "--json", *SMALL)
+    assert out["generalist"] == again["model_id"] and out["imagined_states"] == 40
+    st = Store(store)
+    spec_record = next(r for r in st.models() if r["model_id"] == out["model_id"])
+    specialist, meta3 = load_specialist(model_folder(st, spec_record))
+    assert spec_record["kind"] == "specialist" and meta3["design"] == [float(v) for v in design.split(",")]
+
+    res = run("collect", "--env", "crawler", "--morphology", "cr4", "--design", design, "--episodes", "2",
+              "--max-steps", "20", "--policy", "sac", "--from-generalist", "--train-iters", "3", "--seed", "2",
+              "--store", str(store), "--json")
+    assert res["episodes"] == 2
+    policies = Store(store).query("SELECT DISTINCT policy FROM episodes WHERE morphology = 'cr4' ORDER BY policy")
+    assert [p["policy"] for p in policies] == ["random", "sac"]
+
+
+def test_errors_users_can_cause_are_one_line(tmp_path: Path, store: Path) -> None:
+    runner = CliRunner()
+    empty = runner.invoke(app, ["train-generalist", "--env", "crawler", "--store", str(tmp_path / "none")])
+    assert empty.exit_code == 1 and "collect" in empty.output
+    no_gen = runner.invoke(app, ["distill", "--env", "crawler", "--morphology", "cr3", "--design", "random", "--store", str(store)])
+    assert no_gen.exit_code == 1 and "train-generalist" in no_gen.output
+    bad = runner.invoke(app, ["train-generalist", "--env", "crawler", "--store", str(store), "--set", "graph_sac.nope=1"])
+    assert bad.exit_code == 1 and "unknown key" in bad.output
