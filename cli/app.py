@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from sgmorph_cli import advisor_cmd
+from sgmorph_cli import coadapt_cmd
 from sgmorph_cli import common
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
@@ -30,6 +31,7 @@ store_cmd.register(app)
 import_cmd.register(app)
 advisor_cmd.register(app)
 learn_cmd.register(app)
+coadapt_cmd.register(app)
 
 
 def main() -> None:

@@ -1,0 +1,102 @@
+"""`coadapt` (Algorithm 1 and its baselines, resumable) and `report` (plots and summary of runs)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from sgmorph_cli import common
+
+RunsOption = typer.Option(None, "--runs", help="Folder of run stores (default: $SGMORPH_RUNS or ./sgmorph-runs).")
+
+
+def runs_path(runs: Path | None) -> Path:
+    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs."""
+    return runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs"))
+
+
+def _print_run(result: dict[str, Any]) -> None:
+    best = result["best"] or {}
+    common.console.print(
+        f"{result['run_id']}: {result['designs_built']}/{result['planned_cycles']} designs, {result['episodes']} episodes; "
+        f"best {best.get('morphology')} {best.get('design')} return {best.get('best_return')}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("coadapt")
+    def coadapt_cmd(
+        env: str = typer.Option(..., "--env", help="Family (halfcheetah, crawler, multiped, multiped-stairs)."),
+        method: str = typer.Option("sgmorph", "--method", help="sgmorph | random | predictor | gnn-only | no-transfer."),
+        cycles: int = typer.Option(None, "--cycles", help="Design cycles after the initial pool (paper: 50 = 25 + 25)."),
+        scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
+        seed: int = typer.Option(0, "--seed", help="Run seed: designs, resets and weights follow from it."),
+        gnn_prior: float = typer.Option(0.0, "--gnn-prior", help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
+        initial_episodes: int = typer.Option(None, "--initial-episodes", help="Episodes per initial design (paper 50)."),
+        episodes_per_design: int = typer.Option(None, "--episodes-per-design", help="Episodes per later design (paper 100)."),
+        max_steps: int = typer.Option(None, "--max-steps", help="Steps per episode (paper 600)."),
+        mlp_iters: int = typer.Option(None, "--mlp-iters", help="Specialist updates per episode (paper 1000)."),
+        gnn_iters: int = typer.Option(None, "--gnn-iters", help="Generalist updates per episode (paper 100)."),
+        gnn_start_fraction: float = typer.Option(None, "--gnn-start-fraction", help="Share of the initial pool stored before the generalist trains (0.75)."),
+        distill_iters: int = typer.Option(None, "--distill-iters", help="Transfer updates per new design (paper 20000)."),
+        distill_states: int = typer.Option(None, "--distill-states", help="Imagined states of the transfer (paper 200000)."),
+        particles: int = typer.Option(None, "--particles", help="PSO particles (paper 80)."),
+        pso_iters: int = typer.Option(None, "--pso-iters", help="PSO iterations (paper 50)."),
+        start_states: int = typer.Option(None, "--start-states", help="Start states per graph in the objective (64)."),
+        checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="Checkpoint the networks every N episodes of a design."),
+        graphs: int = typer.Option(None, "--graphs", help="Use only the first N graphs of the family (0: all)."),
+        threads: int = typer.Option(1, "--threads", help="torch threads (1 is fastest for these small networks)."),
+        runs: Path = RunsOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
+        from sgmorph.coadapt import RunSpec, coadapt, make_scale
+
+        def work() -> dict[str, Any]:
+            values = dict(cycles=cycles, initial_episodes=initial_episodes, episodes_per_design=episodes_per_design,
+                          max_steps=max_steps, mlp_iters=mlp_iters, gnn_iters=gnn_iters,
+                          gnn_start_fraction=gnn_start_fraction, distill_iters=distill_iters,
+                          distill_states=distill_states, particles=particles, pso_iters=pso_iters,
+                          start_states=start_states, checkpoint_every=checkpoint_every, graphs=graphs)
+            spec = RunSpec(env, method, scale, make_scale(scale, **values), seed, gnn_prior)
+            columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
+                       TextColumn("{task.fields[info]}"))
+            with Progress(*columns, console=common.err_console, transient=json_out) as bar:
+                designs = bar.add_task("designs", total=None, info=spec.run_id)
+                episodes = bar.add_task("episodes", total=None, info="")
+
+                def show(event: dict[str, Any]) -> None:
+                    if event["event"] == "cycle":
+                        bar.update(designs, total=event["cycles"], completed=event["cycle"] - 1,
+                                   info=f"{event['kind']} {event['morphology']}")
+                        bar.update(episodes, total=event["episodes"], completed=event["done"], info="")
+                    else:
+                        bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
+
+                result = coadapt(runs_path(runs), spec, show, threads)
+            return result
+
+        result = common.run(work)
+        if json_out:
+            common.print_json(result)
+        else:
+            _print_run(result)
+
+    @app.command("report")
+    def report_cmd(
+        out: Path = typer.Option(Path("sgmorph-report"), "--out", help="Folder for the PNGs and summary.md."),
+        runs: Path = RunsOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Plots of co-adaptation runs (best-so-far per method, per graph, episodic returns) and a summary."""
+        from sgmorph.report.coadapt import write_report
+
+        result = common.run(lambda: write_report(runs_path(runs), out))
+        if json_out:
+            common.print_json(result)
+        else:
+            for path in result["files"]:
+                common.console.print(str(path), highlight=False)

@@ -1,0 +1,97 @@
+"""The generalist of a co-adaptation run, kept in memory between episodes and checkpointed
+into the run's store (sgmorph.rl.models) so that distillation, the advisor and a restarted
+run find it there.
+
+Its replay holds one bucket per stored (G, ξ); after each episode the bucket of the
+current design is reloaded from the store and `gnn_iters` Graph-SAC updates run on
+batches of the current design plus random others (paper: 128 transitions from each of
+the current and 4 random (G, ξ)). The checkpoint records how many updates were made; a
+restarted run makes the updates its last checkpoint missed before it goes on.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import torch
+
+from sgmorph.config import LearningConfig
+from sgmorph.morphology import Morphology, design_id, get_morphology
+from sgmorph.nn.checkpoint import load_meta
+from sgmorph.nn.graph_batch import design_features
+from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.models import load_generalist, model_folder, save_model
+from sgmorph.rl.replay import Bucket, GraphReplay
+from sgmorph.rl.training import buckets_of
+from sgmorph.store import Store
+
+
+class GeneralistLearner:
+    """Graph-SAC over every (G, ξ) of a run's store, trained after each episode."""
+
+    def __init__(self, store: Store, family: str, config: LearningConfig, run_id: str, seed: int) -> None:
+        self.store, self.family, self.config, self.run_id = store, family, config, run_id
+        self.rng = random.Random(seed)
+        self.generalist: Generalist | None = None
+        self.updates = 0
+        self.buckets: dict[str, Bucket] = {}
+
+    def restore(self) -> None:
+        """Load the run's newest generalist checkpoint (if any) and every stored bucket."""
+        rows = [r for r in self.store.models() if r["kind"] == "generalist"]
+        if rows:
+            folder = model_folder(self.store, rows[-1])
+            self.generalist, _ = load_generalist(folder)
+            self.updates = int(load_meta(folder).get("coadapt_updates", 0))
+        for row in self.store.morphologies(self.family):
+            for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"])):
+                self.buckets[bucket.key] = bucket
+
+    def refresh(self, morphology: Morphology, design: Any) -> str:
+        """Reload the stored transitions of one (G, ξ) into its bucket; return the bucket key."""
+        did = design_id(design)
+        t = self.store.load_transitions(self.family, morphology.id, design_ids=[did])
+        key = f"{morphology.id}/{did}"
+        self.buckets[key] = Bucket(
+            key=key,
+            graph=morphology.graph,
+            design_features=design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32)),
+            obs_global=t.obs_global,
+            obs_nodes=t.obs_nodes,
+            action=t.action,
+            reward=t.reward,
+            next_obs_global=t.next_obs_global,
+            next_obs_nodes=t.next_obs_nodes,
+            terminated=t.terminated.float(),
+        )
+        return key
+
+    def ensure_generalist(self, params_per_node: int) -> Generalist:
+        """The generalist, created with fresh weights on first use."""
+        if self.generalist is None:
+            self.generalist = Generalist(params_per_node, self.config.graph_sac)
+        return self.generalist
+
+    def train(self, updates: int, current: str | None, params_per_node: int) -> dict[str, float]:
+        """`updates` Graph-SAC updates (Algorithm 1: "Train generalists networks"), batches
+        including the bucket `current`; returns the last losses."""
+        gen = self.ensure_generalist(params_per_node)
+        c = self.config.graph_sac
+        keys = list(self.buckets)
+        replay = GraphReplay([self.buckets[k] for k in keys])
+        index = keys.index(current) if current in self.buckets else None
+        metrics: dict[str, float] = {}
+        for _ in range(updates):
+            metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, current=index, rng=self.rng))
+        self.updates += updates
+        return metrics
+
+    def save(self, cycle: int, metrics: dict[str, float] | None = None) -> str | None:
+        """Checkpoint the generalist into the store (nothing before it exists); return its model id."""
+        if self.generalist is None:
+            return None
+        meta = {"family": self.family, "morphologies": sorted({k.split("/")[0] for k in self.buckets}),
+                "coadapt_run": self.run_id, "coadapt_cycle": cycle, "coadapt_updates": self.updates,
+                "iterations_total": self.updates}
+        return save_model(self.store, "generalist", self.generalist, meta, self.config, metrics)

@@ -1,0 +1,165 @@
+"""Algorithm 1 of the paper (SG-MOrph, section "Fast Co-Adaptation with GNNs") and the
+baselines of its ablation, as one resumable loop over a run's store.
+
+    from sgmorph.coadapt import RunSpec, coadapt, make_scale
+    coadapt("out/runs", RunSpec("halfcheetah", "sgmorph", "tiny", make_scale("tiny"), seed=0))
+
+Everything the loop needs to go on after a kill is in the run's store: the episodes
+(counted per cycle by their reset seeds, see sgmorph.coadapt.plan), the advisor's choice
+for each exploitation cycle (`proposals`, written before the first episode), and
+checkpoints of the specialist and the generalist (`models`, every `checkpoint_every`
+episodes and at the end of each cycle). Episodes are committed one by one
+(flush_every=1), so a kill loses at most the episode being run.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from sgmorph.coadapt.learner import GeneralistLearner
+from sgmorph.coadapt.plan import (
+    Cycle,
+    RunSpec,
+    committed_episodes,
+    cycle_at,
+    generalist_start_cycle,
+    num_cycles,
+    open_run,
+    pool_graphs,
+    recorded_choice,
+)
+from sgmorph.coadapt.policies import GeneralistPolicy
+from sgmorph.coadapt.predictor import predictor_ranking
+from sgmorph.coadapt.results import run_results
+from sgmorph.coadapt.scales import Scale
+from sgmorph.coadapt.specialists import catch_up, cycle_specialist, save_specialist, specialist_collector
+from sgmorph.collect import Policy, collect
+from sgmorph.config import LearningConfig
+from sgmorph.design.advisor import propose
+from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.store import Store
+
+Progress = Callable[[dict[str, Any]], None]
+"""progress(event): {"event": "cycle", ...} when a cycle starts, {"event": "episode", ...} after each episode."""
+
+
+def learning_config(scale: Scale) -> LearningConfig:
+    """The paper's hyperparameters with the scale's iteration counts."""
+    return LearningConfig.from_dict({
+        "sac": {"train_iters": scale.mlp_iters},
+        "graph_sac": {"iters_per_episode": scale.gnn_iters},
+        "distill": {"iterations": scale.distill_iters, "dataset_size": scale.distill_states},
+    })
+
+
+def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, threads: int = 0) -> dict[str, Any]:
+    """Run (or continue) one co-adaptation run to its last cycle; return its results.
+
+    Algorithm 1, top to bottom: the initial pool, then for each cycle the design (initial
+    pool / exploitation with the advisor / exploration at random), the transfer to the
+    specialist, and per episode: collect, train the specialist, train the generalist.
+    """
+    if threads > 0:
+        torch.set_num_threads(threads)
+    store = open_run(runs, spec)
+    s, method = spec.scale, spec.method
+    config = learning_config(s)
+    graphs = pool_graphs(spec.env, s)
+    params_per_node = graphs[0].design_space.params_per_node
+    uses_generalist = method != "random"
+    learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed)
+    gnn_from = generalist_start_cycle(spec)
+    done = committed_episodes(store)
+    if uses_generalist:
+        learner.restore()  # "Initialize empty set of replay buffers", or what a killed run left
+        due = s.gnn_iters * sum(n for c, n in done.items() if c >= gnn_from) - learner.updates
+        if due > 0:
+            learner.train(due, None, params_per_node)  # updates made after its last checkpoint
+    total = num_cycles(spec)
+    for i in range(total):
+        cycle = cycle_at(spec, i)
+        have = done.get(i, 0)
+        if have >= cycle.episodes:
+            continue
+        # "Select new morphology": initial pool and exploration designs come from the plan;
+        # exploitation asks the advisor once and records the choice before any episode.
+        morphology, design = cycle.morphology, cycle.design
+        if cycle.kind == "exploit":
+            morphology, design = exploit_design(store, spec, cycle, graphs)
+        if progress is not None:
+            progress({"event": "cycle", "cycle": i + 1, "cycles": total, "kind": cycle.kind,
+                      "morphology": morphology.id, "design": [float(v) for v in design],
+                      "episodes": cycle.episodes, "done": have})
+        # "Initialize and transfer policy and q-values from generalists to specialists"
+        # (SG-MOrph, predictor); from scratch for the initial pool, random and no-transfer;
+        # the generalist itself collects for GNN-only.
+        specialist = None
+        if method == "gnn-only" and cycle.kind != "initial":
+            policy: Policy = GeneralistPolicy(learner.ensure_generalist(params_per_node), morphology, design)
+        else:
+            transfer = cycle.kind != "initial" and method in ("sgmorph", "predictor")
+            specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed)
+            policy = specialist_collector(store, morphology, design, specialist, config, cycle.seed,
+                                          learner.generalist, spec.gnn_prior if cycle.kind != "initial" else 0.0)
+            catch_up(policy, (have - trained) * s.mlp_iters)
+
+        def after_episode(event: dict[str, Any], cycle: Cycle = cycle, morphology: Morphology = morphology,
+                          design: np.ndarray = design) -> None:
+            # the specialist trained in policy.observe(); now "Train generalists networks"
+            k = have + event["episode"]
+            gnn: dict[str, float] = {}
+            if uses_generalist:
+                key = learner.refresh(morphology, design)
+                if cycle.index >= gnn_from:
+                    gnn = learner.train(s.gnn_iters, key, params_per_node)
+            if k % s.checkpoint_every == 0 and k < cycle.episodes:
+                if specialist is not None:
+                    save_specialist(store, specialist, morphology, design, config, spec.run_id, cycle.index, k)
+                learner.save(cycle.index, gnn)
+            if progress is not None:
+                progress({"event": "episode", "cycle": cycle.index + 1, "episode": k, "episodes": cycle.episodes,
+                          "return": event["return"], **{f"gnn_{n}": v for n, v in gnn.items()}})
+
+        # "for x episodes: collect, add to the replay, train specialists, train generalists"
+        collect(store, morphology, design, cycle.episodes - have, policy, seed=cycle.seed + have,
+                progress=after_episode, flush_every=1, max_steps=s.max_steps)
+        if uses_generalist:
+            learner.ensure_generalist(params_per_node)
+            learner.save(i)
+    return run_results(store.root)
+
+
+def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morphology]) -> tuple[Morphology, np.ndarray]:
+    """"Morphology Exploitation": the design recorded for this cycle, else optimise a design per
+    graph (PSO of Eq. mopt, or of the GNN predictor), rank, select by rank, and record all rows."""
+    row = recorded_choice(store, spec.run_id, cycle.index)
+    if row is None:
+        s, seed = spec.scale, spec.seed * 1000 + cycle.index
+        if spec.method == "predictor":
+            ranked, selected = predictor_ranking(store, graphs, s.particles, s.pso_iters, seed)
+            rows = [{"rank": r, "family": c["morphology"].family, "morphology": c["morphology"].id,
+                     "dof": c["morphology"].dof, "design": [float(v) for v in c["design"]],
+                     "params": c["morphology"].design_space.as_dict(c["design"]), "score": c["score"],
+                     "model_id": "gnn-predictor"} for r, c in enumerate(ranked, start=1)]
+        else:
+            proposal = propose(store, spec.env, top=len(graphs), select="rank", graphs=[g.id for g in graphs],
+                               particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
+                               seed=seed, record=False)
+            selected = proposal.selected
+            rows = []
+            for r in proposal.rows():
+                r["family"], r["model_id"] = r.pop("env"), r.pop("model")
+                rows.append(r)
+        snapshot = store.snapshot()
+        for r in rows:
+            r.update(snapshot=snapshot, selection="rank", run=spec.run_id, cycle=cycle.index,
+                     selected=r["rank"] == selected, method=spec.method)
+            r["params"] = json.loads(json.dumps(r["params"]))
+        store.append_proposals(rows)
+        row = recorded_choice(store, spec.run_id, cycle.index)
+    return get_morphology(spec.env, row["morphology"]), np.asarray(row["design"], dtype=np.float64)

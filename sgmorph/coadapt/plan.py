@@ -1,0 +1,182 @@
+"""What a co-adaptation run builds, derived from its settings alone, and how far it got,
+derived from its store alone.
+
+A run is (family, method, scale, seed[, GNN prior]); its store is `<runs>/<run id>/`.
+Cycle i of the run is either a design of the initial pool (2 random designs per graph,
+in graph order), an exploitation cycle (the design chosen by the advisor, recorded in the
+store's `proposals` before its first episode) or an exploration cycle (a random graph and
+design). Random choices are drawn from generators seeded by (run seed, cycle index), so a
+restarted run recomputes the same plan. Episode k of cycle i is collected with the reset
+seed `episode_seed(run seed, i, k)`; counting the stored episodes whose seed falls in a
+cycle's range says how many of its episodes are committed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from sgmorph.coadapt.scales import Scale
+from sgmorph.errors import SgmorphError
+from sgmorph.morphology import Morphology, load_family
+from sgmorph.store import Store
+
+METHODS = ("sgmorph", "random", "predictor", "gnn-only", "no-transfer")
+"""The paper's method and the baselines of its ablation ("Comparisons and Ablation Study")."""
+
+CycleKind = Literal["initial", "exploit", "explore"]
+
+EPISODE_STRIDE = 10_000
+"""Reset seeds reserved per cycle (a cycle has fewer episodes than this)."""
+CYCLE_STRIDE = 1_000
+"""Cycles per run seed in the reset-seed layout."""
+RUN_FILE = "coadapt.json"
+"""The run's settings, written once into its store folder."""
+
+
+class RunError(SgmorphError):
+    """A run cannot start: a bad method, seed or family, or a run folder made with other settings."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """The settings that name a run; the same settings always give the same plan."""
+
+    env: str
+    method: str
+    scale_name: str
+    scale: Scale
+    seed: int = 0
+    gnn_prior: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise RunError(f"unknown method {self.method!r} (known: {', '.join(METHODS)})")
+        if self.seed < 0:
+            raise RunError(f"--seed must be at least 0, got {self.seed}")
+        if self.gnn_prior < 0 or (self.gnn_prior > 0 and self.method != "sgmorph"):
+            raise RunError("--gnn-prior takes a weight ≥ 0 and applies to --method sgmorph only")
+        if self.scale.episodes_per_design >= EPISODE_STRIDE or self.scale.initial_episodes >= EPISODE_STRIDE:
+            raise RunError(f"at most {EPISODE_STRIDE - 1} episodes per design")
+
+    @property
+    def label(self) -> str:
+        """The method as reported: e.g. sgmorph, or sgmorph+prior0.1 with a GNN prior."""
+        return self.method if self.gnn_prior == 0 else f"{self.method}+prior{self.gnn_prior:g}"
+
+    @property
+    def run_id(self) -> str:
+        """env-method-scale-sSEED; a scale with changed values adds the hash of its values."""
+        from sgmorph.coadapt.scales import SCALES
+
+        scale = self.scale_name if SCALES.get(self.scale_name) == self.scale else f"{self.scale_name}~{self.scale.digest()}"
+        return f"{self.env}-{self.label}-{scale}-s{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """What coadapt.json holds."""
+        return {"run_id": self.run_id, "env": self.env, "method": self.method, "label": self.label,
+                "scale_name": self.scale_name, "scale": self.scale.to_dict(), "seed": self.seed,
+                "gnn_prior": self.gnn_prior}
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One design cycle of the plan (the design of an exploitation cycle comes from the advisor)."""
+
+    index: int
+    kind: CycleKind
+    episodes: int
+    seed: int
+    """Reset seed of the cycle's first episode (episode k uses seed + k)."""
+    morphology: Morphology | None = None
+    design: np.ndarray | None = None
+
+
+def pool_graphs(env: str, scale: Scale) -> list[Morphology]:
+    """The candidate graphs P_G: the family's graphs (only the first `scale.graphs` if set)."""
+    try:
+        graphs = list(load_family(env).morphologies)
+    except SgmorphError as exc:
+        raise RunError(str(exc)) from None
+    return graphs[: scale.graphs] if scale.graphs else graphs
+
+
+def episode_seed(run_seed: int, cycle: int, k: int) -> int:
+    """Reset seed of episode k of cycle `cycle`."""
+    return (run_seed * CYCLE_STRIDE + cycle) * EPISODE_STRIDE + k
+
+
+def cycle_of_seed(seed: int) -> int:
+    """Inverse of episode_seed for the cycle index."""
+    return (seed // EPISODE_STRIDE) % CYCLE_STRIDE
+
+
+def num_cycles(spec: RunSpec) -> int:
+    """Initial pool plus the design cycles."""
+    return 2 * len(pool_graphs(spec.env, spec.scale)) + spec.scale.cycles
+
+
+def cycle_at(spec: RunSpec, index: int) -> Cycle:
+    """Cycle `index` of the run: initial pool first, then exploitation and exploration alternating
+    (exploitation first; every cycle is exploration for the random method)."""
+    graphs = pool_graphs(spec.env, spec.scale)
+    pool = 2 * len(graphs)
+    if index >= pool + spec.scale.cycles:
+        raise IndexError(index)
+    seed = episode_seed(spec.seed, index, 0)
+    if index < pool:
+        morphology = graphs[index // 2]
+        design = morphology.design_space.sample(seed=np.random.default_rng([spec.seed, 0, index]))
+        return Cycle(index, "initial", spec.scale.initial_episodes, seed, morphology, design)
+    exploit = spec.method != "random" and (index - pool) % 2 == 0
+    if exploit:
+        return Cycle(index, "exploit", spec.scale.episodes_per_design, seed)
+    rng = np.random.default_rng([spec.seed, 1, index])
+    morphology = graphs[int(rng.integers(len(graphs)))]
+    return Cycle(index, "explore", spec.scale.episodes_per_design, seed, morphology, morphology.design_space.sample(seed=rng))
+
+
+def generalist_start_cycle(spec: RunSpec) -> int:
+    """First cycle whose episodes train the generalist: the one that brings the stored designs
+    of the initial pool to `gnn_start_fraction` of the pool."""
+    pool = 2 * len(pool_graphs(spec.env, spec.scale))
+    return max(0, int(np.ceil(spec.scale.gnn_start_fraction * pool)) - 1)
+
+
+def open_run(runs: str | Path, spec: RunSpec) -> Store:
+    """The run's store; writes coadapt.json on first use and refuses a folder of other settings."""
+    root = Path(runs) / spec.run_id
+    path = root / RUN_FILE
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored != json.loads(json.dumps(spec.to_dict())):
+            raise RunError(f"{root} holds a run with other settings; use another --runs folder")
+    else:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = root / f".{RUN_FILE}.tmp"
+        tmp.write_text(json.dumps(spec.to_dict(), indent=2, sort_keys=True))
+        os.replace(tmp, path)
+    return Store(root)
+
+
+def committed_episodes(store: Store) -> dict[int, int]:
+    """Committed episodes per cycle index, from the reset seeds of the stored episodes."""
+    rows = store.query(
+        f"SELECT (seed // {EPISODE_STRIDE}) % {CYCLE_STRIDE} AS cycle, count(*) AS n FROM episodes "
+        "WHERE seed IS NOT NULL GROUP BY ALL"
+    )
+    return {int(r["cycle"]): int(r["n"]) for r in rows}
+
+
+def recorded_choice(store: Store, run_id: str, cycle: int) -> dict[str, Any] | None:
+    """The proposals row selected for an exploitation cycle of the run, if recorded."""
+    for row in store.query("SELECT * FROM proposals ORDER BY created_at"):
+        extra = json.loads(row.get("extra") or "{}")
+        if extra.get("run") == run_id and extra.get("cycle") == cycle and extra.get("selected"):
+            return row
+    return None

@@ -1,0 +1,121 @@
+"""The policies that collect in a co-adaptation run, as `collect` policies (act / observe).
+
+- the specialist (sgmorph.rl.specialist_policy.SpecialistPolicy): MLP SAC trained online;
+- `PriorSpecialistPolicy`: the same with a KL prior towards the generalist's policy in
+  every update (`--gnn-prior WEIGHT`; the paper's "Limitations, Dirty Laundry and Future
+  Work": "placing a prior on the MLP policies forcing them to stay in the vicinity of
+  the GNN policy ... in the action space");
+- `GeneralistPolicy`: the generalist acting on the robot itself (the GNN-only baseline).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sgmorph.morphology import Morphology
+from sgmorph.nn.graph_batch import GraphBatch, design_features
+from sgmorph.nn.heads import sample_tanh_gaussian
+from sgmorph.rl.distill import transfer_policy_loss
+from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.replay import Batch
+from sgmorph.rl.sac import Specialist, sac_policy_loss, sac_q_loss, sac_q_target
+from sgmorph.rl.specialist_policy import SpecialistPolicy
+from sgmorph.rl.updates import soft_update
+from sgmorph.store import Episode
+
+LABEL_CHUNK = 8192
+"""Replay states per generalist forward pass when labelling them with the GNN policy."""
+
+
+class GeneralistPolicy:
+    """The generalist's per-node tanh-Gaussian policy on one (G, ξ); it is trained elsewhere
+    (after each episode, by the run's GeneralistLearner), so observe() does nothing."""
+
+    name = "graph-sac"
+
+    def __init__(self, generalist: Generalist, morphology: Morphology, design: np.ndarray) -> None:
+        self.generalist, self.morphology = generalist, morphology
+        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32))
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """A per-node action [N] in [-1, 1] for a flat observation [5 + 2N]."""
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        n = self.morphology.dof
+        batch = GraphBatch.from_morphology(self.morphology, x[None, :5], x[5:].reshape(1, n, 2), self.features)
+        return self.generalist.act(batch, deterministic).numpy()
+
+    def observe(self, episode: Episode) -> dict[str, float] | None:
+        return None
+
+
+def prior_update(specialist: Specialist, batch: Batch, gnn_mean: Tensor, gnn_log_std: Tensor,
+                 weight: float) -> dict[str, float]:
+    """One SAC update (Eqs. SAC::value, SAC::policy) whose policy loss adds
+    weight * KL(π_MLP(·|s) ‖ π_GNN(·|s, ξ, G)) (the KL of Eq. Transf::policy) on the batch states."""
+    s, c = specialist, specialist.config
+    with torch.no_grad():
+        next_action, next_log_prob = sample_tanh_gaussian(*s.policy(batch.next_obs))
+        next_q = s.q(batch.next_obs, next_action, target=True).min(dim=0).values
+        target = sac_q_target(batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, s.alpha)
+    q_loss = sac_q_loss(s.q(batch.obs, batch.action), target)
+    mean, log_std = s.policy(batch.obs)
+    action, log_prob = sample_tanh_gaussian(mean, log_std)
+    q_pi = s.critic(torch.cat([batch.obs, action], dim=-1), detach=True).squeeze(-1).min(dim=0).values
+    kl = transfer_policy_loss(mean, log_std, gnn_mean, gnn_log_std)
+    policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), s.alpha) + weight * kl
+    s.optimizer.zero_grad(set_to_none=True)
+    (q_loss + policy_loss).backward()
+    s.optimizer.step()
+    soft_update(s.critic_target, s.critic, c.tau)
+    q_value, pl, ql, k = torch.stack([q_pi.mean(), policy_loss, q_loss, kl]).tolist()
+    return {"q_loss": ql, "policy_loss": pl, "q": q_value, "kl_prior": k}
+
+
+class PriorSpecialistPolicy(SpecialistPolicy):
+    """The specialist, trained online with a KL prior towards the generalist's policy.
+
+    After each episode every replay state is labelled with the generalist's current
+    per-node Gaussian (one batched pass), then the `train_iters` updates use prior_update.
+    """
+
+    name = "sac+gnn-prior"
+
+    def __init__(self, specialist: Specialist, train_iters: int, generalist: Generalist, morphology: Morphology,
+                 design: np.ndarray, weight: float, seed: int | None = None) -> None:
+        super().__init__(specialist, train_iters, seed)
+        self.generalist, self.morphology, self.weight = generalist, morphology, weight
+        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32))
+
+    @torch.no_grad()
+    def _labels(self) -> tuple[Tensor, Tensor]:
+        """The generalist's (mean, log_std) [size, N] at every replay state."""
+        n, obs = self.morphology.dof, self.replay.obs[: self.replay.size]
+        means, log_stds = [], []
+        for chunk in obs.split(LABEL_CHUNK):
+            batch = GraphBatch.from_morphology(self.morphology, chunk[:, :5], chunk[:, 5:].reshape(-1, n, 2), self.features)
+            mean, log_std = self.generalist.policy(batch)
+            means.append(mean.reshape(-1, n))
+            log_stds.append(log_std.reshape(-1, n))
+        return torch.cat(means), torch.cat(log_stds)
+
+    def train(self, updates: int) -> dict[str, float] | None:
+        """`updates` prior updates on random replay batches; the last losses."""
+        if updates == 0:
+            return None
+        gnn_mean, gnn_log_std = self._labels()
+        metrics = None
+        for _ in range(updates):
+            idx = torch.randint(self.replay.size, (self.specialist.config.batch_size,), generator=self.generator)
+            r = self.replay
+            batch = Batch(r.obs[idx], r.action[idx], r.reward[idx], r.next_obs[idx], r.terminated[idx])
+            metrics = prior_update(self.specialist, batch, gnn_mean[idx], gnn_log_std[idx], self.weight)
+        return metrics
+
+    def observe(self, episode: Episode) -> dict[str, float] | None:
+        """Add the episode to the replay, then train with the prior."""
+        self.add(*(torch.as_tensor(np.asarray(getattr(episode, k))).float() for k in
+                   ("obs_global", "obs_nodes", "action", "reward", "next_obs_global", "next_obs_nodes")),
+                 torch.as_tensor(np.asarray(episode.terminated)))
+        return self.train(self.train_iters)

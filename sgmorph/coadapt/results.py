@@ -1,0 +1,54 @@
+"""What a co-adaptation run found, read from its store: per cycle the design built, its
+episodic returns in order, and its performance (best episodic return, as the paper's
+GNN-predictor dataset and Fig. 3 use it)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from sgmorph.coadapt.plan import EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles
+from sgmorph.coadapt.scales import Scale
+from sgmorph.store import Store
+
+
+def load_spec(root: str | Path) -> RunSpec:
+    """The RunSpec of a run folder (from its coadapt.json)."""
+    path = Path(root) / RUN_FILE
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunError(f"{path}: not a co-adaptation run ({exc})") from None
+    return RunSpec(data["env"], data["method"], data["scale_name"], Scale(**data["scale"]), data["seed"], data["gnn_prior"])
+
+
+def run_results(root: str | Path) -> dict[str, Any]:
+    """{"run_id", "label", "env", "method", "seed", "scale", "cycles": [...], "designs_built",
+    "episodes", "best": the cycle with the best design} of one run folder."""
+    spec = load_spec(root)
+    store = Store(root)
+    rows = store.query('SELECT seed, morphology, design_id, design, "return" FROM episodes '
+                       "WHERE seed IS NOT NULL ORDER BY seed")
+    per_cycle: dict[int, list[dict[str, Any]]] = {}
+    for r in rows:
+        per_cycle.setdefault(cycle_of_seed(int(r["seed"])), []).append(r)
+    cycles = []
+    for i in range(num_cycles(spec)):
+        eps = per_cycle.get(i, [])
+        if not eps:
+            break
+        returns = [float(e["return"]) for e in eps]
+        cycles.append({
+            "cycle": i, "kind": cycle_at(spec, i).kind, "morphology": eps[0]["morphology"],
+            "design_id": eps[0]["design_id"], "design": [float(v) for v in eps[0]["design"]],
+            "episodes": len(eps), "planned_episodes": cycle_at(spec, i).episodes,
+            "best_return": max(returns), "mean_return": sum(returns) / len(returns), "returns": returns,
+            "episode_index": [int(e["seed"]) % EPISODE_STRIDE for e in eps],
+        })
+    built = [c for c in cycles if c["episodes"] >= c["planned_episodes"]]
+    best = max(cycles, key=lambda c: c["best_return"]) if cycles else None
+    return {"run_id": spec.run_id, "label": spec.label, "env": spec.env, "method": spec.method,
+            "seed": spec.seed, "scale": spec.scale_name, "planned_cycles": num_cycles(spec),
+            "designs_built": len(built), "episodes": sum(c["episodes"] for c in cycles),
+            "cycles": cycles, "best": None if best is None else {k: v for k, v in best.items() if k not in ("returns", "episode_index")}}

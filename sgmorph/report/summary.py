@@ -1,0 +1,55 @@
+"""The markdown summary of co-adaptation runs: per method the performance of the designs
+found (best and top-3 mean, over seeds), exploitation against exploration, and the top-3
+designs (paper, Fig. 3 and "Results")."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+
+def _ms(values: Sequence[float]) -> str:
+    """'mean ± std' of a list (or '–')."""
+    v = [x for x in values if x == x]
+    return f"{np.mean(v):.3f} ± {np.std(v):.3f}" if v else "–"
+
+
+def _top3_of(run: dict[str, Any]) -> float:
+    values = sorted((c["best_return"] for c in run["cycles"]), reverse=True)[:3]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
+    """summary.md: one section per family."""
+    lines = ["# Co-adaptation report", "",
+             "A design's performance is its best episodic return. Mean ± std over the seeds of each method.", ""]
+    for env in sorted({r["env"] for r in results}):
+        runs = [r for r in results if r["env"] == env]
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for r in runs:
+            groups.setdefault(r["label"], []).append(r)
+        lines += [f"## {env}", "",
+                  "| method | runs (seeds) | designs built | episodes | best design | top-3 designs | "
+                  "mean perf. of exploitation designs | mean perf. of exploration designs |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for label, rs in sorted(groups.items()):
+            exploit = [np.mean([c["best_return"] for c in r["cycles"] if c["kind"] == "exploit"] or [np.nan]) for r in rs]
+            explore = [np.mean([c["best_return"] for c in r["cycles"] if c["kind"] == "explore"] or [np.nan]) for r in rs]
+            seeds = ",".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))
+            built = "/".join(str(r["designs_built"]) for r in rs) + f" of {rs[0]['planned_cycles']}"
+            lines.append(
+                f"| {label} | {len(rs)} ({seeds}) | {built} | {sum(r['episodes'] for r in rs)} | "
+                f"{_ms([r['best']['best_return'] for r in rs if r['best']])} | {_ms([_top3_of(r) for r in rs])} | "
+                f"{_ms(exploit)} | {_ms(explore)} |")
+        lines += ["", "### Top-3 designs per method (over all its seeds)", ""]
+        for label, rs in sorted(groups.items()):
+            designs = sorted(((c, r) for r in rs for c in r["cycles"]), key=lambda cr: -cr[0]["best_return"])[:3]
+            lines += [f"**{label}**", "", "| rank | graph | design | best return | mean return | cycle (kind) | seed |",
+                      "|---|---|---|---|---|---|---|"]
+            for k, (c, r) in enumerate(designs, start=1):
+                design = ", ".join(f"{v:.3f}" for v in c["design"])
+                lines.append(f"| {k} | {c['morphology']} | {design} | {c['best_return']:.3f} | "
+                             f"{c['mean_return']:.3f} | {c['cycle']} ({c['kind']}) | {r['seed']} |")
+            lines.append("")
+    return "\n".join(lines) + "\n"
