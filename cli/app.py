@@ -9,6 +9,7 @@ from sgmorph_cli import coadapt_cmd
 from sgmorph_cli import common
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
+from sgmorph_cli import quickstart_cmd
 from sgmorph_cli import sim_cmd
 from sgmorph_cli import store_cmd
 
@@ -28,6 +29,7 @@ def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks o
 
 sim_cmd.register(app)
 store_cmd.register(app)
+quickstart_cmd.register(app)
 import_cmd.register(app)
 advisor_cmd.register(app)
 learn_cmd.register(app)

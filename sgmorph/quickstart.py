@@ -1,0 +1,79 @@
+"""The advisor quickstart (README's main job): from nothing to `propose --top 5` in minutes.
+
+On the embedded default (a built-in family, no data to download) it builds a small store
+with `collect` (random actions, 2 designs per graph), trains a generalist on it and ranks
+the candidate designs. Every step goes through the store, so running it again reuses the
+episodes and the generalist already there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from sgmorph.collect import RandomPolicy, collect
+from sgmorph.config import LearningConfig
+from sgmorph.design.advisor import Proposal, propose
+from sgmorph.morphology import design_id, load_family
+from sgmorph.rl.training import train_generalist
+from sgmorph.store import Store
+
+
+@dataclass(frozen=True)
+class QuickstartPlan:
+    """The sizes of the quickstart (small on purpose: it must finish in about 5 minutes)."""
+
+    family: str = "halfcheetah"
+    designs_per_graph: int = 2
+    episodes_per_design: int = 2
+    iterations: int = 400
+    top: int = 5
+    particles: int = 40
+    pso_iters: int = 20
+    seed: int = 0
+
+
+Step = Callable[[str, dict[str, Any]], None]
+"""step(stage, event): stage is 'collect', 'train' or 'propose'."""
+
+
+def initial_designs(plan: QuickstartPlan) -> list[tuple[Any, np.ndarray]]:
+    """The (morphology, design) pairs of the initial pool: seeded random designs per graph."""
+    rng = np.random.default_rng(plan.seed)
+    return [
+        (m, m.design_space.sample(seed=rng))
+        for m in load_family(plan.family).morphologies
+        for _ in range(plan.designs_per_graph)
+    ]
+
+
+def run_quickstart(store: Store, plan: QuickstartPlan = QuickstartPlan(), step: Step | None = None) -> Proposal:
+    """Collect the initial pool (skipping designs already stored), train, propose."""
+    notify = step or (lambda stage, event: None)
+    pool = initial_designs(plan)
+    stored = {(r["morphology"], r["design_id"]) for r in store.summary() if r["family"] == plan.family}
+    for k, (m, design) in enumerate(pool):
+        if (m.id, design_id(design)) in stored:
+            notify("collect", {"design": k + 1, "designs": len(pool), "skipped": True, "morphology": m.id})
+            continue
+        result = collect(store, m, design, plan.episodes_per_design, RandomPolicy(m.dof, plan.seed + k), seed=plan.seed + 100 * k)
+        notify("collect", {"design": k + 1, "designs": len(pool), "morphology": m.id, "return": result["mean_return"]})
+    train_generalist(
+        store,
+        plan.family,
+        LearningConfig(),
+        iterations=plan.iterations,
+        seed=plan.seed,
+        progress=lambda it, metrics: notify("train", {"iteration": it, "iterations": plan.iterations, **metrics}),
+    )
+    return propose(
+        store,
+        plan.family,
+        top=plan.top,
+        particles=plan.particles,
+        pso_iters=plan.pso_iters,
+        seed=plan.seed,
+        progress=lambda morphology, done, total: notify("propose", {"morphology": morphology, "done": done, "total": total}),
+    )
