@@ -1,0 +1,114 @@
+"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist against a plain
+CleanRL-style PyTorch SAC, measured in the same run, interleaved.
+
+    python -m bench.sac_update [--runs 5] [--updates 200] [--threads 2] [--dof 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from sgmorph.config import SACConfig
+from sgmorph.rl.replay import ReplayBuffer
+from sgmorph.rl.sac import Specialist
+
+
+class PlainActor(nn.Module):
+    """CleanRL's actor: trunk, mean and log-std heads, Normal + tanh with the 1e-6 log correction."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 200) -> None:
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                   nn.Linear(hidden, hidden), nn.ReLU())
+        self.mean, self.log_std = nn.Linear(hidden, act_dim), nn.Linear(hidden, act_dim)
+
+    def get_action(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.trunk(x)
+        normal = torch.distributions.Normal(self.mean(h), self.log_std(h).clamp(-20, 2).exp())
+        u = normal.rsample()
+        a = torch.tanh(u)
+        return a, (normal.log_prob(u) - torch.log(1 - a.pow(2) + 1e-6)).sum(1)
+
+
+def plain_q(in_dim: int, hidden: int = 200) -> nn.Module:
+    return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                         nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+
+def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> Callable[[], None]:
+    """A straightforward SAC update: critic step, then actor step, then a Polyak loop."""
+    actor = PlainActor(obs_dim, act_dim)
+    q1, q2, q1t, q2t = (plain_q(obs_dim + act_dim) for _ in range(4))
+    q1t.load_state_dict(q1.state_dict())
+    q2t.load_state_dict(q2.state_dict())
+    q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=1e-3)
+    a_opt = torch.optim.Adam(actor.parameters(), lr=1e-3)
+    alpha, gamma, tau = 0.01 / act_dim, 0.975, 0.01
+
+    def update() -> None:
+        b = buffer.sample(batch)
+        with torch.no_grad():
+            na, nlp = actor.get_action(b.next_obs)
+            x = torch.cat([b.next_obs, na], 1)
+            y = b.reward + (1 - b.terminated) * gamma * (torch.min(q1t(x), q2t(x)).view(-1) - alpha * nlp)
+        x = torch.cat([b.obs, b.action], 1)
+        q_loss = F.mse_loss(q1(x).view(-1), y) + F.mse_loss(q2(x).view(-1), y)
+        q_opt.zero_grad()
+        q_loss.backward()
+        q_opt.step()
+        a, lp = actor.get_action(b.obs)
+        x = torch.cat([b.obs, a], 1)
+        pi_loss = (alpha * lp - torch.min(q1(x), q2(x)).view(-1)).mean()
+        a_opt.zero_grad()
+        pi_loss.backward()
+        a_opt.step()
+        with torch.no_grad():
+            for p, tp in zip([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()]):
+                tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+
+    return update
+
+
+def rate(update: Callable[[], None], n: int) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        update()
+    return n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--dof", type=int, default=6)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    obs_dim, act_dim = 5 + 2 * args.dof, args.dof
+    buffer = ReplayBuffer(obs_dim, act_dim, 100_000)
+    m = 60_000
+    buffer.add(torch.randn(m, obs_dim), torch.rand(m, act_dim) * 2 - 1, torch.randn(m), torch.randn(m, obs_dim), torch.zeros(m))
+    specialist = Specialist(obs_dim, act_dim, SACConfig())
+    ours = lambda: specialist.update(buffer.sample(256))  # noqa: E731
+    plain = plain_sac(obs_dim, act_dim, buffer, 256)
+    rate(ours, 20), rate(plain, 20)  # warm-up
+    results: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    for _ in range(args.runs):
+        results["plain"].append(rate(plain, args.updates))
+        results["sgmorph"].append(rate(ours, args.updates))
+    med = {k: statistics.median(v) for k, v in results.items()}
+    print(json.dumps({"threads": args.threads, "runs": {k: [round(x, 1) for x in v] for k, v in results.items()},
+                      "median": {k: round(v, 1) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}))
+
+
+if __name__ == "__main__":
+    main()
