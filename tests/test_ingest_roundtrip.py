@@ -16,8 +16,8 @@ from sgmorph.ingest.assemble import quaternion_pitch
 from sgmorph.ingest.cdr import decode_fields, decode_fields_slow
 from sgmorph.ingest.samples import DESIGN, simulate
 from sgmorph.morphology import get_morphology
-from sgmorph.sim.env import LINEAR_VELOCITY_SCALE
-from sgmorph.sim.reward import FALL_REWARD, locomotion_reward
+from sgmorph.morphology.task import LINEAR_VELOCITY_SCALE
+from sgmorph.morphology.task import FALL_REWARD, locomotion_reward
 from sgmorph.store import Episode, Store
 
 DATASETS = Path(__file__).resolve().parent.parent / "datasets"

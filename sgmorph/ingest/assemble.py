@@ -13,12 +13,15 @@ from sgmorph.ingest.mapping import Mapping, Signal
 from sgmorph.ingest.recording import TABLE, Segment, Stream, lookup, times
 from sgmorph.ingest.validate import Place, check_finite, check_range, check_times
 from sgmorph.morphology import Morphology
-from sgmorph.sim.env import LINEAR_VELOCITY_SCALE, global_state, node_states
-from sgmorph.sim.reward import FALL_REWARD, has_fallen, locomotion_reward
+from sgmorph.morphology.task import (
+    FALL_REWARD,
+    LINEAR_VELOCITY_SCALE,
+    global_state,
+    has_fallen,
+    locomotion_reward,
+    node_states,
+)
 from sgmorph.store import Episode
-
-_reward = np.vectorize(locomotion_reward, otypes=[np.float64])
-_fallen = np.vectorize(has_fallen, otypes=[bool])
 
 
 @dataclass(frozen=True)
@@ -160,7 +163,7 @@ class EpisodeBuilder:
         if m.values == "physical":
             if m.joint_zero == "straight":
                 qv = qv - np.array([s.rest_angle for s in morph.node_specs])
-            obs_g = global_state(*(gv[k] for k in ("height", "x_velocity", "pitch", "pitch_velocity", "z_velocity"))).T
+            obs_g = global_state(*(gv[k] for k in ("height", "x_velocity", "pitch", "pitch_velocity", "z_velocity")))
             obs_n = node_states(qv, qdv, float(morph.motor["range"]))
             vx = gv["x_velocity"]
         else:
@@ -171,9 +174,9 @@ class EpisodeBuilder:
             terminated = self.hold(flag, grid[:-1]) != 0
             terminated[-1] |= bool(self.hold(flag, grid[-1:])[0] != 0)
         else:
-            terminated = _fallen(gv["pitch"][1:], float(morph.termination.get("max_abs_pitch", 1.25)))
+            terminated = has_fallen(gv["pitch"][1:], float(morph.termination.get("max_abs_pitch", 1.25)))
         end = int(np.argmax(terminated)) + 1 if terminated.any() else len(grid) - 1
-        r = self.hold(reward, grid[:-1]) if reward is not None else np.where(terminated, FALL_REWARD, _reward(vx[1:]))
+        r = self.hold(reward, grid[:-1]) if reward is not None else np.where(terminated, FALL_REWARD, locomotion_reward(vx[1:]))
         truncated = np.zeros(end, dtype=bool)
         truncated[-1] = not terminated[end - 1]
         return Episode(

@@ -16,7 +16,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from sgmorph.morphology import Morphology
-from sgmorph.sim.env import ANGULAR_VELOCITY_SCALE, CONTROL_DT, JOINT_VELOCITY_SCALE, LINEAR_VELOCITY_SCALE
+from sgmorph.morphology.task import ANGULAR_VELOCITY_SCALE, CONTROL_DT, JOINT_VELOCITY_SCALE, LINEAR_VELOCITY_SCALE
 from sgmorph.store import Episode
 
 COMMAND_MSG = "sgmorph_msgs/msg/MotorCommand"

@@ -21,7 +21,7 @@ from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_table
 from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, get_morphology
-from sgmorph.sim.env import CONTROL_DT
+from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store
 
 FORMATS = ("rosbag2", "mcap", "csv", "parquet", "hdf5")

@@ -11,43 +11,20 @@ from sgmorph.sim.bullet import pybullet as p
 from sgmorph.errors import DesignError
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
-from sgmorph.sim.reward import FALL_REWARD, has_fallen, locomotion_reward
+from sgmorph.morphology.task import (
+    CONTROL_DT,
+    EPISODE_STEPS,
+    FALL_REWARD,
+    global_state,
+    has_fallen,
+    locomotion_reward,
+    node_states,
+)
 
-CONTROL_DT = 0.0165
-"""Seconds per env step (about 60 Hz), as PyBullet's locomotion tasks (pybullet_envs)."""
 SUBSTEPS = 4
 """Physics steps per env step (time step CONTROL_DT / SUBSTEPS)."""
-EPISODE_STEPS = 600
-LINEAR_VELOCITY_SCALE = 0.3
-ANGULAR_VELOCITY_SCALE = 0.1
-JOINT_VELOCITY_SCALE = 0.1
 START_CLEARANCE = 0.02
 RESET_NOISE = 0.05
-
-
-def global_state(height: float, vx: float, pitch: float, pitch_rate: float, vz: float) -> np.ndarray:
-    """The global state s^g given to every node: height relative to the start (m), scaled
-    x-velocity, pitch (rad), scaled pitch rate, scaled z-velocity."""
-    return np.array(
-        [
-            height,
-            vx * LINEAR_VELOCITY_SCALE,
-            pitch,
-            pitch_rate * ANGULAR_VELOCITY_SCALE,
-            vz * LINEAR_VELOCITY_SCALE,
-        ],
-        dtype=np.float32,
-    )
-
-
-def node_states(joint_position: np.ndarray, joint_velocity: np.ndarray, motor_range: float) -> np.ndarray:
-    """Node states s^i: joint position as a fraction of the motor range around the rest angle
-    (in [-1, 1]) and scaled joint velocity; shape (..., N, 2)."""
-    position = np.asarray(joint_position, dtype=np.float32)
-    out = np.empty((*position.shape, 2), dtype=np.float32)
-    out[..., 0] = position / motor_range
-    out[..., 1] = np.asarray(joint_velocity) * JOINT_VELOCITY_SCALE
-    return out
 
 
 def joint_spring_torque(q: np.ndarray, qd: np.ndarray, stiffness: float, horizon: float = CONTROL_DT) -> np.ndarray:
