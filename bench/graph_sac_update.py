@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import statistics
 import time
@@ -123,11 +124,12 @@ def replay() -> GraphReplay:
     return GraphReplay(buckets)
 
 
-def rate(update: Callable[[], object], n: int) -> float:
-    start = time.perf_counter()
+def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
+    """(updates per wall-clock second, updates per CPU second of this process)."""
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(n):
         update()
-    return n / (time.perf_counter() - start)
+    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
 def main() -> None:
@@ -144,14 +146,19 @@ def main() -> None:
     ours = lambda: generalist.update(data.sample(128, 5, rng=rng))  # noqa: E731  (sampling included)
     reference = lambda: plain(data.sample(128, 5, rng=rng))  # noqa: E731
     rate(ours, 3), rate(reference, 3)  # warm-up
-    results: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
     for _ in range(args.runs):
-        results["plain"].append(rate(reference, args.updates))
-        results["sgmorph"].append(rate(ours, args.updates))
-    med = {k: statistics.median(v) for k, v in results.items()}
-    print(json.dumps({"threads": args.threads, "runs": {k: [round(x, 2) for x in v] for k, v in results.items()},
-                      "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}))
-
+        for name, fn in (("plain", reference), ("sgmorph", ours)):
+            w, c = rate(fn, args.updates)
+            wall[name].append(w)
+            cpu[name].append(c)
+    report = {"threads": args.threads, "load_average": round(os.getloadavg()[0], 2)}
+    for label, res in (("wall", wall), ("per_cpu_second", cpu)):
+        med = {k: statistics.median(v) for k, v in res.items()}
+        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
+                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
+    print(json.dumps(report))
 
 if __name__ == "__main__":
     main()

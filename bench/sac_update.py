@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 from typing import Callable
@@ -77,11 +78,12 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
     return update
 
 
-def rate(update: Callable[[], None], n: int) -> float:
-    start = time.perf_counter()
+def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
+    """(updates per wall-clock second, updates per CPU second of this process)."""
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(n):
         update()
-    return n / (time.perf_counter() - start)
+    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
 def main() -> None:
@@ -99,16 +101,21 @@ def main() -> None:
     buffer.add(torch.randn(m, obs_dim), torch.rand(m, act_dim) * 2 - 1, torch.randn(m), torch.randn(m, obs_dim), torch.zeros(m))
     specialist = Specialist(obs_dim, act_dim, SACConfig())
     ours = lambda: specialist.update(buffer.sample(256))  # noqa: E731
-    plain = plain_sac(obs_dim, act_dim, buffer, 256)
-    rate(ours, 20), rate(plain, 20)  # warm-up
-    results: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    reference = plain_sac(obs_dim, act_dim, buffer, 256)
+    rate(ours, 20), rate(reference, 20)  # warm-up
+    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
     for _ in range(args.runs):
-        results["plain"].append(rate(plain, args.updates))
-        results["sgmorph"].append(rate(ours, args.updates))
-    med = {k: statistics.median(v) for k, v in results.items()}
-    print(json.dumps({"threads": args.threads, "runs": {k: [round(x, 1) for x in v] for k, v in results.items()},
-                      "median": {k: round(v, 1) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}))
-
+        for name, fn in (("plain", reference), ("sgmorph", ours)):
+            w, c = rate(fn, args.updates)
+            wall[name].append(w)
+            cpu[name].append(c)
+    report = {"threads": args.threads, "load_average": round(os.getloadavg()[0], 2)}
+    for label, res in (("wall", wall), ("per_cpu_second", cpu)):
+        med = {k: statistics.median(v) for k, v in res.items()}
+        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
+                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
+    print(json.dumps(report))
 
 if __name__ == "__main__":
     main()
