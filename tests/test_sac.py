@@ -64,3 +64,28 @@ def test_sac_beats_random_actions_on_a_small_control_task() -> None:
     # random is about -27, the best possible about -8: demand most of the gap
     assert sac_return > random_return + 0.6 * (0.0 - random_return) - 5.0
     assert sac_return > -14.0
+
+
+def test_one_stacked_critic_pass_gives_the_gradients_of_separate_losses() -> None:
+    torch.manual_seed(0)
+    sac = Specialist(5, 2, SACConfig(hidden=(16, 16)))
+    obs, a, target = torch.randn(8, 5), torch.rand(8, 2), torch.randn(8)
+    params = [*sac.actor.parameters(), *sac.critic.parameters()]
+
+    def losses(stacked: bool) -> list[torch.Tensor]:
+        torch.manual_seed(1)
+        from sgmorph.nn.heads import sample_tanh_gaussian
+        from sgmorph.rl.sac import sac_policy_loss, sac_q_loss
+
+        action, log_prob = sample_tanh_gaussian(*sac.policy(obs))
+        if stacked:
+            rows = torch.cat([torch.cat([obs, a], -1), torch.cat([obs, action], -1)])
+            q_data, q_pol = sac.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
+        else:
+            q_data = sac.critic(torch.cat([obs, a], -1)).squeeze(-1)
+            q_pol = sac.critic(torch.cat([obs, action], -1), weight_grad="none").squeeze(-1)
+        total = sac_q_loss(q_data, target) + sac_policy_loss(q_pol.min(0).values, log_prob.sum(-1), 0.01)
+        return list(torch.autograd.grad(total, params))
+
+    for g_stacked, g_separate in zip(losses(True), losses(False)):
+        torch.testing.assert_close(g_stacked, g_separate)

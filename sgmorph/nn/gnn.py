@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import split_mean_log_std
-from sgmorph.nn.mlp import MLP, linear
+from sgmorph.nn.mlp import MLP, WeightGrad, linear
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
@@ -41,17 +41,17 @@ class MessagePassing(nn.Module):
         self.message_state = nn.Linear(hidden_state, message_size, bias=False)
         self.message_edge = nn.Linear(1, message_size)
 
-    def forward(self, x: Tensor, batch: GraphBatch, detach: bool = False) -> Tensor:
+    def forward(self, x: Tensor, batch: GraphBatch, weight_grad: WeightGrad = "all") -> Tensor:
         """Run the message-passing rounds over the whole batch at once."""
         s = batch.structure
-        xp = linear(self.process_input, x, detach)  # [nodes, H], the same in every round
-        ep = linear(self.message_edge, s.edge_attr.to(x.dtype), detach)  # [edges, M]
+        xp = linear(self.process_input, x, weight_grad)  # [nodes, H], the same in every round
+        ep = linear(self.message_edge, s.edge_attr.to(x.dtype), weight_grad)  # [edges, M]
         messages = torch.tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
-        h = torch.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), detach))
+        h = torch.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
         for _ in range(self.rounds - 1):
-            messages = torch.tanh(ep + linear(self.message_state, h, detach).index_select(0, s.src))
+            messages = torch.tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
             m_hat = aggregate(messages, s.dst, x.shape[0])
-            h = torch.tanh(xp + linear(self.process_message, m_hat, detach) + linear(self.process_state, h, detach))
+            h = torch.tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
         return h
 
 
@@ -95,7 +95,7 @@ class GraphQ(nn.Module):
         self.gnns = nn.ModuleList(MessagePassing(in_features + 1, hidden_state, message_size, rounds) for _ in range(k))
         self.outputs = nn.ModuleList(MLP(hidden_state, output_hidden, 1) for _ in range(k))
 
-    def forward(self, batch: GraphBatch, action: Tensor, detach: bool = False) -> Tensor:
-        """Node-level Q values [K, nodes] for per-node actions [nodes]; detach keeps weights out of autograd."""
+    def forward(self, batch: GraphBatch, action: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
+        """Node-level Q values [K, nodes] for per-node actions [nodes] (weight_grad: see nn.mlp.linear)."""
         x = torch.cat([batch.x, action.unsqueeze(-1)], dim=-1)
-        return torch.stack([out(gnn(x, batch, detach), detach).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])
+        return torch.stack([out(gnn(x, batch, weight_grad), weight_grad).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])

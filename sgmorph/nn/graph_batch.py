@@ -33,8 +33,13 @@ class GraphStructure:
     """[E, 1] float32 direction feature (+1 parent->child, -1 child->parent, 0 torso siblings)."""
     graph_of_node: Tensor
     """[num_nodes] int64 index of the transition a node belongs to."""
-    groups: tuple[tuple[int, int], ...]
-    """(transitions, nodes per transition) of each group, in order."""
+    layout: tuple[tuple[MorphGraph, int], ...]
+    """(graph, transitions) of each group, in order."""
+
+    @property
+    def groups(self) -> tuple[tuple[int, int], ...]:
+        """(transitions, nodes per transition) of each group, in order."""
+        return tuple((m, g.num_nodes) for g, m in self.layout)
 
     @property
     def num_graphs(self) -> int:
@@ -66,7 +71,7 @@ def graph_structure(layout: tuple[tuple[MorphGraph, int], ...]) -> GraphStructur
         dst=torch.cat(dst),
         edge_attr=torch.cat(attr).unsqueeze(1),
         graph_of_node=torch.cat(owner),
-        groups=tuple((m, g.num_nodes) for g, m in layout),
+        layout=layout,
     )
 
 
@@ -134,6 +139,11 @@ class GraphBatch:
             design_features.repeat_interleave(k, dim=0),
         )
         return cls.from_groups([group])
+
+    def stacked_twice(self, x_second: Tensor) -> "GraphBatch":
+        """This batch followed by a copy with node inputs x_second: nodes and edges of the
+        first copy form the first half of every row tensor (see nn.mlp weight_grad)."""
+        return GraphBatch(torch.cat([self.x, x_second]), graph_structure(self.structure.layout * 2))
 
     def with_x(self, x: Tensor) -> "GraphBatch":
         """The same layout with other node inputs (e.g. next states)."""

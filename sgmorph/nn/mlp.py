@@ -1,8 +1,10 @@
-"""Multi-layer perceptrons with an option to evaluate them without gradients to the weights.
+"""Multi-layer perceptrons with control over which rows give gradients to the weights.
 
-`detach=True` lets a loss differentiate through a network to its inputs while leaving its
-weights alone: the SAC policy loss uses the critic this way, so that actor and critic
-losses share one backward pass.
+`weight_grad="none"` lets a loss differentiate through a network to its inputs while
+leaving its weights alone; `weight_grad="first_half"` evaluates two equal stacks of rows
+at once, the first half with full gradients and the second half with gradients to its
+inputs only. SAC uses the latter to evaluate the critic on (s, a) for the critic loss and
+on (s, π(s)) for the policy loss in one pass, so both losses share one backward pass.
 
 (K networks evaluated with one batched `bmm` per layer were measured 10x slower
 forward+backward than K separate `addmm`s on this CPU, so ensembles are plain lists.)
@@ -10,17 +12,41 @@ forward+backward than K separate `addmm`s on this CPU, so ensembles are plain li
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable, Literal
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-def linear(layer: nn.Linear, x: Tensor, detach: bool = False) -> Tensor:
-    """layer(x), with detach=True keeping gradients away from the layer's weights (not from x)."""
-    if not detach:
+WeightGrad = Literal["all", "none", "first_half"]
+
+
+class _FirstHalfLinear(torch.autograd.Function):
+    """y = x W^T + b; the weight gradient comes from the first half of the rows only."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return F.linear(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, Tensor, Tensor | None]:
+        x, weight = ctx.saved_tensors
+        n = x.shape[0] // 2
+        grad_x = grad @ weight if ctx.needs_input_grad[0] else None
+        grad_w = grad[:n].t() @ x[:n]
+        grad_b = grad[:n].sum(0) if ctx.has_bias else None
+        return grad_x, grad_w, grad_b
+
+
+def linear(layer: nn.Linear, x: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
+    """layer(x) on rows [..., in]; weight_grad says which rows' gradients reach the weights."""
+    if weight_grad == "all":
         return layer(x)
+    if weight_grad == "first_half":
+        return _FirstHalfLinear.apply(x, layer.weight, layer.bias)
     bias = None if layer.bias is None else layer.bias.detach()
     return F.linear(x, layer.weight.detach(), bias)
 
@@ -40,11 +66,11 @@ class MLP(nn.Module):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
         self.activation = activation
 
-    def forward(self, x: Tensor, detach: bool = False) -> Tensor:
-        """Evaluate the network; detach=True keeps gradients away from the weights."""
+    def forward(self, x: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
+        """Evaluate the network on rows x [B, in] (see `linear` for weight_grad)."""
         for layer in self.layers[:-1]:
-            x = self.activation(linear(layer, x, detach))
-        return linear(self.layers[-1], x, detach)
+            x = self.activation(linear(layer, x, weight_grad))
+        return linear(self.layers[-1], x, weight_grad)
 
 
 class TwinMLP(nn.Module):
@@ -54,6 +80,6 @@ class TwinMLP(nn.Module):
         super().__init__()
         self.members = nn.ModuleList(MLP(in_features, hidden, out_features) for _ in range(k))
 
-    def forward(self, x: Tensor, detach: bool = False) -> Tensor:
-        """[..., in] -> [K, ..., out]."""
-        return torch.stack([m(x, detach) for m in self.members])
+    def forward(self, x: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
+        """[B, in] -> [K, B, out]."""
+        return torch.stack([m(x, weight_grad) for m in self.members])

@@ -113,9 +113,13 @@ class Generalist:
             next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
             next_q = self.q(next_batch, next_action, target=True)
             target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
-        q_loss = graph_q_loss(batch, self.critic(batch, t.action), target)
         action, log_prob = sample_tanh_gaussian(*self.policy(batch))
-        q_pi = batch.node_mean(self.critic(batch, action, detach=True)).min(dim=0).values
+        # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
+        both = batch.stacked_twice(batch.x)
+        q_nodes = self.critic(both, torch.cat([t.action, action]), weight_grad="first_half")
+        q_data, q_policy_nodes = q_nodes.chunk(2, dim=-1)
+        q_loss = graph_q_loss(batch, q_data, target)
+        q_pi = batch.node_mean(q_policy_nodes).min(dim=0).values
         policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()

@@ -2,8 +2,10 @@
 
 Read top to bottom: the two losses (Eq. SAC::value, Eq. SAC::policy), then the
 networks and the update. Both losses are computed from the same batch before one
-optimiser step (as in rlkit, the code base of the paper's authors): the policy loss
-sees the critic through detached weights, so one backward pass serves both.
+optimiser step (as in rlkit, the code base of the paper's authors): the critic is
+evaluated once on the stacked rows (s, a) and (s, π(s)), and only the first half sends
+gradients to its weights, so the policy loss trains the actor alone and one backward
+pass serves both losses.
 """
 
 from __future__ import annotations
@@ -81,10 +83,12 @@ class Specialist:
             target = sac_q_target(
                 batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, self.alpha
             )
-        q_loss = sac_q_loss(self.q(batch.obs, batch.action), target)
         action, log_prob = sample_tanh_gaussian(*self.policy(batch.obs))
-        sa = torch.cat([batch.obs, action], dim=-1)
-        q_pi = self.critic(sa, detach=True).squeeze(-1).min(dim=0).values
+        # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
+        rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
+        q_data, q_policy = self.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
+        q_loss = sac_q_loss(q_data, target)
+        q_pi = q_policy.min(dim=0).values
         policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()
