@@ -12,6 +12,7 @@ best episodic return.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -50,7 +51,9 @@ def _mean_std(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.
     table = np.full((len(curves), n), np.nan)
     for i, c in enumerate(curves):
         table[i, : len(c)] = c
-    return np.arange(1, n + 1), np.nanmean(table, axis=0), np.nanstd(table, axis=0)
+    with warnings.catch_warnings():  # columns where no run has a value yet stay NaN (not drawn)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.arange(1, n + 1), np.nanmean(table, axis=0), np.nanstd(table, axis=0)
 
 
 def _pyplot() -> Any:
