@@ -14,12 +14,38 @@ computed per node before it is gathered onto the edges.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor, nn
 
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import split_mean_log_std
 from sgmorph.nn.mlp import MLP, WeightGrad, linear
+
+
+class _Tanh(torch.autograd.Function):
+    """tanh(x) computed as 2 sigmoid(2x) - 1, with the fused tanh backward."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor) -> Tensor:
+        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> Tensor:
+        (y,) = ctx.saved_tensors
+        return torch.ops.aten.tanh_backward(grad, y)
+
+
+def tanh(x: Tensor) -> Tensor:
+    """tanh for the message and hidden-state activations.
+
+    On the CPU builds of torch measured here (bench/graph_sac_update.py) `torch.tanh` is about
+    6x slower than `torch.sigmoid`, so tanh is taken as 2 sigmoid(2x) - 1 (absolute error ~1e-7).
+    """
+    return _Tanh.apply(x)
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
@@ -46,12 +72,12 @@ class MessagePassing(nn.Module):
         s = batch.structure
         xp = linear(self.process_input, x, weight_grad)  # [nodes, H], the same in every round
         ep = linear(self.message_edge, s.edge_attr.to(x.dtype), weight_grad)  # [edges, M]
-        messages = torch.tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
-        h = torch.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
+        messages = tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
+        h = tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
         for _ in range(self.rounds - 1):
-            messages = torch.tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
+            messages = tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
             m_hat = aggregate(messages, s.dst, x.shape[0])
-            h = torch.tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
+            h = tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
         return h
 
 
