@@ -1,5 +1,5 @@
 """Benchmark: `sgmorph propose` over the 7 halfcheetah graphs with the default PSO
-(80 particles, 50 iterations, 64 start states per graph), end to end as a user runs it.
+(80 particles, 50 iterations, 32 start states per graph, 1 torch thread), end to end as a user runs it.
 
 The store is built first (not timed): 2 random designs x `--episodes` short random-policy
 episodes per graph and a freshly initialised generalist registered in it. The timed part is
@@ -61,7 +61,6 @@ def main() -> None:
         "graphs": len(rows),
         "best": {k: rows[0][k] for k in ("morphology", "score", "uncertainty")},
         "load_average": os.getloadavg(),
-        "threads": torch.get_num_threads(),
     }, indent=2))
 
 

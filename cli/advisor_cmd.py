@@ -30,6 +30,19 @@ def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
         yield show
 
 
+def set_threads(threads: int) -> None:
+    """--threads: torch intra-op threads for this command (0 keeps torch's default).
+
+    One thread is the default: on the 2-core benchmark machine under load, the objective ran
+    4-6x faster with 1 thread than with 2 (docs/benchmarks.md)."""
+    import torch
+
+    if threads < 0:
+        raise typer.BadParameter("must be 0 or more", param_hint="--threads")
+    if threads:
+        torch.set_num_threads(threads)
+
+
 def print_proposal(rows: list[dict[str, Any]], title: str) -> None:
     """The ranking as a table: rank, graph, DoF, design by parameter name, score, uncertainty, experience."""
     table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left")
@@ -63,10 +76,11 @@ def register(app: typer.Typer) -> None:
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
         particles: int = typer.Option(80, "--particles", help="PSO particles per graph."),
         pso_iters: int = typer.Option(50, "--pso-iters", help="PSO iterations per graph."),
-        start_states: int = typer.Option(64, "--start-states", help="Start states per graph in the objective."),
+        start_states: int = typer.Option(32, "--start-states", help="Start states per graph in the objective."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO, start-state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: float32 or "
                                       "bfloat16 (default: bfloat16 where the CPU has it natively)."),
+        threads: int = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores)."),
         store: Path = common.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
@@ -76,6 +90,7 @@ def register(app: typer.Typer) -> None:
 
         if select not in ("greedy", "rank"):
             raise typer.BadParameter("must be greedy or rank", param_hint="--select")
+        set_threads(threads)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
@@ -111,16 +126,19 @@ def register(app: typer.Typer) -> None:
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
         particles: int = typer.Option(80, "--particles", help="PSO particles (their designs are mapped too)."),
         pso_iters: int = typer.Option(10, "--pso-iters", help="PSO iterations."),
-        start_states: int = typer.Option(64, "--start-states", help="Start states in the objective."),
+        start_states: int = typer.Option(32, "--start-states", help="Start states in the objective."),
         resolution: int = typer.Option(60, "--resolution", help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: float32 or "
                                       "bfloat16 (default: bfloat16 where the CPU has it natively)."),
+        threads: int = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores)."),
         store: Path = common.StoreOption,
     ) -> None:
         """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
+
+        set_threads(threads)
 
         def action() -> Path:
             with pso_progress(hidden=False) as show:

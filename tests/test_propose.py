@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
+from sgmorph.design.advisor import propose
 from sgmorph.design.generalist import find_generalist, load_generalist
 from sgmorph.design.objective import Objective
 from sgmorph.errors import AdvisorError
@@ -135,3 +136,11 @@ def test_propose_errors_are_one_line_and_exit_1(stores, which, extra, message):
 def test_propose_on_an_empty_store_is_an_error(tmp_path):
     code, _, err = invoke("propose", "--store", str(tmp_path / "empty"), *TINY)
     assert code == 1 and "no generalist" in err
+
+
+def test_propose_without_recording_writes_nothing(stores):
+    store = Store(stores["full"])
+    before = len(store.query("SELECT * FROM proposals"))
+    proposal = propose(store, "halfcheetah", top=2, particles=4, pso_iters=2, start_states=4, record=False)
+    assert proposal.proposal_set is None and [c.morphology.id for c in proposal.ranking] != []
+    assert len(Store(stores["full"]).query("SELECT * FROM proposals")) == before

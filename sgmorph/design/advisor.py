@@ -27,7 +27,7 @@ from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.errors import AdvisorError, StoreError
 from sgmorph.morphology import Morphology, load_family
 
-DEFAULT_START_STATES = 64
+DEFAULT_START_STATES = 32
 """Start states per graph in the objective (a seeded random subset of the stored ones)."""
 
 Progress = Callable[[str, int, int], None]
@@ -44,7 +44,6 @@ class Candidate:
     uncertainty: float
     episodes: int
     designs: int
-    start_states: int
     search: PSOResult
 
     def row(self, rank: int) -> dict[str, Any]:
@@ -179,7 +178,6 @@ def optimise_pool(
                 uncertainty=float(values.uncertainty[0]),
                 episodes=int(info.get("episodes", 0)),
                 designs=int(info.get("designs", 0)),
-                start_states=objective.num_start_states,
                 search=search,
             )
         )

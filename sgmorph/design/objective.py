@@ -27,7 +27,7 @@ from sgmorph.errors import AdvisorError
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 
-DEFAULT_CHUNK = 4096
+DEFAULT_CHUNK = 2048
 """Transitions per forward pass (measured in bench/objective.py)."""
 
 PRECISIONS = ("float32", "bfloat16")
