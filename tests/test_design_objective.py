@@ -108,3 +108,13 @@ def test_objective_is_differentiable_in_the_design(hc3, objective):
 def test_objective_without_start_states_is_an_error(hc3):
     with pytest.raises(AdvisorError, match="no start states"):
         Objective(KnownQ(OPT), hc3, torch.zeros(0, 5), torch.zeros(0, 3, 2))
+
+
+def test_pso_leaves_logging_and_the_working_folder_alone(hc3, objective, tmp_path, monkeypatch):
+    import logging
+
+    monkeypatch.chdir(tmp_path)
+    handlers = list(logging.getLogger().handlers)
+    optimise_design(objective, PinnedSpace(hc3.design_space, {}), particles=4, iterations=2)
+    assert not (tmp_path / "report.log").exists()
+    assert logging.getLogger().handlers == handlers
