@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import logging.config
 from dataclasses import dataclass
-from types import ModuleType
 from typing import Any, Callable, Iterator
 
 import numpy as np
