@@ -59,10 +59,13 @@ def prior_update(specialist: Specialist, batch: Batch, gnn_mean: Tensor, gnn_log
         next_action, next_log_prob = sample_tanh_gaussian(*s.policy(batch.next_obs))
         next_q = s.q(batch.next_obs, next_action, target=True).min(dim=0).values
         target = sac_q_target(batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, s.alpha)
-    q_loss = sac_q_loss(s.q(batch.obs, batch.action), target)
     mean, log_std = s.policy(batch.obs)
     action, log_prob = sample_tanh_gaussian(mean, log_std)
-    q_pi = s.critic(torch.cat([batch.obs, action], dim=-1), detach=True).squeeze(-1).min(dim=0).values
+    # one critic pass over [(s, a); (s, π(s))], weight gradients from the first half (as Specialist.update)
+    rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
+    q_data, q_policy = s.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
+    q_loss = sac_q_loss(q_data, target)
+    q_pi = q_policy.min(dim=0).values
     kl = transfer_policy_loss(mean, log_std, gnn_mean, gnn_log_std)
     policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), s.alpha) + weight * kl
     s.optimizer.zero_grad(set_to_none=True)
