@@ -63,6 +63,8 @@ class RunSpec:
             raise RunError("--gnn-prior takes a weight ≥ 0 and applies to --method sgmorph only")
         if self.scale.episodes_per_design >= EPISODE_STRIDE or self.scale.initial_episodes >= EPISODE_STRIDE:
             raise RunError(f"at most {EPISODE_STRIDE - 1} episodes per design")
+        if num_cycles(self) > CYCLE_STRIDE:
+            raise RunError(f"at most {CYCLE_STRIDE} designs per run (initial pool included)")
 
     @property
     def label(self) -> str:
