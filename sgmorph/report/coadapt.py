@@ -141,7 +141,7 @@ def plot_per_morphology(env: str, groups: dict[str, list[dict[str, Any]]], out: 
 
 def plot_episodes(env: str, label: str, runs: list[dict[str, Any]], out: Path) -> Path:
     """Episodic returns in collection order, one panel per seed; shaded spans mark each design
-    (grey initial pool, green exploitation, orange exploration)."""
+    (grey initial pool, green exploitation, orange exploration), labelled with the graph."""
     plt = _pyplot()
     runs = sorted(runs, key=lambda r: r["seed"])
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), squeeze=False, sharex=True)
@@ -152,6 +152,8 @@ def plot_episodes(env: str, label: str, runs: list[dict[str, Any]], out: Path) -
             ax.axvspan(start - 0.5, start + n - 0.5, color=KIND_COLOURS[c["kind"]], lw=0)
             ax.axvline(start - 0.5, color="grey", lw=0.4)
             ax.plot(np.arange(start, start + n), c["returns"], color="k", lw=0.8)
+            ax.text(start + n / 2 - 0.5, 1.0, c["morphology"], transform=ax.get_xaxis_transform(),
+                    ha="center", va="bottom", fontsize=6)
             start += n
         ax.set_ylabel(f"seed {run['seed']}", fontsize=8)
     axes[-1, 0].set_xlabel("episode (grey: initial pool, green: exploitation, orange: exploration)")
