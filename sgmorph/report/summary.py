@@ -20,6 +20,13 @@ def _top3_of(run: dict[str, Any]) -> float:
     return float(np.mean(values)) if values else float("nan")
 
 
+def gain_over_pool(run: dict[str, Any]) -> float:
+    """Best performance among the designs built after the initial pool minus the best of the pool."""
+    pool = [c["best_return"] for c in run["cycles"] if c["kind"] == "initial"]
+    later = [c["best_return"] for c in run["cycles"] if c["kind"] != "initial"]
+    return max(later) - max(pool) if pool and later else float("nan")
+
+
 def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
     """summary.md: one section per family."""
     lines = ["# Co-adaptation report", "",
@@ -31,17 +38,20 @@ def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
             groups.setdefault(r["label"], []).append(r)
         lines += [f"## {env}", "",
                   "| method | runs (seeds) | designs built | episodes | best design | top-3 designs | "
-                  "mean perf. of exploitation designs | mean perf. of exploration designs |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "mean perf. of exploitation designs | mean perf. of exploration designs | "
+                  "best after the pool − best of the pool | best design found in (initial/exploit/explore) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for label, rs in sorted(groups.items()):
             exploit = [np.mean([c["best_return"] for c in r["cycles"] if c["kind"] == "exploit"] or [np.nan]) for r in rs]
             explore = [np.mean([c["best_return"] for c in r["cycles"] if c["kind"] == "explore"] or [np.nan]) for r in rs]
+            found = [r["best"]["kind"] for r in rs if r["best"]]
+            where = "/".join(str(found.count(k)) for k in ("initial", "exploit", "explore"))
             seeds = ",".join(str(r["seed"]) for r in sorted(rs, key=lambda r: r["seed"]))
             built = "/".join(str(r["designs_built"]) for r in rs) + f" of {rs[0]['planned_cycles']}"
             lines.append(
                 f"| {label} | {len(rs)} ({seeds}) | {built} | {sum(r['episodes'] for r in rs)} | "
                 f"{_ms([r['best']['best_return'] for r in rs if r['best']])} | {_ms([_top3_of(r) for r in rs])} | "
-                f"{_ms(exploit)} | {_ms(explore)} |")
+                f"{_ms(exploit)} | {_ms(explore)} | {_ms([gain_over_pool(r) for r in rs])} | {where} |")
         lines += ["", "### Top-3 designs per method (over all its seeds)", ""]
         for label, rs in sorted(groups.items()):
             designs = sorted(((c, r) for r in rs for c in r["cycles"]), key=lambda cr: -cr[0]["best_return"])[:3]
