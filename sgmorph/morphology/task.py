@@ -15,6 +15,8 @@ EPISODE_STEPS = 600
 LINEAR_VELOCITY_SCALE = 0.3
 ANGULAR_VELOCITY_SCALE = 0.1
 JOINT_VELOCITY_SCALE = 0.1
+GLOBAL_SCALE = np.array([1.0, LINEAR_VELOCITY_SCALE, 1.0, ANGULAR_VELOCITY_SCALE, LINEAR_VELOCITY_SCALE])
+"""Scales of (height, x-velocity, pitch, pitch rate, z-velocity) in the global state."""
 FALL_REWARD = -1.0
 """Reward of the step on which the torso pitch leaves its allowed range (a termination)."""
 
@@ -22,17 +24,15 @@ FALL_REWARD = -1.0
 def global_state(height: float, vx: float, pitch: float, pitch_rate: float, vz: float) -> np.ndarray:
     """The global state s^g given to every node: height relative to the start (m), scaled
     x-velocity, pitch (rad), scaled pitch rate, scaled z-velocity. Arguments may be arrays
-    of equal shape; the result has a last axis of 5."""
-    parts = (
-        height,
-        np.multiply(vx, LINEAR_VELOCITY_SCALE),
-        pitch,
-        np.multiply(pitch_rate, ANGULAR_VELOCITY_SCALE),
-        np.multiply(vz, LINEAR_VELOCITY_SCALE),
-    )
-    if all(np.ndim(v) == 0 for v in parts):  # the simulator's hot path: one state
-        return np.array(parts, dtype=np.float32)
-    return np.stack(np.broadcast_arrays(*parts), axis=-1).astype(np.float32)
+    of one shape (or scalars); the result has a last axis of 5."""
+    parts = (height, vx, pitch, pitch_rate, vz)
+    try:
+        raw = np.array(parts, dtype=np.float64)
+    except ValueError:  # scalars mixed with arrays
+        raw = np.array(np.broadcast_arrays(*parts), dtype=np.float64)
+    if raw.ndim > 1:
+        raw = np.moveaxis(raw, 0, -1)
+    return (raw * GLOBAL_SCALE).astype(np.float32)
 
 
 def node_states(joint_position: np.ndarray, joint_velocity: np.ndarray, motor_range: float) -> np.ndarray:
@@ -47,11 +47,13 @@ def node_states(joint_position: np.ndarray, joint_velocity: np.ndarray, motor_ra
 
 def locomotion_reward(x_velocity: float | np.ndarray) -> float | np.ndarray:
     """r(s) = max(Δx / 10, 0), with Δx the torso's velocity along x in m/s (paper, Environment 1)."""
-    r = np.maximum(np.asarray(x_velocity, dtype=np.float64) / 10.0, 0.0)
-    return float(r) if r.ndim == 0 else r
+    if np.ndim(x_velocity) == 0:  # the simulator's hot path: one step
+        return max(float(x_velocity) / 10.0, 0.0)
+    return np.maximum(np.asarray(x_velocity, dtype=np.float64) / 10.0, 0.0)
 
 
 def has_fallen(pitch: float | np.ndarray, max_abs_pitch: float = 1.25) -> bool | np.ndarray:
     """The episode ends early when |torso pitch| exceeds max_abs_pitch radians."""
-    fallen = np.abs(np.asarray(pitch)) > max_abs_pitch
-    return bool(fallen) if fallen.ndim == 0 else fallen
+    if np.ndim(pitch) == 0:
+        return abs(float(pitch)) > max_abs_pitch
+    return np.abs(np.asarray(pitch)) > max_abs_pitch

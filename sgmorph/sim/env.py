@@ -131,7 +131,7 @@ class MorphEnv(gym.Env):
         return self._observe(q, qd), {"x": self._x, "x_velocity": 0.0}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.num_nodes), -1.0, 1.0)
+        a = np.minimum(np.maximum(np.asarray(action, dtype=np.float64).reshape(self.num_nodes), -1.0), 1.0)
         q, qd = self._state  # read after the previous physics step: nothing moved since
         torque = self._max_torque * a + joint_spring_torque(q[ROOT_JOINTS:], qd[ROOT_JOINTS:], self._stiffness)
         p.setJointMotorControlArray(self._robot, self._node_joints, p.TORQUE_CONTROL, forces=torque, physicsClientId=self._client)
