@@ -9,7 +9,7 @@ from typing import Any, Callable, Iterator
 
 import typer
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from sgmorph_cli import common
@@ -19,7 +19,7 @@ from sgmorph_cli import common
 def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
     """A rich progress bar per graph, fed by the advisor's progress(morphology, done, total)."""
     columns = (TextColumn("PSO {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=common.err_console, transient=hidden, disable=hidden) as bar:
+    with common.progress(*columns, hidden=hidden) as bar:
         tasks: dict[str, Any] = {}
 
         def show(morphology: str, done: int, total: int) -> None:

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable, NoReturn
+from typing import Any, Callable, Iterator, NoReturn
 
 import typer
 from rich.console import Console
+from rich.progress import Progress, ProgressColumn
 
 from sgmorph.errors import SgmorphError
 
@@ -47,6 +49,23 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+@contextlib.contextmanager
+def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[Progress]:
+    """A rich progress bar on stderr. It is erased when hidden (--json) and when the command
+    fails, so that an error stays one line."""
+    bar = Progress(*columns, console=err_console, transient=hidden, disable=hidden)
+    with bar:
+        try:
+            yield bar
+        except BaseException:
+            for task in bar.tasks:
+                bar.update(task.id, visible=False)
+            bar.live.transient = True
+            bar.live.stop()
+            bar.disable = True  # stop() on leaving the block would print an empty line
+            raise
 
 
 def run(action: Callable[[], Any]) -> Any:

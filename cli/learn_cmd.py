@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +18,9 @@ ConfigOption = typer.Option(None, "--config", help="JSON or YAML file of hyperpa
 SetOption = typer.Option(None, "--set", help="Override one hyperparameter, e.g. --set graph_sac.alpha=0.02 (repeatable).")
 
 
-def _progress(json_out: bool, label: str) -> Progress:
+def _progress(json_out: bool, label: str) -> "contextlib.AbstractContextManager[Progress]":
     columns = (TextColumn(label), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(), TextColumn("{task.fields[losses]}"))
-    return Progress(*columns, console=common.err_console, transient=json_out)
+    return common.progress(*columns, hidden=json_out)
 
 
 def _losses(metrics: dict[str, float]) -> str:

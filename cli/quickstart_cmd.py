@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
 from sgmorph_cli import common
 
@@ -37,7 +37,7 @@ def register(app: typer.Typer) -> None:
         plan = QuickstartPlan(env, designs_per_graph, episodes, iterations, top, particles, pso_iters, seed)
         root = common.store_path(store)
         columns = (TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[note]}"))
-        with Progress(*columns, console=common.err_console, transient=json_out) as bar:
+        with common.progress(*columns, hidden=json_out) as bar:
             tasks: dict[str, Any] = {}
 
             def step(stage: str, event: dict[str, Any]) -> None:

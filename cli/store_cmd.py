@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.markup import escape
 from rich.table import Table
 
@@ -144,7 +144,7 @@ def register(app: typer.Typer) -> None:
                 chosen = morph.validate_design(chosen).tolist()
             columns = (TextColumn("episode"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("steps {task.fields[steps]}  return {task.fields[ret]}"))
-            with Progress(*columns, console=common.err_console, transient=json_out) as bar:
+            with common.progress(*columns, hidden=json_out) as bar:
                 task = bar.add_task("collect", total=episodes, steps=0, ret="-")
 
                 def show(event: dict[str, Any]) -> None:

@@ -83,3 +83,8 @@ def test_user_family_works_like_a_builtin(runner: CliRunner, tmp_path: Path) -> 
     result = runner.invoke(app, ["render", "--env", str(path), "--morphology", "dog4", "-o", str(tmp_path / "dog.png")])
     assert result.exit_code == 0, result.output
     assert image(tmp_path / "dog.png").std() > 0.05
+
+
+def test_failing_command_leaves_no_progress_bar(runner: CliRunner, tmp_path: Path) -> None:
+    result = runner.invoke(app, ["train-generalist", "--env", "halfcheetah", "--store", str(tmp_path / "empty")])
+    assert "holds no transitions" in one_line_error(result)
