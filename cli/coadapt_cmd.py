@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
 from sgmorph_cli import common
 
@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
             spec = RunSpec(env, method, scale, make_scale(scale, **values), seed, gnn_prior)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
-            with Progress(*columns, console=common.err_console, transient=json_out) as bar:
+            with common.progress(*columns, hidden=json_out) as bar:
                 designs = bar.add_task("designs", total=None, info=spec.run_id)
                 episodes = bar.add_task("episodes", total=None, info="")
 
