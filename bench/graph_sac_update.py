@@ -12,16 +12,13 @@ twin-Q networks, a critic step then an actor step (two backward passes), a Polya
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import random
-import statistics
-import time
 from typing import Callable
 
 import torch
 from torch import nn
 
+from bench.update_rates import compare
 from sgmorph.morphology import MorphGraph, load_family
 from sgmorph.nn.graph_batch import design_features, node_inputs
 from sgmorph.nn.heads import sample_tanh_gaussian
@@ -124,14 +121,6 @@ def replay() -> GraphReplay:
     return GraphReplay(buckets)
 
 
-def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
-    """(updates per wall-clock second, updates per CPU second of this process)."""
-    start, cpu = time.perf_counter(), time.process_time()
-    for _ in range(n):
-        update()
-    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=5)
@@ -145,20 +134,8 @@ def main() -> None:
     plain = plain_graph_sac(5 + 2 + 1)
     ours = lambda: generalist.update(data.sample(128, 5, rng=rng))  # noqa: E731  (sampling included)
     reference = lambda: plain(data.sample(128, 5, rng=rng))  # noqa: E731
-    rate(ours, 3), rate(reference, 3)  # warm-up
-    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
-    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
-    for _ in range(args.runs):
-        for name, fn in (("plain", reference), ("sgmorph", ours)):
-            w, c = rate(fn, args.updates)
-            wall[name].append(w)
-            cpu[name].append(c)
-    report = {"threads": args.threads, "load_average": round(os.getloadavg()[0], 2)}
-    for label, res in (("wall", wall), ("per_cpu_second", cpu)):
-        med = {k: statistics.median(v) for k, v in res.items()}
-        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
-                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
-    print(json.dumps(report))
+    compare(ours, reference, args.runs, args.updates, args.threads, warmup=3)
+
 
 if __name__ == "__main__":
     main()

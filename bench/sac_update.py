@@ -7,16 +7,13 @@ CleanRL-style PyTorch SAC, measured in the same run, interleaved.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import statistics
-import time
 from typing import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from bench.update_rates import compare
 from sgmorph.config import SACConfig
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
@@ -78,14 +75,6 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
     return update
 
 
-def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
-    """(updates per wall-clock second, updates per CPU second of this process)."""
-    start, cpu = time.perf_counter(), time.process_time()
-    for _ in range(n):
-        update()
-    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=5)
@@ -102,20 +91,8 @@ def main() -> None:
     specialist = Specialist(obs_dim, act_dim, SACConfig())
     ours = lambda: specialist.update(buffer.sample(256))  # noqa: E731
     reference = plain_sac(obs_dim, act_dim, buffer, 256)
-    rate(ours, 20), rate(reference, 20)  # warm-up
-    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
-    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
-    for _ in range(args.runs):
-        for name, fn in (("plain", reference), ("sgmorph", ours)):
-            w, c = rate(fn, args.updates)
-            wall[name].append(w)
-            cpu[name].append(c)
-    report = {"threads": args.threads, "load_average": round(os.getloadavg()[0], 2)}
-    for label, res in (("wall", wall), ("per_cpu_second", cpu)):
-        med = {k: statistics.median(v) for k, v in res.items()}
-        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
-                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
-    print(json.dumps(report))
+    compare(ours, reference, args.runs, args.updates, args.threads, warmup=20)
+
 
 if __name__ == "__main__":
     main()

@@ -1,0 +1,36 @@
+"""Shared timing of learning updates: ours against a plain reference, alternately in one process."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from typing import Callable
+
+
+def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
+    """(updates per wall-clock second, updates per CPU second of this process)."""
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        update()
+    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
+
+
+def compare(ours: Callable[[], object], reference: Callable[[], object], runs: int, updates: int, threads: int,
+            warmup: int) -> None:
+    """Time both `runs` times (alternating, after a warm-up) and print medians and ratios as JSON."""
+    rate(ours, warmup), rate(reference, warmup)
+    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+    for _ in range(runs):
+        for name, fn in (("plain", reference), ("sgmorph", ours)):
+            w, c = rate(fn, updates)
+            wall[name].append(w)
+            cpu[name].append(c)
+    report: dict[str, object] = {"threads": threads, "load_average": round(os.getloadavg()[0], 2)}
+    for label, res in (("wall", wall), ("per_cpu_second", cpu)):
+        med = {k: statistics.median(v) for k, v in res.items()}
+        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
+                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
+    print(json.dumps(report))
