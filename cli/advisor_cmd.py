@@ -30,19 +30,6 @@ def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
         yield show
 
 
-def set_threads(threads: int) -> None:
-    """--threads: torch intra-op threads for this command (0 keeps torch's default).
-
-    One thread is the default: on the 2-core benchmark machine under load, the objective ran
-    4-6x faster with 1 thread than with 2 (docs/benchmarks.md)."""
-    import torch
-
-    if threads < 0:
-        raise typer.BadParameter("must be 0 or more", param_hint="--threads")
-    if threads:
-        torch.set_num_threads(threads)
-
-
 def print_proposal(rows: list[dict[str, Any]], title: str) -> None:
     """The ranking as a table: rank, graph, DoF, design by parameter name, score, uncertainty, experience."""
     table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left")
@@ -80,7 +67,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of PSO, start-state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: float32 or "
                                       "bfloat16 (default: bfloat16 where the CPU has it natively)."),
-        threads: int = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores)."),
+        threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
@@ -90,7 +77,7 @@ def register(app: typer.Typer) -> None:
 
         if select not in ("greedy", "rank"):
             raise typer.BadParameter("must be greedy or rank", param_hint="--select")
-        set_threads(threads)
+        common.set_threads(threads)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
@@ -131,14 +118,14 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: float32 or "
                                       "bfloat16 (default: bfloat16 where the CPU has it natively)."),
-        threads: int = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores)."),
+        threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
     ) -> None:
         """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
-        set_threads(threads)
+        common.set_threads(threads)
 
         def action() -> Path:
             with pso_progress(hidden=False) as show:

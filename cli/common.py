@@ -23,6 +23,7 @@ DEBUG = {"on": False}
 
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
+ThreadsOption = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores).")
 
 
 def store_path(store: Path | None) -> Path:
@@ -66,6 +67,19 @@ def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[P
             bar.live.stop()
             bar.disable = True  # stop() on leaving the block would print an empty line
             raise
+
+
+def set_threads(threads: int) -> None:
+    """--threads: torch intra-op threads for this command (0 keeps torch's default).
+
+    One thread is the default: on the 2-core benchmark machine under load, the objective ran
+    4-6x faster with 1 thread than with 2 (docs/benchmarks.md)."""
+    import torch
+
+    if threads < 0:
+        raise typer.BadParameter("must be 0 or more", param_hint="--threads")
+    if threads:
+        torch.set_num_threads(threads)
 
 
 def run(action: Callable[[], Any]) -> Any:

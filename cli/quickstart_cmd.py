@@ -22,18 +22,16 @@ def register(app: typer.Typer) -> None:
         particles: int = typer.Option(40, "--particles", min=1, help="PSO particles per graph."),
         pso_iters: int = typer.Option(20, "--pso-iters", min=1, help="PSO iterations per graph."),
         seed: int = typer.Option(0, "--seed"),
-        threads: int = typer.Option(1, "--threads", min=1, help="torch threads (1 is fastest for these small networks)."),
+        threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
         """Build a small store, train a generalist on it and propose the best designs."""
-        import torch
-
         from sgmorph.quickstart import QuickstartPlan, run_quickstart
         from sgmorph.store import Store
         from sgmorph_cli.advisor_cmd import print_proposal
 
-        torch.set_num_threads(threads)
+        common.set_threads(threads)
         plan = QuickstartPlan(env, designs_per_graph, episodes, iterations, top, particles, pso_iters, seed)
         root = common.store_path(store)
         columns = (TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[note]}"))
