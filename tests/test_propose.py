@@ -18,6 +18,7 @@ from sgmorph.design.generalist import find_generalist, load_generalist
 from sgmorph.design.objective import Objective
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import load_family
+from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import save_model
 from sgmorph.store import Store
@@ -57,8 +58,10 @@ def test_objective_on_a_real_checkpoint_matches_the_generalist(stores):
     assert s0_global.shape == (3, 5)
     designs = m.design_space.sample(5, seed=0)
     values = Objective(gen, m, s0_global, s0_nodes, chunk_transitions=4).evaluate(designs)
-    with torch.no_grad():
-        per_pair = gen.design_q_values(m, designs, s0_global.float(), s0_nodes.float())  # [P, K], min of twins
+    with torch.no_grad():  # reference: every (design, start state) pair in one unchunked pass
+        batch = GraphBatch.from_design_grid(m.graph, design_features(m.design_space, designs), s0_global.float(), s0_nodes.float())
+        mean, _ = gen.policy(batch)
+        per_pair = gen.q(batch, torch.tanh(mean)).reshape(len(designs), -1)  # [P, K], min of twins
     np.testing.assert_allclose(values.score, per_pair.mean(dim=1).numpy(), rtol=1e-5, atol=1e-6)
     assert np.all(values.uncertainty >= 0) and np.any(values.uncertainty > 0)
     assert len(set(np.round(values.score, 7))) == 5  # the design changes the value

@@ -13,21 +13,19 @@ API for the design advisor (Eq. mopt)::
     batch = GraphBatch.from_design_grid(morphology.graph, feats, s0_global, s0_nodes)
     mean, log_std = gen.policy(batch)                 # per node, P*K transitions
     q = gen.q(batch, torch.tanh(mean))                # [P*K], node-averaged, min of twins
-    # or in one call, chunked:  gen.design_q_values(morphology, designs, s0_global, s0_nodes) -> [P, K]
+    # sgmorph.design.objective.Objective evaluates this for many designs in chunks (Eq. mopt)
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from sgmorph.config import GraphSACConfig
-from sgmorph.morphology import Morphology
 from sgmorph.nn.gnn import GraphPolicy, GraphQ
-from sgmorph.nn.graph_batch import GraphBatch, design_features
+from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.rl.replay import GraphTransitions
 from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
@@ -127,30 +125,6 @@ class Generalist:
         soft_update(self.critic_target, self.critic, c.tau)
         q_value, pl, ql = torch.stack([q_pi.mean(), policy_loss, q_loss]).tolist()
         return {"q_loss": ql, "policy_loss": pl, "q": q_value}
-
-    @torch.no_grad()
-    def design_q_values(
-        self,
-        morphology: Morphology,
-        designs: np.ndarray | Tensor,
-        start_global: Tensor,
-        start_nodes: Tensor,
-        chunk_transitions: int = 16384,
-    ) -> Tensor:
-        """Node-averaged Q of the mean policy action for every (design, start state) pair -> [P, K].
-
-        designs [P, dim] (raw values), start_global [K, 5], start_nodes [K, N, 2]; the P x K
-        pairs are evaluated in batched forward passes of at most ~chunk_transitions transitions.
-        """
-        feats = design_features(morphology.design_space, designs)
-        k = start_global.shape[0]
-        per_chunk = max(1, chunk_transitions // max(1, k))
-        rows = []
-        for f in feats.split(per_chunk):
-            batch = GraphBatch.from_design_grid(morphology.graph, f, start_global.float(), start_nodes.float())
-            mean, _ = self.policy(batch)
-            rows.append(self.q(batch, torch.tanh(mean)).reshape(f.shape[0], k))
-        return torch.cat(rows)
 
     def tensors(self) -> dict[str, Tensor]:
         """All weights, targets and optimiser state, for a checkpoint."""
