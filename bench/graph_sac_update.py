@@ -22,6 +22,7 @@ from bench.update_rates import compare
 from sgmorph.morphology import MorphGraph, load_family
 from sgmorph.nn.graph_batch import design_features, node_inputs
 from sgmorph.nn.heads import sample_tanh_gaussian
+from sgmorph.nn.runtime import keep_freed_memory
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, GraphTransitions
 
@@ -127,6 +128,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
+    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     data, rng = replay(), random.Random(0)

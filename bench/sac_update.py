@@ -15,6 +15,7 @@ from torch import nn
 
 from bench.update_rates import compare
 from sgmorph.config import SACConfig
+from sgmorph.nn.runtime import keep_freed_memory
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 
@@ -82,6 +83,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--dof", type=int, default=6)
     args = parser.parse_args()
+    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     obs_dim, act_dim = 5 + 2 * args.dof, args.dof

@@ -26,6 +26,10 @@ import yaml
 from sgmorph.errors import SgmorphError
 
 
+PRECISIONS = ("auto", "float32", "bfloat16")
+"""Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
+
+
 class ConfigError(SgmorphError):
     """A config file or override names an unknown key or holds a value of the wrong type."""
 
@@ -47,6 +51,8 @@ class SACConfig:
     replay_size: int = 1_000_000
     log_std_min: float = -20.0
     log_std_max: float = 2.0
+    precision: str = "auto"
+    """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
 
 
 @dataclass
@@ -70,6 +76,8 @@ class GraphSACConfig:
     iters_per_episode: int = 100
     log_std_min: float = -20.0
     log_std_max: float = 2.0
+    precision: str = "auto"
+    """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
 
 
 @dataclass
@@ -86,6 +94,8 @@ class DistillConfig:
     """Share of imagined (s, a) pairs whose action is the stored one; the rest sample the GNN policy."""
     chunk_size: int = 8192
     """Imagined states per GNN forward pass when computing the targets."""
+    precision: str = "auto"
+    """Hidden-layer matrix products of targets and updates: auto, float32 or bfloat16."""
 
 
 @dataclass
@@ -108,8 +118,18 @@ class LearningConfig:
         return _apply(cls(), data, "")
 
 
+_CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS}
+"""Allowed values of the string settings, by key."""
+
+
 def _coerce(value: Any, current: Any, where: str) -> Any:
-    if isinstance(current, bool):
+    if isinstance(current, str):
+        key = where.rsplit(".", 1)[-1]
+        if isinstance(value, str) and value in _CHOICES.get(key, (value,)):
+            return value
+        if key in _CHOICES:
+            raise ConfigError(f"config {where}: expected one of {', '.join(_CHOICES[key])}, got {value!r}")
+    elif isinstance(current, bool):
         if isinstance(value, bool):
             return value
     elif isinstance(current, int):

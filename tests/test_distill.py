@@ -40,7 +40,7 @@ def test_distilled_mlp_matches_the_gnn_on_held_out_states() -> None:
     specialist, metrics = distill(gen, morph, design, states(4, 6000, seed=0), config)
 
     held_out = states(4, 500, seed=99)
-    target = gnn_targets(gen, morph, design, held_out, 0.5, 4096)
+    target = gnn_targets(gen, morph, design, held_out, 0.5, 4096, precision="float32")
     with torch.no_grad():
         mean, log_std = specialist.policy(target.obs)
         q = specialist.q(target.obs, target.action).mean(0)

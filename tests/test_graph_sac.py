@@ -58,14 +58,15 @@ def evaluate_q(gen: Generalist, replay: GraphReplay) -> tuple[torch.Tensor, torc
         return gen.q(t.batch, t.action, reduce="mean"), t.reward
 
 
-def test_q_loss_falls_and_q_matches_known_one_step_returns() -> None:
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_q_loss_falls_and_q_matches_known_one_step_returns(precision: str) -> None:
     torch.manual_seed(0)
 
     def reward(g: torch.Tensor, nodes: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return 0.5 * g[:, 0] + nodes[:, :, 0].mean(1) - 0.5 * action.mean(1)
 
     replay = GraphReplay(buckets(reward, terminated=True))
-    gen = Generalist(2, GraphSACConfig(**SMALL))
+    gen = Generalist(2, GraphSACConfig(**SMALL, precision=precision))
     losses = train(gen, replay, 400)
     assert sum(losses[-20:]) / 20 < 0.15 * sum(losses[:20]) / 20
     q, returns = evaluate_q(gen, replay)

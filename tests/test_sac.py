@@ -39,10 +39,11 @@ def mean_return(env: Reach, act) -> float:
     return float(total.mean())
 
 
-def test_sac_beats_random_actions_on_a_small_control_task() -> None:
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_sac_beats_random_actions_on_a_small_control_task(precision: str) -> None:
     torch.manual_seed(0)
     env = Reach(seed=0)
-    sac = Specialist(2, 2, SACConfig(hidden=(64, 64), batch_size=128, gamma=0.9))
+    sac = Specialist(2, 2, SACConfig(hidden=(64, 64), batch_size=128, gamma=0.9, precision=precision))
     buffer = ReplayBuffer(2, 2, 100_000)
     losses = []
     for _ in range(30):  # episodes of 16 parallel copies, 25 updates after each

@@ -26,19 +26,19 @@ from torch import Tensor
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
+from sgmorph.nn.precision import matmul_precision, resolve_precision
 
 DEFAULT_CHUNK = 2048
 """Transitions per forward pass (measured in bench/objective.py)."""
 
 PRECISIONS = ("float32", "bfloat16")
-"""float32, or bfloat16 autocast for the networks' matrix products (values accumulated in float32)."""
+"""float32, or bfloat16 for the networks' hidden matrix products (sgmorph.nn.precision)."""
 
 
 def search_precision() -> str:
     """The default precision of the design search: bfloat16 where the CPU multiplies bfloat16
-    natively (oneDNN reports support), else float32. Reported scores are always float32."""
-    supported = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
-    return "bfloat16" if supported is not None and supported() else "float32"
+    natively, else float32. Reported scores are always float32."""
+    return resolve_precision("auto")
 
 
 class GeneralistNets(Protocol):
@@ -131,7 +131,7 @@ class Objective:
         spread = features.new_zeros(p)
         for p0 in range(0, p, p_step):
             for s0 in range(0, self.num_start_states, s_step):
-                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+                with matmul_precision(self.precision):
                     q = node_averaged_q(
                         self.generalist,
                         self.morphology,

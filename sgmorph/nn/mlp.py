@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from sgmorph.nn.precision import full_precision
+
 
 WeightGrad = Literal["all", "none", "first_half"]
 
@@ -27,6 +29,11 @@ class _FirstHalfLinear(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+        if torch.is_autocast_enabled("cpu"):
+            # cast here, as autocast would, so that backward multiplies in the same precision
+            dtype = torch.get_autocast_dtype("cpu")
+            x, weight = x.to(dtype), weight.to(dtype)
+            bias = None if bias is None else bias.to(dtype)
         ctx.save_for_backward(x, weight)
         ctx.has_bias = bias is not None
         return F.linear(x, weight, bias)
@@ -34,6 +41,7 @@ class _FirstHalfLinear(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, Tensor, Tensor | None]:
         x, weight = ctx.saved_tensors
+        grad = grad.to(weight.dtype)
         n = x.shape[0] // 2
         grad_x = grad @ weight if ctx.needs_input_grad[0] else None
         grad_w = grad[:n].t() @ x[:n]
@@ -52,7 +60,12 @@ def linear(layer: nn.Linear, x: Tensor, weight_grad: WeightGrad = "all") -> Tens
 
 
 class MLP(nn.Module):
-    """in -> hidden... (activation) -> out."""
+    """in -> hidden... (activation) -> out.
+
+    Under `sgmorph.nn.precision.matmul_precision("bfloat16")` the hidden layers multiply in
+    bfloat16; the last layer always computes in float32 (outputs are Q values and action
+    parameters, which bfloat16's 3 significant digits would blur).
+    """
 
     def __init__(
         self,
@@ -70,7 +83,9 @@ class MLP(nn.Module):
         """Evaluate the network on rows x [B, in] (see `linear` for weight_grad)."""
         for layer in self.layers[:-1]:
             x = self.activation(linear(layer, x, weight_grad))
-        return linear(self.layers[-1], x, weight_grad)
+        last = self.layers[-1]
+        with full_precision():
+            return linear(last, x.to(last.weight.dtype), weight_grad)
 
 
 class TwinMLP(nn.Module):

@@ -21,6 +21,7 @@ from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
+from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import flat_obs
 from sgmorph.rl.sac import Specialist
@@ -84,6 +85,7 @@ def gnn_targets(
     stored_action_fraction: float,
     chunk_size: int,
     generator: torch.Generator | None = None,
+    precision: str = "auto",
 ) -> TransferTargets:
     """Label imagined states with the GNN's policy and Q for design ξ (batched, chunk by chunk).
 
@@ -94,11 +96,12 @@ def gnn_targets(
     parts: list[tuple[Tensor, ...]] = []
     for g, nodes, stored in zip(*(t.split(chunk_size) for t in (states.obs_global, states.obs_nodes, states.action))):
         batch = GraphBatch.from_morphology(morphology, g, nodes, feats)
-        mean, log_std = generalist.policy(batch)
-        sampled = sample_tanh_gaussian(mean, log_std)[0].reshape(stored.shape)
-        keep = torch.rand(stored.shape[0], 1, generator=generator) < stored_action_fraction
-        action = torch.where(keep, stored, sampled)
-        q = generalist.q(batch, action.reshape(-1))
+        with matmul_precision(precision):
+            mean, log_std = generalist.policy(batch)
+            sampled = sample_tanh_gaussian(mean, log_std)[0].reshape(stored.shape)
+            keep = torch.rand(stored.shape[0], 1, generator=generator) < stored_action_fraction
+            action = torch.where(keep, stored, sampled)
+            q = generalist.q(batch, action.reshape(-1))
         parts.append((flat_obs(g, nodes), action, mean.reshape(stored.shape), log_std.reshape(stored.shape), q))
     obs, action, mean, log_std, q = (torch.cat(p) for p in zip(*parts))
     return TransferTargets(obs, action, mean, log_std, q)
@@ -121,7 +124,9 @@ def distill(
             f"the generalist takes {generalist.params_per_node} design parameters per node, "
             f"morphology {morphology.id!r} has {morphology.design_space.params_per_node}"
         )
-    targets = gnn_targets(generalist, morphology, design, states, c.stored_action_fraction, c.chunk_size, generator)
+    targets = gnn_targets(
+        generalist, morphology, design, states, c.stored_action_fraction, c.chunk_size, generator, c.precision
+    )
     n = morphology.dof
     specialist = Specialist(targets.obs.shape[1], n, config.sac)
     optimizer = make_adam(
@@ -129,9 +134,10 @@ def distill(
     )
     for it in range(1, c.iterations + 1):
         idx = torch.randint(len(states), (c.batch_size,), generator=generator)
-        mean, log_std = specialist.policy(targets.obs[idx])
-        policy_loss = transfer_policy_loss(mean, log_std, targets.mean[idx], targets.log_std[idx])
-        q_loss = transfer_q_loss(specialist.q(targets.obs[idx], targets.action[idx]), targets.q[idx])
+        with matmul_precision(c.precision):
+            mean, log_std = specialist.policy(targets.obs[idx])
+            policy_loss = transfer_policy_loss(mean, log_std, targets.mean[idx], targets.log_std[idx])
+            q_loss = transfer_q_loss(specialist.q(targets.obs[idx], targets.action[idx]), targets.q[idx])
         optimizer.zero_grad(set_to_none=True)
         (policy_loss + q_loss).backward()
         optimizer.step()

@@ -27,6 +27,7 @@ from sgmorph.config import GraphSACConfig
 from sgmorph.nn.gnn import GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
+from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import GraphTransitions
 from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
 
@@ -106,19 +107,20 @@ class Generalist:
         """One Graph-SAC update (Eqs. GNN::value and GNN::policy) of actor, twin critic and targets."""
         c = self.config
         batch = t.batch
-        with torch.no_grad():
-            next_batch = t.next_batch
-            next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
-            next_q = self.q(next_batch, next_action, target=True)
-            target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
-        action, log_prob = sample_tanh_gaussian(*self.policy(batch))
-        # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
-        both = batch.stacked_twice(batch.x)
-        q_nodes = self.critic(both, torch.cat([t.action, action]), weight_grad="first_half")
-        q_data, q_policy_nodes = q_nodes.chunk(2, dim=-1)
-        q_loss = graph_q_loss(batch, q_data, target)
-        q_pi = batch.node_mean(q_policy_nodes).min(dim=0).values
-        policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
+        with matmul_precision(c.precision):
+            with torch.no_grad():
+                next_batch = t.next_batch
+                next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
+                next_q = self.q(next_batch, next_action, target=True)
+                target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
+            action, log_prob = sample_tanh_gaussian(*self.policy(batch))
+            # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
+            both = batch.stacked_twice(batch.x)
+            q_nodes = self.critic(both, torch.cat([t.action, action]), weight_grad="first_half")
+            q_data, q_policy_nodes = q_nodes.chunk(2, dim=-1)
+            q_loss = graph_q_loss(batch, q_data, target)
+            q_pi = batch.node_mean(q_policy_nodes).min(dim=0).values
+            policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()
         self.optimizer.step()

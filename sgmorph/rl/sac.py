@@ -18,6 +18,7 @@ from torch import Tensor
 from sgmorph.config import SACConfig
 from sgmorph.nn.heads import sample_tanh_gaussian, split_mean_log_std
 from sgmorph.nn.mlp import MLP, TwinMLP
+from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import Batch
 from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
 
@@ -77,19 +78,20 @@ class Specialist:
     def update(self, batch: Batch) -> dict[str, float]:
         """One SAC update of actor, twin critic and targets from one batch; returns the losses."""
         c = self.config
-        with torch.no_grad():
-            next_action, next_log_prob = sample_tanh_gaussian(*self.policy(batch.next_obs))
-            next_q = self.q(batch.next_obs, next_action, target=True).min(dim=0).values
-            target = sac_q_target(
-                batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, self.alpha
-            )
-        action, log_prob = sample_tanh_gaussian(*self.policy(batch.obs))
-        # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
-        rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
-        q_data, q_policy = self.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
-        q_loss = sac_q_loss(q_data, target)
-        q_pi = q_policy.min(dim=0).values
-        policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
+        with matmul_precision(c.precision):
+            with torch.no_grad():
+                next_action, next_log_prob = sample_tanh_gaussian(*self.policy(batch.next_obs))
+                next_q = self.q(batch.next_obs, next_action, target=True).min(dim=0).values
+                target = sac_q_target(
+                    batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, self.alpha
+                )
+            action, log_prob = sample_tanh_gaussian(*self.policy(batch.obs))
+            # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
+            rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
+            q_data, q_policy = self.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
+            q_loss = sac_q_loss(q_data, target)
+            q_pi = q_policy.min(dim=0).values
+            policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()
         self.optimizer.step()
