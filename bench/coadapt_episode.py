@@ -23,7 +23,6 @@ from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.scales import SCALES
 from sgmorph.collect import RandomPolicy, collect, run_episode
 from sgmorph.morphology import get_morphology
-from sgmorph.nn.runtime import keep_freed_memory
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import SpecialistPolicy
 from sgmorph.sim import MorphEnv
@@ -39,7 +38,6 @@ def main() -> None:
     parser.add_argument("--mlp-iters", type=int, default=1000)
     parser.add_argument("--gnn-iters", type=int, default=100)
     args = parser.parse_args()
-    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     config = learning_config(SCALES["paper"])

@@ -1,6 +1,6 @@
 """Graph-SAC update speed: 640 transitions (128 from each of 5 graphs of 2-6 nodes, HalfCheetah
-hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist against a plain
-reference measured in the same run, interleaved.
+hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (default precision, and float32) against a
+plain reference measured in the same run, in turn.
 
 The reference is the straightforward implementation: a Python loop over the graphs of the
 batch, message passing graph by graph with nn.Linear on concatenated inputs, separate
@@ -13,16 +13,18 @@ from __future__ import annotations
 
 import argparse
 import random
+from functools import partial
 from typing import Callable
 
 import torch
 from torch import nn
 
 from bench.update_rates import compare
+from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import MorphGraph, load_family
 from sgmorph.nn.graph_batch import design_features, node_inputs
 from sgmorph.nn.heads import sample_tanh_gaussian
-from sgmorph.nn.runtime import keep_freed_memory
+from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, GraphTransitions
 
@@ -128,15 +130,16 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
-    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     data, rng = replay(), random.Random(0)
-    generalist = Generalist(1)
     plain = plain_graph_sac(5 + 2 + 1)
-    ours = lambda: generalist.update(data.sample(128, 5, rng=rng))  # noqa: E731  (sampling included)
-    reference = lambda: plain(data.sample(128, 5, rng=rng))  # noqa: E731
-    compare(ours, reference, args.runs, args.updates, args.threads, warmup=3)
+    variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
+    for precision in ("auto", "float32"):
+        generalist = Generalist(1, GraphSACConfig(precision=precision))
+        # batch sampling is included in every variant's time
+        variants[f"sgmorph {resolve_precision(precision)}"] = partial(lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
+    compare(variants, args.runs, args.updates, args.threads, warmup=3)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ import torch
 from sgmorph.design.objective import DEFAULT_CHUNK, Objective, node_averaged_q
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import design_features
-from sgmorph.nn.runtime import keep_freed_memory
 from sgmorph.rl.graph_sac import Generalist
 
 
@@ -48,7 +47,6 @@ def main() -> None:
     ap.add_argument("--chunks", default=f"1024,2048,{DEFAULT_CHUNK},8192,16384")
     ap.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     args = ap.parse_args()
-    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -24,7 +24,6 @@ import torch
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import load_family
-from sgmorph.nn.runtime import keep_freed_memory
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import save_model
 from sgmorph.store import Store
@@ -46,7 +45,6 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=40, help="episodes per design when building the store")
     ap.add_argument("--precision", default=None, help="pass --precision to propose (default: propose's own)")
     args = ap.parse_args()
-    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     if not (args.store / "models").is_dir():
         build_store(args.store, args.episodes)
     cmd = [str(Path(sys.executable).parent / "sgmorph"), "propose", "--env", "halfcheetah", "--top", "7", "--json",

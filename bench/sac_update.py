@@ -1,5 +1,5 @@
-"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist against a plain
-CleanRL-style PyTorch SAC, measured in the same run, interleaved.
+"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (default
+precision, and float32) against a plain CleanRL-style PyTorch SAC, measured in the same run, in turn.
 
     python -m bench.sac_update [--runs 5] [--updates 200] [--threads 2] [--dof 6]
 """
@@ -7,6 +7,7 @@ CleanRL-style PyTorch SAC, measured in the same run, interleaved.
 from __future__ import annotations
 
 import argparse
+from functools import partial
 from typing import Callable
 
 import torch
@@ -15,7 +16,7 @@ from torch import nn
 
 from bench.update_rates import compare
 from sgmorph.config import SACConfig
-from sgmorph.nn.runtime import keep_freed_memory
+from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 
@@ -83,17 +84,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--dof", type=int, default=6)
     args = parser.parse_args()
-    keep_freed_memory()  # as every sgmorph command does; the reference runs in the same process
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     obs_dim, act_dim = 5 + 2 * args.dof, args.dof
     buffer = ReplayBuffer(obs_dim, act_dim, 100_000)
     m = 60_000
     buffer.add(torch.randn(m, obs_dim), torch.rand(m, act_dim) * 2 - 1, torch.randn(m), torch.randn(m, obs_dim), torch.zeros(m))
-    specialist = Specialist(obs_dim, act_dim, SACConfig())
-    ours = lambda: specialist.update(buffer.sample(256))  # noqa: E731
-    reference = plain_sac(obs_dim, act_dim, buffer, 256)
-    compare(ours, reference, args.runs, args.updates, args.threads, warmup=20)
+    variants: dict[str, Callable[[], object]] = {"plain": plain_sac(obs_dim, act_dim, buffer, 256)}
+    for precision in ("auto", "float32"):
+        specialist = Specialist(obs_dim, act_dim, SACConfig(precision=precision))
+        variants[f"sgmorph {resolve_precision(precision)}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
+    compare(variants, args.runs, args.updates, args.threads, warmup=20)
 
 
 if __name__ == "__main__":

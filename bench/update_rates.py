@@ -1,4 +1,4 @@
-"""Shared timing of learning updates: ours against a plain reference, alternately in one process."""
+"""Shared timing of learning updates: variants against a plain reference, alternately in one process."""
 
 from __future__ import annotations
 
@@ -17,20 +17,24 @@ def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
     return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
-def compare(ours: Callable[[], object], reference: Callable[[], object], runs: int, updates: int, threads: int,
-            warmup: int) -> None:
-    """Time both `runs` times (alternating, after a warm-up) and print medians and ratios as JSON."""
-    rate(ours, warmup), rate(reference, warmup)
-    wall: dict[str, list[float]] = {"plain": [], "sgmorph": []}
-    cpu: dict[str, list[float]] = {"plain": [], "sgmorph": []}
+def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, threads: int, warmup: int) -> None:
+    """Time every variant `runs` times (in turn, after a warm-up) and print medians and ratios
+    to the variant named "plain" as JSON."""
+    for fn in variants.values():
+        rate(fn, warmup)
+    wall: dict[str, list[float]] = {name: [] for name in variants}
+    cpu: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(runs):
-        for name, fn in (("plain", reference), ("sgmorph", ours)):
+        for name, fn in variants.items():
             w, c = rate(fn, updates)
             wall[name].append(w)
             cpu[name].append(c)
     report: dict[str, object] = {"threads": threads, "load_average": round(os.getloadavg()[0], 2)}
     for label, res in (("wall", wall), ("per_cpu_second", cpu)):
         med = {k: statistics.median(v) for k, v in res.items()}
-        report[label] = {"runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
-                         "median": {k: round(v, 2) for k, v in med.items()}, "ratio": round(med["sgmorph"] / med["plain"], 2)}
+        report[label] = {
+            "runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
+            "median": {k: round(v, 2) for k, v in med.items()},
+            "ratio_to_plain": {k: round(v / med["plain"], 2) for k, v in med.items() if k != "plain"},
+        }
     print(json.dumps(report))

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import typer
 
-from sgmorph.nn.runtime import keep_freed_memory
-
 from sgmorph_cli import advisor_cmd
 from sgmorph_cli import coadapt_cmd
 from sgmorph_cli import common
@@ -27,7 +25,6 @@ app = typer.Typer(
 @app.callback()
 def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors.")) -> None:
     common.DEBUG["on"] = debug
-    keep_freed_memory()
 
 
 sim_cmd.register(app)

@@ -6,8 +6,8 @@ at once, the first half with full gradients and the second half with gradients t
 inputs only. SAC uses the latter to evaluate the critic on (s, a) for the critic loss and
 on (s, π(s)) for the policy loss in one pass, so both losses share one backward pass.
 
-(K networks evaluated with one batched `bmm` per layer were measured 10x slower
-forward+backward than K separate `addmm`s on this CPU, so ensembles are plain lists.)
+(K networks as one batched `baddbmm` per layer measured within 15 % of K separate
+`addmm`s forward+backward on this CPU, in float32 and bfloat16, so ensembles are plain lists.)
 """
 
 from __future__ import annotations
