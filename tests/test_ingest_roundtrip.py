@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 from sgmorph.ingest import export, import_recording, load_mapping, read_episodes
 from sgmorph.ingest.assemble import quaternion_pitch
 from sgmorph.ingest.cdr import decode_fields, decode_fields_slow
-from sgmorph.ingest.samples import DESIGN, simulate
+from sgmorph.samples import DESIGN, simulate
 from sgmorph.morphology import get_morphology
 from sgmorph.morphology.task import LINEAR_VELOCITY_SCALE
 from sgmorph.morphology.task import FALL_REWARD, locomotion_reward

@@ -1,5 +1,5 @@
 """Make the sample recordings in datasets/: a short simulated HalfCheetah hc3b run written in
-every supported format (`python -m sgmorph.ingest.samples [FOLDER]`)."""
+every supported format (`python -m sgmorph.samples [FOLDER]`)."""
 
 from __future__ import annotations
 
