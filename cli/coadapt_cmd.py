@@ -48,6 +48,9 @@ def register(app: typer.Typer) -> None:
         start_states: int = typer.Option(None, "--start-states", help="Start states per graph in the objective (64)."),
         checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="Checkpoint the networks every N episodes of a design."),
         graphs: int = typer.Option(None, "--graphs", help="Use only the first N graphs of the family (0: all)."),
+        precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
+                                      "(bfloat16 where the CPU has it natively), float32 or bfloat16; an explicit value "
+                                      "gets its own run id."),
         threads: int = typer.Option(1, "--threads", help="torch threads (1 is fastest for these small networks)."),
         runs: Path = RunsOption,
         json_out: bool = common.JsonOption,
@@ -61,7 +64,7 @@ def register(app: typer.Typer) -> None:
                           gnn_start_fraction=gnn_start_fraction, distill_iters=distill_iters,
                           distill_states=distill_states, particles=particles, pso_iters=pso_iters,
                           start_states=start_states, checkpoint_every=checkpoint_every, graphs=graphs)
-            spec = RunSpec(env, method, scale, make_scale(scale, **values), seed, gnn_prior)
+            spec = RunSpec(env, method, scale, make_scale(scale, **values), seed, gnn_prior, precision)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
             with common.progress(*columns, hidden=json_out) as bar:

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
 from sgmorph.coadapt import METHODS, RunError, RunSpec, coadapt, make_scale
+from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.plan import EPISODE_STRIDE, committed_episodes, cycle_at, generalist_start_cycle, num_cycles, open_run
 from sgmorph.coadapt.policies import prior_update
 from sgmorph.coadapt.predictor import fit_predictor, predictor_ranking
@@ -54,6 +57,21 @@ def test_bad_settings_are_refused(tmp_path) -> None:
     (tmp_path / other.run_id / "coadapt.json").write_text('{"run_id": "changed"}')
     with pytest.raises(RunError, match="other settings"):
         open_run(tmp_path, other)
+    with pytest.raises(RunError, match="--precision must be one of"):
+        RunSpec("halfcheetah", "sgmorph", "tiny", make_scale("tiny", **MICRO), 0, 0.0, "float16")
+
+
+def test_an_explicit_precision_names_its_own_run_and_reaches_the_updates(tmp_path) -> None:
+    auto, exact = micro("sgmorph"), RunSpec("halfcheetah", "sgmorph", "tiny", make_scale("tiny", **MICRO), 0, 0.0, "float32")
+    assert exact.run_id == auto.run_id + "-float32"
+    assert "precision" not in auto.to_dict() and exact.to_dict()["precision"] == "float32"
+    store = open_run(tmp_path, exact)
+    assert json.loads((store.root / "coadapt.json").read_text())["precision"] == "float32"
+    config = learning_config(exact.scale, exact.precision)
+    assert config.sac.precision == config.graph_sac.precision == config.distill.precision == "float32"
+    (store.root / "coadapt.json").write_text(json.dumps(auto.to_dict() | {"run_id": exact.run_id}))
+    with pytest.raises(RunError, match=r"other settings \(precision\)"):
+        open_run(tmp_path, exact)
 
 
 @pytest.mark.parametrize("method", METHODS)

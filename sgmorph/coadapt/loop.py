@@ -42,18 +42,19 @@ from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
 from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.nn.precision import resolve_precision
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
 """progress(event): {"event": "cycle", ...} when a cycle starts, {"event": "episode", ...} after each episode."""
 
 
-def learning_config(scale: Scale) -> LearningConfig:
-    """The paper's hyperparameters with the scale's iteration counts."""
+def learning_config(scale: Scale, precision: str = "auto") -> LearningConfig:
+    """The paper's hyperparameters with the scale's iteration counts (and one precision for all)."""
     return LearningConfig.from_dict({
-        "sac": {"train_iters": scale.mlp_iters},
-        "graph_sac": {"iters_per_episode": scale.gnn_iters},
-        "distill": {"iterations": scale.distill_iters, "dataset_size": scale.distill_states},
+        "sac": {"train_iters": scale.mlp_iters, "precision": precision},
+        "graph_sac": {"iters_per_episode": scale.gnn_iters, "precision": precision},
+        "distill": {"iterations": scale.distill_iters, "dataset_size": scale.distill_states, "precision": precision},
     })
 
 
@@ -68,7 +69,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
         torch.set_num_threads(threads)
     store = open_run(runs, spec)
     s, method = spec.scale, spec.method
-    config = learning_config(s)
+    config = learning_config(s, spec.precision)
     graphs = pool_graphs(spec.env, s)
     params_per_node = graphs[0].design_space.params_per_node
     uses_generalist = method != "random"
@@ -149,7 +150,7 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
         else:
             proposal = propose(store, spec.env, top=len(graphs), select="rank", graphs=[g.id for g in graphs],
                                particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
-                               seed=seed, record=False)
+                               seed=seed, precision=resolve_precision(spec.precision), record=False)
             selected = proposal.selected
             rows = []
             for r in proposal.rows():

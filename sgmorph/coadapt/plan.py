@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from sgmorph.coadapt.scales import Scale
+from sgmorph.config import PRECISIONS
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.store import Store
@@ -53,10 +54,15 @@ class RunSpec:
     scale: Scale
     seed: int = 0
     gnn_prior: float = 0.0
+    precision: str = "auto"
+    """Matrix-product precision of every update and objective (sgmorph.nn.precision); a run with
+    an explicit float32 or bfloat16 gets its own run id."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise RunError(f"unknown method {self.method!r} (known: {', '.join(METHODS)})")
+        if self.precision not in PRECISIONS:
+            raise RunError(f"--precision must be one of {', '.join(PRECISIONS)}, not {self.precision!r}")
         if self.seed < 0:
             raise RunError(f"--seed must be at least 0, got {self.seed}")
         if self.gnn_prior < 0 or (self.gnn_prior > 0 and self.method != "sgmorph"):
@@ -73,17 +79,18 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        """env-method-scale-sSEED; a scale with changed values adds the hash of its values."""
+        """env-method-scale-sSEED[-precision]; a scale with changed values adds the hash of its values."""
         from sgmorph.coadapt.scales import SCALES
 
         scale = self.scale_name if SCALES.get(self.scale_name) == self.scale else f"{self.scale_name}~{self.scale.digest()}"
-        return f"{self.env}-{self.label}-{scale}-s{self.seed}"
+        suffix = "" if self.precision == "auto" else f"-{self.precision}"
+        return f"{self.env}-{self.label}-{scale}-s{self.seed}{suffix}"
 
     def to_dict(self) -> dict[str, Any]:
         """What coadapt.json holds."""
         return {"run_id": self.run_id, "env": self.env, "method": self.method, "label": self.label,
                 "scale_name": self.scale_name, "scale": self.scale.to_dict(), "seed": self.seed,
-                "gnn_prior": self.gnn_prior}
+                "gnn_prior": self.gnn_prior} | ({} if self.precision == "auto" else {"precision": self.precision})
 
 
 @dataclass(frozen=True)
@@ -155,9 +162,10 @@ def open_run(runs: str | Path, spec: RunSpec) -> Store:
     root = Path(runs) / spec.run_id
     path = root / RUN_FILE
     if path.exists():
-        stored = json.loads(path.read_text())
-        if stored != json.loads(json.dumps(spec.to_dict())):
-            raise RunError(f"{root} holds a run with other settings; use another --runs folder")
+        stored, wanted = json.loads(path.read_text()), json.loads(json.dumps(spec.to_dict()))
+        if stored != wanted:
+            keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))
+            raise RunError(f"{path} holds a run with other settings ({', '.join(keys)}); use another --runs folder")
     else:
         root.mkdir(parents=True, exist_ok=True)
         tmp = root / f".{RUN_FILE}.tmp"

@@ -16,13 +16,11 @@ from torch import Tensor
 
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
-from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.rl.distill import transfer_policy_loss
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Batch
-from sgmorph.rl.sac import Specialist, sac_policy_loss, sac_q_loss, sac_q_target
+from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import SpecialistPolicy
-from sgmorph.rl.updates import soft_update
 from sgmorph.store import Episode
 
 LABEL_CHUNK = 8192
@@ -54,26 +52,11 @@ def prior_update(specialist: Specialist, batch: Batch, gnn_mean: Tensor, gnn_log
                  weight: float) -> dict[str, float]:
     """One SAC update (Eqs. SAC::value, SAC::policy) whose policy loss adds
     weight * KL(π_MLP(·|s) ‖ π_GNN(·|s, ξ, G)) (the KL of Eq. Transf::policy) on the batch states."""
-    s, c = specialist, specialist.config
-    with torch.no_grad():
-        next_action, next_log_prob = sample_tanh_gaussian(*s.policy(batch.next_obs))
-        next_q = s.q(batch.next_obs, next_action, target=True).min(dim=0).values
-        target = sac_q_target(batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, s.alpha)
-    mean, log_std = s.policy(batch.obs)
-    action, log_prob = sample_tanh_gaussian(mean, log_std)
-    # one critic pass over [(s, a); (s, π(s))], weight gradients from the first half (as Specialist.update)
-    rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
-    q_data, q_policy = s.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
-    q_loss = sac_q_loss(q_data, target)
-    q_pi = q_policy.min(dim=0).values
-    kl = transfer_policy_loss(mean, log_std, gnn_mean, gnn_log_std)
-    policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), s.alpha) + weight * kl
-    s.optimizer.zero_grad(set_to_none=True)
-    (q_loss + policy_loss).backward()
-    s.optimizer.step()
-    soft_update(s.critic_target, s.critic, c.tau)
-    q_value, pl, ql, k = torch.stack([q_pi.mean(), policy_loss, q_loss, kl]).tolist()
-    return {"q_loss": ql, "policy_loss": pl, "q": q_value, "kl_prior": k}
+    stats = specialist.update(
+        batch, lambda mean, log_std: transfer_policy_loss(mean, log_std, gnn_mean, gnn_log_std), weight
+    )
+    stats["kl_prior"] = stats.pop("penalty")
+    return stats
 
 
 class PriorSpecialistPolicy(SpecialistPolicy):

@@ -10,7 +10,7 @@ pass serves both losses.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import Tensor
@@ -75,8 +75,17 @@ class Specialist:
         """Actions [B, N] in [-1, 1] for observations [B, obs_dim]."""
         return sample_tanh_gaussian(*self.policy(obs), deterministic=deterministic)[0]
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One SAC update of actor, twin critic and targets from one batch; returns the losses."""
+    def update(
+        self,
+        batch: Batch,
+        policy_penalty: Callable[[Tensor, Tensor], Tensor] | None = None,
+        penalty_weight: float = 1.0,
+    ) -> dict[str, float]:
+        """One SAC update of actor, twin critic and targets from one batch; returns the losses.
+
+        policy_penalty(mean, log_std) -> scalar, if given, is added to the policy loss times
+        penalty_weight (e.g. a KL prior towards the generalist) and reported as "penalty".
+        """
         c = self.config
         with matmul_precision(c.precision):
             with torch.no_grad():
@@ -85,19 +94,24 @@ class Specialist:
                 target = sac_q_target(
                     batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, self.alpha
                 )
-            action, log_prob = sample_tanh_gaussian(*self.policy(batch.obs))
+            mean, log_std = self.policy(batch.obs)
+            action, log_prob = sample_tanh_gaussian(mean, log_std)
             # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
             rows = torch.cat([torch.cat([batch.obs, batch.action], -1), torch.cat([batch.obs, action], -1)])
             q_data, q_policy = self.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
             q_loss = sac_q_loss(q_data, target)
             q_pi = q_policy.min(dim=0).values
             policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
+            penalty = None if policy_penalty is None else policy_penalty(mean, log_std)
+            if penalty is not None:
+                policy_loss = policy_loss + penalty_weight * penalty
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
-        q_value, pl, ql = torch.stack([q_pi.mean(), policy_loss, q_loss]).tolist()
-        return {"q_loss": ql, "policy_loss": pl, "q": q_value}
+        values = torch.stack([q_pi.mean(), policy_loss, q_loss, *([] if penalty is None else [penalty])]).tolist()
+        stats = {"q": values[0], "policy_loss": values[1], "q_loss": values[2]}
+        return stats if penalty is None else stats | {"penalty": values[3]}
 
     def tensors(self) -> dict[str, Tensor]:
         """All weights, target and optimiser state, for a checkpoint."""
