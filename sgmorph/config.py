@@ -28,6 +28,10 @@ from sgmorph.errors import SgmorphError
 
 PRECISIONS = ("auto", "float32", "bfloat16")
 """Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
+COMPILE_CHOICES = ("auto", "always", "never")
+"""Values of `graph_sac.compile`."""
+COMPILE_MIN_UPDATES = 2000
+"""Updates from which compiling pays for itself under compile=auto (30 s against ~0.03 s saved per update)."""
 
 
 class ConfigError(SgmorphError):
@@ -78,6 +82,10 @@ class GraphSACConfig:
     log_std_max: float = 2.0
     precision: str = "auto"
     """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
+    compile: str = "auto"
+    """torch.compile the networks in `train-generalist`: always, never, or auto = when the run
+    makes at least COMPILE_MIN_UPDATES updates (compiling costs ~30 s once per process and
+    gives ~1.4x the updates/s here; results differ from uncompiled ones in the last bits)."""
 
 
 @dataclass
@@ -118,7 +126,7 @@ class LearningConfig:
         return _apply(cls(), data, "")
 
 
-_CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS}
+_CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS, "compile": COMPILE_CHOICES}
 """Allowed values of the string settings, by key."""
 
 

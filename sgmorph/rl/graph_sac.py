@@ -88,6 +88,14 @@ class Generalist:
         self.critic_target.requires_grad_(False)
         self.optimizer = make_adam([(self.actor.parameters(), c.actor_lr), (self.critic.parameters(), c.critic_lr)])
 
+    def compile(self) -> None:
+        """Compile actor, critic and target critic in place with torch.compile (dynamic shapes:
+        batches of other graphs reuse the code). The element-wise work of message passing and
+        the output nets is fused, ~1.35x the updates/s (docs/benchmarks.md); the first updates
+        pay the compilation (~30 s). Weights and checkpoints are unchanged."""
+        for net in (self.actor, self.critic, self.critic_target):
+            net.compile(dynamic=True)
+
     def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
         """(mean, log_std) [nodes] of each node's pre-tanh Gaussian; the mean action is tanh(mean)."""
         return self.actor(batch)

@@ -3,13 +3,15 @@ and the distillation of a specialist for a new (G, ξ). Both save a checkpoint a
 
 from __future__ import annotations
 
+import os
 import random
+import shutil
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
-from sgmorph.config import LearningConfig
+from sgmorph.config import COMPILE_MIN_UPDATES, LearningConfig
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, design_id, get_morphology
 from sgmorph.nn.graph_batch import design_features
@@ -64,6 +66,15 @@ def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | Non
     return GraphReplay(buckets), chosen
 
 
+def should_compile(setting: str, updates: int) -> bool:
+    """graph_sac.compile: "always", "never", or "auto" = a run of at least COMPILE_MIN_UPDATES
+    updates on a machine with a C++ compiler (torch.compile's CPU backend builds C++)."""
+    if setting == "auto":
+        compiler = os.environ.get("CXX") or "g++"
+        return updates >= COMPILE_MIN_UPDATES and shutil.which(compiler) is not None
+    return setting == "always"
+
+
 def train_generalist(
     store: Store,
     family: str,
@@ -94,6 +105,8 @@ def train_generalist(
         gen = Generalist(params_per_node, config.graph_sac)
     c = config.graph_sac
     n = c.iterations if iterations is None else iterations
+    if should_compile(c.compile, n):
+        gen.compile()
     rng = random.Random(seed)
     metrics: dict[str, float] = {}
     for it in range(1, n + 1):
