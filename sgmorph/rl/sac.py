@@ -109,9 +109,10 @@ class Specialist:
         (q_loss + policy_loss).backward()
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
-        values = torch.stack([q_pi.mean(), policy_loss, q_loss, *([] if penalty is None else [penalty])]).tolist()
-        stats = {"q": values[0], "policy_loss": values[1], "q_loss": values[2]}
-        return stats if penalty is None else stats | {"penalty": values[3]}
+        logged = {"q_loss": q_loss, "policy_loss": policy_loss, "q": q_pi.mean()}
+        if penalty is not None:
+            logged["penalty"] = penalty
+        return dict(zip(logged, torch.stack(list(logged.values())).tolist()))  # one conversion, not one per value
 
     def tensors(self) -> dict[str, Tensor]:
         """All weights, target and optimiser state, for a checkpoint."""
