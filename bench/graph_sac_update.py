@@ -19,7 +19,7 @@ from typing import Callable
 import torch
 from torch import nn
 
-from bench.update_rates import compare
+from bench.update_rates import compare, plain_polyak
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import MorphGraph, load_family
 from sgmorph.nn.graph_batch import design_features, node_inputs
@@ -104,9 +104,7 @@ def plain_graph_sac(in_dim: int) -> Callable[[GraphTransitions], None]:
         a_opt.zero_grad()
         pi_loss.backward()
         a_opt.step()
-        with torch.no_grad():
-            for p, tp in zip([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()]):
-                tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+        plain_polyak([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()], tau)
 
     return update
 

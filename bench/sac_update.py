@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bench.update_rates import compare
+from bench.update_rates import compare, plain_polyak
 from sgmorph.config import SACConfig
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.replay import ReplayBuffer
@@ -70,9 +70,7 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
         a_opt.zero_grad()
         pi_loss.backward()
         a_opt.step()
-        with torch.no_grad():
-            for p, tp in zip([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()]):
-                tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+        plain_polyak([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()], tau)
 
     return update
 

@@ -8,6 +8,15 @@ import statistics
 import time
 from typing import Callable
 
+import torch
+
+
+def plain_polyak(sources: list, targets: list, tau: float) -> None:
+    """The references' target update: a Python loop over parameter pairs (as CleanRL writes it)."""
+    with torch.no_grad():
+        for p, tp in zip(sources, targets):
+            tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+
 
 def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
     """(updates per wall-clock second, updates per CPU second of this process)."""

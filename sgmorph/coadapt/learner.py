@@ -19,11 +19,10 @@ import torch
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id, get_morphology
 from sgmorph.nn.checkpoint import load_meta
-from sgmorph.nn.graph_batch import design_features
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
-from sgmorph.rl.training import buckets_of
+from sgmorph.rl.training import buckets_of, design_bucket
 from sgmorph.store import Store
 
 
@@ -50,22 +49,10 @@ class GeneralistLearner:
 
     def refresh(self, morphology: Morphology, design: Any) -> str:
         """Reload the stored transitions of one (G, ξ) into its bucket; return the bucket key."""
-        did = design_id(design)
-        t = self.store.load_transitions(self.family, morphology.id, design_ids=[did])
-        key = f"{morphology.id}/{did}"
-        self.buckets[key] = Bucket(
-            key=key,
-            graph=morphology.graph,
-            design_features=design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32)),
-            obs_global=t.obs_global,
-            obs_nodes=t.obs_nodes,
-            action=t.action,
-            reward=t.reward,
-            next_obs_global=t.next_obs_global,
-            next_obs_nodes=t.next_obs_nodes,
-            terminated=t.terminated.float(),
-        )
-        return key
+        t = self.store.load_transitions(self.family, morphology.id, design_ids=[design_id(design)])
+        bucket = design_bucket(morphology, torch.as_tensor(design, dtype=torch.float32), t)
+        self.buckets[bucket.key] = bucket
+        return bucket.key
 
     def ensure_generalist(self, params_per_node: int) -> Generalist:
         """The generalist, created with fresh weights on first use."""

@@ -37,7 +37,7 @@ from sgmorph.coadapt.policies import GeneralistPolicy
 from sgmorph.coadapt.predictor import predictor_ranking
 from sgmorph.coadapt.results import run_results
 from sgmorph.coadapt.scales import Scale
-from sgmorph.coadapt.specialists import catch_up, cycle_specialist, save_specialist, specialist_collector
+from sgmorph.coadapt.specialists import cycle_specialist, save_specialist, specialist_collector
 from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
@@ -107,7 +107,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
             specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed)
             policy = specialist_collector(store, morphology, design, specialist, config, cycle.seed,
                                           learner.generalist, spec.gnn_prior if cycle.kind != "initial" else 0.0)
-            catch_up(policy, (have - trained) * s.mlp_iters)
+            policy.train((have - trained) * s.mlp_iters)  # the updates its checkpoint had not made
 
         def after_episode(event: dict[str, Any], cycle: Cycle = cycle, morphology: Morphology = morphology,
                           design: np.ndarray = design) -> None:

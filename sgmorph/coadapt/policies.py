@@ -87,7 +87,7 @@ class PriorSpecialistPolicy(SpecialistPolicy):
         return torch.cat(means), torch.cat(log_stds)
 
     def train(self, updates: int) -> dict[str, float] | None:
-        """`updates` prior updates on random replay batches; the last losses."""
+        """`updates` prior updates on random replay batches (observe() calls this); the last losses."""
         if updates == 0:
             return None
         gnn_mean, gnn_log_std = self._labels()
@@ -98,10 +98,3 @@ class PriorSpecialistPolicy(SpecialistPolicy):
             batch = Batch(r.obs[idx], r.action[idx], r.reward[idx], r.next_obs[idx], r.terminated[idx])
             metrics = prior_update(self.specialist, batch, gnn_mean[idx], gnn_log_std[idx], self.weight)
         return metrics
-
-    def observe(self, episode: Episode) -> dict[str, float] | None:
-        """Add the episode to the replay, then train with the prior."""
-        self.add(*(torch.as_tensor(np.asarray(getattr(episode, k))).float() for k in
-                   ("obs_global", "obs_nodes", "action", "reward", "next_obs_global", "next_obs_nodes")),
-                 torch.as_tensor(np.asarray(episode.terminated)))
-        return self.train(self.train_iters)

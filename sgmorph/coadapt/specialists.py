@@ -72,16 +72,6 @@ def specialist_collector(store: Store, morphology: Morphology, design: np.ndarra
     return policy
 
 
-def catch_up(policy: SpecialistPolicy, updates: int) -> None:
-    """The specialist updates a resumed cycle's checkpoint had not made yet."""
-    if isinstance(policy, PriorSpecialistPolicy):
-        policy.train(updates)
-        return
-    s = policy.specialist
-    for _ in range(updates):
-        s.update(policy.replay.sample(s.config.batch_size, policy.generator))
-
-
 def save_specialist(store: Store, specialist: Specialist, morphology: Morphology, design: np.ndarray,
                     config: LearningConfig, run_id: str, cycle: int, episodes: int) -> str:
     """Checkpoint a cycle's specialist after `episodes` episodes (for resuming a killed run)."""

@@ -43,8 +43,12 @@ class SpecialistPolicy:
         t = {k: torch.as_tensor(np.asarray(getattr(episode, k))) for k in
              ("obs_global", "obs_nodes", "action", "reward", "next_obs_global", "next_obs_nodes", "terminated")}
         self.add(**{k: v.float() if k != "terminated" else v for k, v in t.items()})
+        return self.train(self.train_iters)
+
+    def train(self, updates: int) -> dict[str, float] | None:
+        """`updates` SAC updates on random replay batches; the last losses (None for 0 updates)."""
         metrics = None
-        for _ in range(self.train_iters):
+        for _ in range(updates):
             metrics = self.specialist.update(self.replay.sample(self.specialist.config.batch_size, self.generator))
         return metrics
 

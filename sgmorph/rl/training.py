@@ -19,11 +19,27 @@ from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
-from sgmorph.store import Store
+from sgmorph.store import Store, Transitions
 
 
 class NoDataError(SgmorphError):
     """The store holds no experience to learn from for the request."""
+
+
+def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions) -> Bucket:
+    """The transitions `t` of one design ξ [D] of a graph as its (G, ξ) bucket."""
+    return Bucket(
+        key=f"{morphology.id}/{design_id(design.double().numpy())}",
+        graph=morphology.graph,
+        design_features=design_features(morphology.design_space, design),
+        obs_global=t.obs_global,
+        obs_nodes=t.obs_nodes,
+        action=t.action,
+        reward=t.reward,
+        next_obs_global=t.next_obs_global,
+        next_obs_nodes=t.next_obs_nodes,
+        terminated=t.terminated.float(),
+    )
 
 
 def buckets_of(store: Store, morphology: Morphology) -> list[Bucket]:
@@ -32,24 +48,7 @@ def buckets_of(store: Store, morphology: Morphology) -> list[Bucket]:
     if len(t) == 0:
         return []
     designs, inverse = torch.unique(t.design, dim=0, return_inverse=True)
-    out = []
-    for k, design in enumerate(designs):
-        idx = (inverse == k).nonzero().squeeze(1)
-        out.append(
-            Bucket(
-                key=f"{morphology.id}/{design_id(design.double().numpy())}",
-                graph=morphology.graph,
-                design_features=design_features(morphology.design_space, design),
-                obs_global=t.obs_global[idx],
-                obs_nodes=t.obs_nodes[idx],
-                action=t.action[idx],
-                reward=t.reward[idx],
-                next_obs_global=t.next_obs_global[idx],
-                next_obs_nodes=t.next_obs_nodes[idx],
-                terminated=t.terminated[idx].float(),
-            )
-        )
-    return out
+    return [design_bucket(morphology, d, t.index((inverse == k).nonzero().squeeze(1))) for k, d in enumerate(designs)]
 
 
 def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None) -> tuple[GraphReplay, list[str]]:
