@@ -65,8 +65,8 @@ def register(app: typer.Typer) -> None:
         pso_iters: int = typer.Option(50, "--pso-iters", help="PSO iterations per graph."),
         start_states: int = typer.Option(32, "--start-states", help="Start states per graph in the objective."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO, start-state subset and selection."),
-        precision: str = typer.Option(None, "--precision", help="Objective precision in the search: float32 or "
-                                      "bfloat16 (default: bfloat16 where the CPU has it natively)."),
+        precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
         threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
     ) -> None:
@@ -116,8 +116,8 @@ def register(app: typer.Typer) -> None:
         start_states: int = typer.Option(32, "--start-states", help="Start states in the objective."),
         resolution: int = typer.Option(60, "--resolution", help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", help="Seed of PSO and start-state subset."),
-        precision: str = typer.Option(None, "--precision", help="Objective precision of the map: float32 or "
-                                      "bfloat16 (default: bfloat16 where the CPU has it natively)."),
+        precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
         threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
     ) -> None:

@@ -42,7 +42,6 @@ from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
 from sgmorph.morphology import Morphology, get_morphology
-from sgmorph.nn.precision import resolve_precision
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
@@ -150,7 +149,7 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
         else:
             proposal = propose(store, spec.env, top=len(graphs), select="rank", graphs=[g.id for g in graphs],
                                particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
-                               seed=seed, precision=resolve_precision(spec.precision), record=False)
+                               seed=seed, precision=spec.precision, record=False)
             selected = proposal.selected
             rows = []
             for r in proposal.rows():

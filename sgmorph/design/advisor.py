@@ -155,7 +155,7 @@ def optimise_pool(
 ) -> list[Candidate]:
     """PSO per graph of the pool (objective in `precision`, default search_precision()); the
     candidates, scored in float32, ranked best first."""
-    precision = precision or search_precision()
+    precision = search_precision(precision)
     experience = {r["morphology"]: r for r in store.morphologies(pool[0].family)} if pool else {}
     candidates = []
     for k, (morphology, pinned) in enumerate(zip(pool, pinned_spaces(pool, fixes or {}))):
@@ -223,7 +223,7 @@ def propose(
     rows = []
     for row in proposal.rows(top):
         row["family"], row["model_id"] = row.pop("env"), row.pop("model")
-        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": precision or search_precision()})
+        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": search_precision(precision)})
     return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows))
 
 
@@ -256,7 +256,7 @@ def map_design_space(
     stored = np.array([r["design"] for r in store.designs(family, morphology_id)], dtype=np.float64)
     land = design_landscape(
         Objective(generalist, morphology, *sample_start_states(store, morphology, start_states, seed),
-                  precision=precision or search_precision()),
+                  precision=search_precision(precision)),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from sgmorph.config import PRECISIONS
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
@@ -31,14 +32,14 @@ from sgmorph.nn.precision import matmul_precision, resolve_precision
 DEFAULT_CHUNK = 2048
 """Transitions per forward pass (measured in bench/objective.py)."""
 
-PRECISIONS = ("float32", "bfloat16")
-"""float32, or bfloat16 for the networks' hidden matrix products (sgmorph.nn.precision)."""
-
-
-def search_precision() -> str:
-    """The default precision of the design search: bfloat16 where the CPU multiplies bfloat16
-    natively, else float32. Reported scores are always float32."""
-    return resolve_precision("auto")
+def search_precision(precision: str | None = None) -> str:
+    """float32 or bfloat16 for a precision setting of the design search (auto, float32,
+    bfloat16; None or auto: bfloat16 where the CPU multiplies bfloat16 natively). Only the
+    networks' hidden products change; reported scores are always float32."""
+    precision = precision or "auto"
+    if precision not in PRECISIONS:
+        raise AdvisorError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
+    return resolve_precision(precision)
 
 
 class GeneralistNets(Protocol):
@@ -97,8 +98,7 @@ class Objective:
         chunk_transitions: int = DEFAULT_CHUNK,
         precision: str = "float32",
     ) -> None:
-        if precision not in PRECISIONS:
-            raise AdvisorError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
+        precision = search_precision(precision)
         if start_global.shape[0] == 0:
             raise AdvisorError(f"{morphology.family}/{morphology.id} has no start states")
         if start_nodes.shape[1:] != (morphology.dof, 2):
