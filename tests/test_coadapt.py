@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from sgmorph.coadapt import METHODS, RunError, RunSpec, coadapt, make_scale
+from sgmorph.coadapt import METHODS, RunError, RunSpec, coadapt, load_spec, make_scale
 from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.plan import EPISODE_STRIDE, committed_episodes, cycle_at, generalist_start_cycle, num_cycles, open_run
 from sgmorph.coadapt.policies import prior_update
@@ -67,6 +67,7 @@ def test_an_explicit_precision_names_its_own_run_and_reaches_the_updates(tmp_pat
     assert "precision" not in auto.to_dict() and exact.to_dict()["precision"] == "float32"
     store = open_run(tmp_path, exact)
     assert json.loads((store.root / "coadapt.json").read_text())["precision"] == "float32"
+    assert load_spec(store.root) == exact and load_spec(open_run(tmp_path, auto).root) == auto
     config = learning_config(exact.scale, exact.precision)
     assert config.sac.precision == config.graph_sac.precision == config.distill.precision == "float32"
     (store.root / "coadapt.json").write_text(json.dumps(auto.to_dict() | {"run_id": exact.run_id}))

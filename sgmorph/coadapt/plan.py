@@ -92,6 +92,12 @@ class RunSpec:
                 "scale_name": self.scale_name, "scale": self.scale.to_dict(), "seed": self.seed,
                 "gnn_prior": self.gnn_prior} | ({} if self.precision == "auto" else {"precision": self.precision})
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "RunSpec":
+        """Inverse of to_dict (what coadapt.json holds)."""
+        return cls(data["env"], data["method"], data["scale_name"], Scale(**data["scale"]), data["seed"],
+                   data["gnn_prior"], data.get("precision", "auto"))
+
 
 @dataclass(frozen=True)
 class Cycle:

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 from sgmorph.coadapt.plan import EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles
-from sgmorph.coadapt.scales import Scale
 from sgmorph.store import Store
 
 
@@ -20,7 +19,7 @@ def load_spec(root: str | Path) -> RunSpec:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise RunError(f"{path}: not a co-adaptation run ({exc})") from None
-    return RunSpec(data["env"], data["method"], data["scale_name"], Scale(**data["scale"]), data["seed"], data["gnn_prior"])
+    return RunSpec.from_dict(data)
 
 
 def run_results(root: str | Path) -> dict[str, Any]:
