@@ -78,13 +78,17 @@ class RunSpec:
         return self.method if self.gnn_prior == 0 else f"{self.method}+prior{self.gnn_prior:g}"
 
     @property
-    def run_id(self) -> str:
-        """env-method-scale-sSEED[-precision]; a scale with changed values adds the hash of its values."""
+    def scale_tag(self) -> str:
+        """The scale's name, plus the hash of its values where they differ from the named scale's."""
         from sgmorph.coadapt.scales import SCALES
 
-        scale = self.scale_name if SCALES.get(self.scale_name) == self.scale else f"{self.scale_name}~{self.scale.digest()}"
+        return self.scale_name if SCALES.get(self.scale_name) == self.scale else f"{self.scale_name}~{self.scale.digest()}"
+
+    @property
+    def run_id(self) -> str:
+        """env-method-scale-sSEED[-precision] (scale as scale_tag)."""
         suffix = "" if self.precision == "auto" else f"-{self.precision}"
-        return f"{self.env}-{self.label}-{scale}-s{self.seed}{suffix}"
+        return f"{self.env}-{self.label}-{self.scale_tag}-s{self.seed}{suffix}"
 
     def to_dict(self) -> dict[str, Any]:
         """What coadapt.json holds."""

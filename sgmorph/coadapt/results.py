@@ -23,7 +23,7 @@ def load_spec(root: str | Path) -> RunSpec:
 
 
 def run_results(root: str | Path) -> dict[str, Any]:
-    """{"run_id", "label", "env", "method", "seed", "scale", "cycles": [...], "designs_built",
+    """{"run_id", "label", "env", "method", "seed", "scale", "precision", "cycles": [...], "designs_built",
     "episodes", "best": the cycle with the best design} of one run folder."""
     spec = load_spec(root)
     store = Store(root)
@@ -48,6 +48,6 @@ def run_results(root: str | Path) -> dict[str, Any]:
     built = [c for c in cycles if c["episodes"] >= c["planned_episodes"]]
     best = max(cycles, key=lambda c: c["best_return"]) if cycles else None
     return {"run_id": spec.run_id, "label": spec.label, "env": spec.env, "method": spec.method,
-            "seed": spec.seed, "scale": spec.scale_name, "planned_cycles": num_cycles(spec),
+            "seed": spec.seed, "scale": spec.scale_tag, "precision": spec.precision, "planned_cycles": num_cycles(spec),
             "designs_built": len(built), "episodes": sum(c["episodes"] for c in cycles),
             "cycles": cycles, "best": None if best is None else {k: v for k, v in best.items() if k not in ("returns", "episode_index")}}

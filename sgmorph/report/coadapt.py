@@ -7,7 +7,8 @@ mean ± std over seeds per method), top3_<env>.png (mean performance of the top 
 designs per run, as Fig. 3), per_morphology_<env>.png (best so far within each graph),
 episodes_<env>_<method>.png (episodic returns with design switches marked, one panel per
 seed) and summary.md (tables, top-3 designs per method). A design's performance is its
-best episodic return.
+best episodic return; "method" is a curve of runs that differ only in their seed
+(summary.group_runs).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from sgmorph.coadapt.plan import RUN_FILE
 from sgmorph.coadapt.results import run_results
 from sgmorph.errors import SgmorphError
-from sgmorph.report.summary import summary_markdown
+from sgmorph.report.summary import group_runs, summary_markdown
 
 KIND_COLOURS = {"initial": "#dddddd", "exploit": "#cfe8cf", "explore": "#f6dcc4"}
 
@@ -173,10 +174,7 @@ def write_report(runs: str | Path, out: str | Path) -> dict[str, Any]:
     results = [run_results(p) for p in find_runs(runs)]
     files: list[Path] = []
     for env in sorted({r["env"] for r in results}):
-        groups: dict[str, list[dict[str, Any]]] = {}
-        for r in results:
-            if r["env"] == env and r["cycles"]:
-                groups.setdefault(r["label"], []).append(r)
+        groups = group_runs([r for r in results if r["cycles"]], env)
         if not groups:
             continue
         files += [plot_best_so_far(env, groups, out), plot_top3(env, groups, out), plot_per_morphology(env, groups, out)]

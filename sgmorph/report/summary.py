@@ -27,15 +27,24 @@ def gain_over_pool(run: dict[str, Any]) -> float:
     return max(later) - max(pool) if pool and later else float("nan")
 
 
+def group_runs(results: Sequence[dict[str, Any]], env: str) -> dict[str, list[dict[str, Any]]]:
+    """The runs of `env` by curve: runs that differ only in their seed. A curve is named by the
+    method's label, plus the scale and/or precision where the runs of `env` differ in them
+    (e.g. sgmorph-tiny and sgmorph-small), so that runs of other settings never average together."""
+    runs = [r for r in results if r["env"] == env]
+    varying = [key for key in ("scale", "precision") if len({r[key] for r in runs}) > 1]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault("-".join([r["label"], *(str(r[key]) for key in varying)]), []).append(r)
+    return groups
+
+
 def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
     """summary.md: one section per family."""
     lines = ["# Co-adaptation report", "",
              "A design's performance is its best episodic return. Mean ± std over the seeds of each method.", ""]
     for env in sorted({r["env"] for r in results}):
-        runs = [r for r in results if r["env"] == env]
-        groups: dict[str, list[dict[str, Any]]] = {}
-        for r in runs:
-            groups.setdefault(r["label"], []).append(r)
+        groups = group_runs(results, env)
         lines += [f"## {env}", "",
                   "| method | runs (seeds) | designs built | episodes | best design | top-3 designs | "
                   "mean perf. of exploitation designs | mean perf. of exploration designs | "
