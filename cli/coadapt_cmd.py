@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
-        threads: int = typer.Option(1, "--threads", help="torch threads (1 is fastest for these small networks)."),
+        threads: int = typer.Option(1, "--threads", help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
         runs: Path = RunsOption,
         json_out: bool = common.JsonOption,
     ) -> None:

@@ -73,7 +73,8 @@ def set_threads(threads: int) -> None:
     """--threads: torch intra-op threads for this command (0 keeps torch's default).
 
     One thread is the default: on the 2-core benchmark machine under load, the objective ran
-    4-6x faster with 1 thread than with 2 (docs/benchmarks.md)."""
+    4-6x faster with 1 thread than with 2, while on an idle machine 2 threads gain only
+    1.2-1.3x (docs/benchmarks.md)."""
     import torch
 
     if threads < 0:
