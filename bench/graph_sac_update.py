@@ -21,8 +21,8 @@ from torch import nn
 
 from bench.update_rates import compare, plain_polyak
 from sgmorph.config import GraphSACConfig
-from sgmorph.morphology import MorphGraph, load_family
-from sgmorph.nn.graph_batch import design_features, node_inputs
+from sgmorph.morphology import load_family
+from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.graph_sac import Generalist

@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
         method: str = typer.Option("sgmorph", "--method", help="sgmorph | random | predictor | gnn-only | no-transfer."),
         cycles: int = typer.Option(None, "--cycles", help="Design cycles after the initial pool (paper: 50 = 25 + 25)."),
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
-        seed: int = typer.Option(0, "--seed", help="Run seed: designs, resets and weights follow from it."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Run seed: designs, resets and weights follow from it."),
         gnn_prior: float = typer.Option(0.0, "--gnn-prior", help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
         initial_episodes: int = typer.Option(None, "--initial-episodes", help="Episodes per initial design (paper 50)."),
         episodes_per_design: int = typer.Option(None, "--episodes-per-design", help="Episodes per later design (paper 100)."),
@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
-        threads: int = typer.Option(1, "--threads", help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
+        threads: int = typer.Option(1, "--threads", min=0, help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
         runs: Path = RunsOption,
         json_out: bool = common.JsonOption,
     ) -> None:

@@ -12,6 +12,8 @@ from typing import Any, Callable, Iterator, NoReturn
 import typer
 from rich.console import Console
 from rich.progress import Progress, ProgressColumn
+from typer._click.exceptions import ClickException, NoArgsIsHelpError  # typer vendors click (>= 0.29)
+from typer.core import TyperGroup
 
 from sgmorph.errors import SgmorphError
 
@@ -23,7 +25,7 @@ DEBUG = {"on": False}
 
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
-ThreadsOption = typer.Option(1, "--threads", help="torch threads (0: torch's default, all cores).")
+ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torch's default, all cores).")
 
 
 def store_path(store: Path | None) -> Path:
@@ -37,6 +39,26 @@ def fail(message: str) -> NoReturn:
     """Print one line to stderr and exit with status 1."""
     err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     raise typer.Exit(1)
+
+
+class OneLineErrors(TyperGroup):
+    """The command group: a bad option or argument is one line on stderr and exit 1, like every
+    other bad input (typer's own handler draws a framed box and exits 2)."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except NoArgsIsHelpError as exc:  # a bare `sgmorph` or `sgmorph store`: the help, as before
+            exc.show()
+            sys.exit(exc.exit_code)
+        except ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            where = f"{ctx.command_path}: " if ctx is not None else ""
+            err_console.print(f"[bold red]error:[/] {where}{exc.format_message()}", highlight=False, soft_wrap=True)
+            sys.exit(1)
+        except typer.Abort:
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)  # an Exit(code) comes back as its code
 
 
 def print_json(data: Any) -> None:
@@ -77,8 +99,6 @@ def set_threads(threads: int) -> None:
     1.2-1.3x (docs/benchmarks.md)."""
     import torch
 
-    if threads < 0:
-        raise typer.BadParameter("must be 0 or more", param_hint="--threads")
     if threads:
         torch.set_num_threads(threads)
 
@@ -98,6 +118,14 @@ def parse_design(text: str) -> list[float] | str:
     if text.strip().lower() == "random":
         return "random"
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        return [float(v) for v in text.split(",")]  # an empty field is an error, not a dropped value
     except ValueError:
         fail(f"--design must be 'random' or comma-separated numbers, got {text!r}")
+
+
+def parse_ids(text: str, option: str) -> list[str]:
+    """A comma-separated list of ids ('hc4,hc2'); an empty entry is an error."""
+    ids = [v.strip() for v in text.split(",")]
+    if not all(ids):
+        fail(f"{option} must be comma-separated ids without empty entries, got {text!r}")
+    return ids

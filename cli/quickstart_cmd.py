@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         top: int = typer.Option(5, "--top", min=1, help="Candidates to show."),
         particles: int = typer.Option(40, "--particles", min=1, help="PSO particles per graph."),
         pso_iters: int = typer.Option(20, "--pso-iters", min=1, help="PSO iterations per graph."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the designs, the episodes and the weights."),
         threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,

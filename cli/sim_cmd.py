@@ -72,7 +72,7 @@ def register(app: typer.Typer) -> None:
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
         design: str = typer.Option("random", "--design", help="v1,v2,... in parameter order, or 'random'."),
         out: Path = typer.Option(Path("robot.png"), "-o", "--out", help="PNG file to write."),
-        seed: int = typer.Option(0, "--seed", help="Seed for --design random."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed for --design random."),
     ) -> None:
         """Save a PNG of a robot (G, ξ) in its start pose."""
 

@@ -19,7 +19,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import yaml
 
@@ -35,7 +35,7 @@ COMPILE_MIN_UPDATES = 2000
 
 
 class ConfigError(SgmorphError):
-    """A config file or override names an unknown key or holds a value of the wrong type."""
+    """A config file or override names an unknown key or holds a value of the wrong type or range."""
 
 
 @dataclass
@@ -129,8 +129,32 @@ class LearningConfig:
 _CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS, "compile": COMPILE_CHOICES}
 """Allowed values of the string settings, by key."""
 
+_AT_LEAST_ONE = ("batch_size", "replay_size", "batch_per_graph", "graphs_per_batch", "hidden_state",
+                 "message_size", "rounds", "iterations", "dataset_size", "chunk_size")
+_BOUNDS: dict[str, tuple[Callable[[float], bool], str]] = {
+    "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "stored_action_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "actor_lr": (lambda v: v > 0, "above 0"),
+    "critic_lr": (lambda v: v > 0, "above 0"),
+    "alpha": (lambda v: v >= 0, "0 or more"),
+    "train_iters": (lambda v: v >= 0, "0 or more"),
+    "iters_per_episode": (lambda v: v >= 0, "0 or more"),
+    "num_threads": (lambda v: v >= 0, "0 or more"),
+    **{key: (lambda v: v >= 1, "1 or more") for key in _AT_LEAST_ONE},
+}
+"""Allowed ranges of the numeric settings, by key (a key means the same in every section)."""
+
 
 def _coerce(value: Any, current: Any, where: str) -> Any:
+    coerced = _coerce_type(value, current, where)
+    check, allowed = _BOUNDS.get(where.rsplit(".", 1)[-1], (None, ""))
+    if check is not None and not check(coerced):
+        raise ConfigError(f"config {where}: must be {allowed}, got {value!r}")
+    return coerced
+
+
+def _coerce_type(value: Any, current: Any, where: str) -> Any:
     if isinstance(current, str):
         key = where.rsplit(".", 1)[-1]
         if isinstance(value, str) and value in _CHOICES.get(key, (value,)):
@@ -166,7 +190,11 @@ def _apply(obj: Any, data: dict[str, Any], prefix: str) -> Any:
             changes[key] = _apply(current, value, where + ".")
         else:
             changes[key] = _coerce(value, current, where)
-    return dataclasses.replace(obj, **changes)
+    result = dataclasses.replace(obj, **changes)
+    if hasattr(result, "log_std_min") and result.log_std_min >= result.log_std_max:
+        raise ConfigError(f"config {prefix}log_std_min must be below {prefix}log_std_max "
+                          f"({result.log_std_min} >= {result.log_std_max})")
+    return result
 
 
 def parse_override(text: str) -> dict[str, Any]:

@@ -34,7 +34,7 @@ def image(path: Path) -> np.ndarray:
 
 
 def test_render_shows_the_robot_and_designs_differ(runner: CliRunner, tmp_path: Path) -> None:
-    a, b, ground = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "ground.png"
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
     for path, design in ((a, "0.6,0.6,0.6,0.6,0.6,0.6"), (b, "0.2,0.2,0.2,0.2,0.2,0.2")):
         result = runner.invoke(app, ["render", "--env", "halfcheetah", "--morphology", "hc6", "--design", design, "-o", str(path)])
         assert result.exit_code == 0, result.output

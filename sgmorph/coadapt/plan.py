@@ -14,7 +14,6 @@ cycle's range says how many of its episodes are committed.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -25,6 +24,7 @@ from sgmorph.coadapt.scales import Scale
 from sgmorph.config import PRECISIONS
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, load_family
+from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 
 METHODS = ("sgmorph", "random", "predictor", "gnn-only", "no-transfer")
@@ -177,10 +177,7 @@ def open_run(runs: str | Path, spec: RunSpec) -> Store:
             keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))
             raise RunError(f"{path} holds a run with other settings ({', '.join(keys)}); use another --runs folder")
     else:
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = root / f".{RUN_FILE}.tmp"
-        tmp.write_text(json.dumps(spec.to_dict(), indent=2, sort_keys=True))
-        os.replace(tmp, path)
+        write_text_atomic(path, json.dumps(spec.to_dict(), indent=2, sort_keys=True))
     return Store(root)
 
 

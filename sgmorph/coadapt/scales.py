@@ -55,7 +55,7 @@ class Scale:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            low = 0 if f.name in ("graphs", "cycles", "distill_iters", "gnn_iters", "mlp_iters") else 1
+            low = 0 if f.name in ("graphs", "cycles", "gnn_iters", "mlp_iters") else 1
             if f.name == "gnn_start_fraction":
                 if not 0.0 <= value <= 1.0:
                     raise ScaleError(f"--gnn-start-fraction must be in [0, 1], got {value}")

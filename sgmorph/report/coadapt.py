@@ -22,6 +22,7 @@ import numpy as np
 from sgmorph.coadapt.plan import RUN_FILE
 from sgmorph.coadapt.results import run_results
 from sgmorph.errors import SgmorphError
+from sgmorph.outputs import output_folder, save_figure, write_text_atomic
 from sgmorph.report.summary import group_runs, summary_markdown
 
 KIND_COLOURS = {"initial": "#dddddd", "exploit": "#cfe8cf", "explore": "#f6dcc4"}
@@ -79,10 +80,7 @@ def plot_best_so_far(env: str, groups: dict[str, list[dict[str, Any]]], out: Pat
     ax.set(xlabel="designs built", ylabel="best episodic return so far", title=f"{env}: best design so far (mean ± std over seeds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = out / f"best_so_far_{env}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"best_so_far_{env}.png", dpi=110)
 
 
 def top3(run: dict[str, Any]) -> float:
@@ -103,10 +101,7 @@ def plot_top3(env: str, groups: dict[str, list[dict[str, Any]]], out: Path) -> P
     ax.set(ylabel="mean return of the top-3 designs", title=f"{env}: top-3 designs per run (mean ± std, dots = seeds)")
     ax.tick_params(axis="x", labelrotation=20)
     fig.tight_layout()
-    path = out / f"top3_{env}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"top3_{env}.png", dpi=110)
 
 
 def plot_per_morphology(env: str, groups: dict[str, list[dict[str, Any]]], out: Path) -> Path:
@@ -134,10 +129,7 @@ def plot_per_morphology(env: str, groups: dict[str, list[dict[str, Any]]], out: 
     axes[0][0].legend(fontsize=6)
     fig.suptitle(f"{env}: per-morphology best design so far (mean over seeds)", fontsize=10)
     fig.tight_layout()
-    path = out / f"per_morphology_{env}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"per_morphology_{env}.png", dpi=100)
 
 
 def plot_episodes(env: str, label: str, runs: list[dict[str, Any]], out: Path) -> Path:
@@ -160,18 +152,14 @@ def plot_episodes(env: str, label: str, runs: list[dict[str, Any]], out: Path) -
     axes[-1, 0].set_xlabel("episode (grey: initial pool, green: exploitation, orange: exploration)")
     fig.suptitle(f"{env} / {label}: episodic return, design switches marked", fontsize=10)
     fig.tight_layout()
-    path = out / f"episodes_{env}_{label}.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"episodes_{env}_{label}.png", dpi=90)
 
 
 def write_report(runs: str | Path, out: str | Path) -> dict[str, Any]:
     """Read every run under `runs`, write the PNGs and summary.md to `out`; return the file list
     and the per-run results (without per-episode returns)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    results = [run_results(p) for p in find_runs(runs)]
+    results = [run_results(p) for p in find_runs(runs)]  # before any file is made: a bad run writes nothing
+    out = output_folder(out)
     files: list[Path] = []
     for env in sorted({r["env"] for r in results}):
         groups = group_runs([r for r in results if r["cycles"]], env)
@@ -179,8 +167,6 @@ def write_report(runs: str | Path, out: str | Path) -> dict[str, Any]:
             continue
         files += [plot_best_so_far(env, groups, out), plot_top3(env, groups, out), plot_per_morphology(env, groups, out)]
         files += [plot_episodes(env, label, rs, out) for label, rs in sorted(groups.items())]
-    summary = out / "summary.md"
-    summary.write_text(summary_markdown(results))
-    files.append(summary)
+    files.append(write_text_atomic(out / "summary.md", summary_markdown(results)))
     brief = [{k: v for k, v in r.items() if k != "cycles"} for r in results]
     return {"files": [str(f) for f in files], "runs": brief}

@@ -11,8 +11,6 @@ plane leaves the design space (outside it the values are those of the clipped de
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -21,6 +19,7 @@ import numpy as np
 
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import DesignSpace
+from sgmorph.outputs import save_figure
 
 
 @dataclass(frozen=True)
@@ -95,14 +94,12 @@ def design_landscape(
 
 
 def plot_landscape(land: Landscape, path: str | Path) -> Path:
-    """Write the map as a PNG (atomically: a temporary file in the same folder, then rename)."""
+    """Write the map as a PNG (atomically, sgmorph.outputs.write_atomic)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7.0, 5.6), dpi=120)
     try:
         extent = (land.grid_x[0], land.grid_x[-1], land.grid_y[0], land.grid_y[-1])
@@ -124,14 +121,7 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
         ax.set_ylabel(f"PC 2 ({100 * land.explained[1]:.0f}% of variance)")
         ax.set_title(land.title, fontsize=10)
         ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-        os.close(fd)
-        try:
-            fig.savefig(tmp, format="png")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    finally:
+    except BaseException:
         plt.close(fig)
-    return path
+        raise
+    return save_figure(fig, path, dpi=120)

@@ -9,6 +9,7 @@ import numpy as np
 from sgmorph.sim.bullet import pybullet as p
 
 from sgmorph.morphology import Morphology
+from sgmorph.outputs import save_figure
 
 WIDTH, HEIGHT = 640, 400
 
@@ -45,16 +46,10 @@ def render_design(morphology: Morphology, design: Sequence[float] | np.ndarray, 
         image = env.render()
     finally:
         env.close()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(WIDTH / 100, HEIGHT / 100 + 0.5), dpi=100)
     ax.imshow(image)
     ax.set_axis_off()
     values = ", ".join(f"{v:.2f}" for v in env.design)
     ax.set_title(f"{morphology.family} / {morphology.id} ({morphology.dof} DoF)\ndesign [{values}]", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".tmp-{path.name}")
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)

@@ -1,0 +1,114 @@
+"""Bad input on the command line: one line on stderr, exit 1, nothing written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from sgmorph.config import ConfigError, load_config
+from sgmorph.outputs import OutputError, write_atomic
+from sgmorph_cli.app import app
+from tests.test_cli_sim import one_line_error
+
+RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "0"], "'--episodes'"),
+    (["propose", "--env", "halfcheetah", "--select", "best"], "must be greedy or rank"),
+    (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--json"], "No such option: --json"),
+    (["import", "x.csv"], "Missing option '--mapping'"),
+    (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--resolution", "1"], "'--resolution'"),
+    (["propose", "--env", "halfcheetah", "--particles", "0"], "'--particles'"),
+    (["nosuchcommand"], "No such command"),
+])
+def test_usage_errors_are_one_line_and_exit_1(runner: CliRunner, args: list[str], expected: str) -> None:
+    line = one_line_error(runner.invoke(app, args))
+    assert line.startswith("error: sgmorph") and expected in line
+
+
+@pytest.mark.parametrize("command", [
+    RENDER + ["--design", "random"],
+    ["collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "1"],
+    ["propose", "--env", "halfcheetah"],
+    ["distill", "--env", "halfcheetah", "--morphology", "hc2"],
+    ["quickstart"],
+])
+def test_a_negative_seed_is_refused(runner: CliRunner, tmp_path: Path, command: list[str]) -> None:
+    line = one_line_error(runner.invoke(app, command + ["--seed", "-1"], env={"SGMORPH_STORE": str(tmp_path / "s")}))
+    assert "'--seed'" in line and "greater than or equal to 0" in line
+    assert list(tmp_path.iterdir()) == []  # no store was started
+
+
+def test_help_is_not_an_error(runner: CliRunner) -> None:
+    result = runner.invoke(app, ["render", "--help"])
+    assert result.exit_code == 0 and "Usage" in result.output
+
+
+def test_lists_with_an_empty_entry_are_refused(runner: CliRunner, tmp_path: Path) -> None:
+    out = tmp_path / "x.png"
+    line = one_line_error(runner.invoke(app, RENDER + ["--design", "0.3,,0.4", "-o", str(out)]))
+    assert "comma-separated numbers" in line and "'0.3,,0.4'" in line
+    line = one_line_error(runner.invoke(app, ["propose", "--env", "halfcheetah", "--graphs", "hc4,,hc2",
+                                              "--store", str(tmp_path / "s")]))
+    assert "--graphs" in line and "empty" in line
+    assert not out.exists()
+
+
+def test_collect_names_its_policies(runner: CliRunner, tmp_path: Path) -> None:
+    base = ["collect", "--env", "halfcheetah", "--morphology", "hc2", "--store", str(tmp_path / "s")]
+    assert "must be random or sac, not 'nosuch'" in one_line_error(runner.invoke(app, base + ["--policy", "nosuch"]))
+    assert "need --policy sac" in one_line_error(runner.invoke(app, base + ["--from-generalist"]))
+    assert not (tmp_path / "s").exists()
+
+
+def test_unwritable_outputs_are_one_line(runner: CliRunner, tmp_path: Path) -> None:
+    folder = tmp_path / "pics"
+    folder.mkdir()
+    assert "is a folder" in one_line_error(runner.invoke(app, RENDER + ["-o", str(folder)]))
+    assert "cannot write" in one_line_error(runner.invoke(app, RENDER + ["-o", "/proc/sgmorph-test/x.png"]))
+    assert [p.name for p in tmp_path.iterdir()] == ["pics"] and list(folder.iterdir()) == []
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    runs = tmp_path / "runs"
+    assert "no co-adaptation runs" in one_line_error(runner.invoke(app, ["report", "--runs", str(runs), "--out", str(tmp_path / "rep")]))
+    assert not (tmp_path / "rep").exists()  # nothing is made before the runs are found
+
+
+def test_write_atomic_leaves_nothing_on_failure(tmp_path: Path) -> None:
+    target = tmp_path / "out.png"
+    target.write_bytes(b"old")
+
+    def half_then_fail(tmp: Path) -> None:
+        tmp.write_bytes(b"half")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match="out.png: cannot write \\(No space left on device\\)"):
+        write_atomic(target, half_then_fail)
+    assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["out.png"]
+    write_atomic(target, lambda tmp: tmp.write_bytes(b"new"))
+    assert target.read_bytes() == b"new" and [p.name for p in tmp_path.iterdir()] == ["out.png"]
+
+
+@pytest.mark.parametrize("override, message", [
+    ("graph_sac.rounds=-2", "graph_sac.rounds: must be 1 or more, got -2"),
+    ("graph_sac.batch_per_graph=0", "graph_sac.batch_per_graph: must be 1 or more"),
+    ("distill.batch_size=0", "distill.batch_size: must be 1 or more"),
+    ("distill.iterations=-1", "distill.iterations: must be 1 or more"),
+    ("graph_sac.gamma=1.5", "graph_sac.gamma: must be in [0, 1]"),
+    ("distill.stored_action_fraction=2", "must be in [0, 1]"),
+    ("sac.actor_lr=0", "sac.actor_lr: must be above 0"),
+    ("sac.log_std_min=5", "sac.log_std_min must be below sac.log_std_max"),
+])
+def test_config_values_out_of_range_are_refused(override: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("[", "\\[").replace("]", "\\]")):
+        load_config(None, [override])
+
+
+def test_train_generalist_refuses_a_bad_setting_before_touching_the_store(runner: CliRunner, tmp_path: Path) -> None:
+    line = one_line_error(runner.invoke(app, ["train-generalist", "--env", "halfcheetah", "--store", str(tmp_path / "s"),
+                                              "--set", "graph_sac.iterations=0"]))
+    assert "graph_sac.iterations: must be 1 or more" in line
+    assert not (tmp_path / "s").exists()
