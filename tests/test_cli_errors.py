@@ -112,3 +112,8 @@ def test_train_generalist_refuses_a_bad_setting_before_touching_the_store(runner
                                               "--set", "graph_sac.iterations=0"]))
     assert "graph_sac.iterations: must be 1 or more" in line
     assert not (tmp_path / "s").exists()
+
+
+def test_train_generalist_names_an_unknown_family(runner: CliRunner, tmp_path: Path) -> None:
+    line = one_line_error(runner.invoke(app, ["train-generalist", "--env", "nosuch", "--store", str(tmp_path / "s")]))
+    assert "unknown family 'nosuch'" in line

@@ -13,7 +13,7 @@ import torch
 
 from sgmorph.config import COMPILE_MIN_UPDATES, LearningConfig
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology import Morphology, design_id, get_morphology
+from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
@@ -89,6 +89,7 @@ def train_generalist(
     Returns {"model_id", "family", "iterations", "morphologies", "metrics"}.
     """
     config = config or LearningConfig()
+    load_family(family)  # an unknown family is named as such, not as one without data
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
