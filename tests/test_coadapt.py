@@ -59,6 +59,8 @@ def test_bad_settings_are_refused(tmp_path) -> None:
         open_run(tmp_path, other)
     with pytest.raises(RunError, match="--precision must be one of"):
         RunSpec("halfcheetah", "sgmorph", "tiny", make_scale("tiny", **MICRO), 0, 0.0, "float16")
+    with pytest.raises(RunError, match="--graphs 8: family 'halfcheetah' has 7 graphs"):
+        micro("sgmorph", graphs=8)
 
 
 def test_an_explicit_precision_names_its_own_run_and_reaches_the_updates(tmp_path) -> None:

@@ -122,6 +122,8 @@ def pool_graphs(env: str, scale: Scale) -> list[Morphology]:
         graphs = list(load_family(env).morphologies)
     except SgmorphError as exc:
         raise RunError(str(exc)) from None
+    if scale.graphs > len(graphs):  # else --graphs 99 and --graphs 0 would be one plan under two run ids
+        raise RunError(f"--graphs {scale.graphs}: family {env!r} has {len(graphs)} graphs (0 uses all)")
     return graphs[: scale.graphs] if scale.graphs else graphs
 
 
