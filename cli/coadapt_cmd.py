@@ -80,6 +80,7 @@ def register(app: typer.Typer) -> None:
                         bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
 
                 result = coadapt(runs_path(runs), spec, show, threads)
+                bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 
         result = common.run(work)

@@ -44,12 +44,23 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
+def png_path(path: str | Path) -> Path:
+    """`path` if it can name a PNG picture (ends in .png, is not a folder); checked before
+    long work so that a typo fails at once."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; give a file name")
+    if path.suffix.lower() != ".png":
+        raise OutputError(f"{path}: a PNG picture's file name must end in .png")
+    return path
+
+
 def save_figure(fig: Any, path: str | Path, dpi: int = 100) -> Path:
     """Save a matplotlib figure as a PNG (write_atomic) and close it."""
     import matplotlib.pyplot as plt
 
     try:
-        return write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
+        return write_atomic(png_path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
     finally:
         plt.close(fig)
 

@@ -69,6 +69,7 @@ def test_unwritable_outputs_are_one_line(runner: CliRunner, tmp_path: Path) -> N
     folder.mkdir()
     assert "is a folder" in one_line_error(runner.invoke(app, RENDER + ["-o", str(folder)]))
     assert "cannot write" in one_line_error(runner.invoke(app, RENDER + ["-o", "/proc/sgmorph-test/x.png"]))
+    assert "must end in .png" in one_line_error(runner.invoke(app, RENDER + ["-o", str(folder / "x.txt")]))
     assert [p.name for p in tmp_path.iterdir()] == ["pics"] and list(folder.iterdir()) == []
     afile = tmp_path / "afile"
     afile.write_text("keep")

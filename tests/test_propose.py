@@ -127,6 +127,7 @@ def test_rank_selection_marks_one_row(stores):
         ("full", ["--fix", "tail.length=0.3"], "--fix tail.length"),
         ("full", ["--fix", "bthigh.length=9"], "outside"),
         ("full", ["--fix", "bthigh.length"], "NAME=VALUE"),
+        ("full", ["--fix", "bthigh.length=nan"], "NAME=VALUE"),
         ("full", ["--model", "nope"], "no model 'nope'"),
     ],
 )

@@ -12,6 +12,7 @@ ranked best first and one is selected, greedily or by rank.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -90,7 +91,7 @@ def parse_fixes(items: Sequence[str]) -> dict[str, float]:
     for item in items:
         name, sep, value = item.partition("=")
         try:
-            if not sep or not name.strip():
+            if not sep or not name.strip() or not math.isfinite(float(value)):
                 raise ValueError
             fixes[name.strip()] = float(value)
         except ValueError:
@@ -244,8 +245,10 @@ def map_design_space(
     """`landscape`: the objective of one graph over the PCA plane of its stored designs and the
     particles of a PSO run, written as a PNG (paper, Appendix "Visualizing the Performance of
     the Design Space")."""
+    from sgmorph.outputs import png_path
     from sgmorph.report.landscape import design_landscape, plot_landscape
 
+    out = png_path(out)  # a bad file name fails before the search
     model = find_generalist(store, family, model_id)
     (morphology,) = candidate_pool(store, family, [morphology_id])
     generalist = load_generalist(store, model, morphology)

@@ -123,6 +123,7 @@ def plot_per_morphology(env: str, groups: dict[str, list[dict[str, Any]]], out: 
                 ax.plot(x, mean, label=label, lw=1.2)
         ax.set_title(graph, fontsize=9)
         ax.set_xlabel("designs built", fontsize=8)
+        ax.xaxis.get_major_locator().set_params(integer=True)  # designs are counted
     for ax in list(axes.flat)[len(graphs):]:
         ax.axis("off")
     axes[0][0].set_ylabel("best return so far (graph)")
