@@ -56,6 +56,17 @@ def edited_csv(tmp_path: Path, column: str, row: int, value: float) -> Path:
     return path
 
 
+def edited_cell(tmp_path: Path, column: str, row: int, text: str) -> Path:
+    """hc3b-run.csv with the cell of `column` in data row `row` (file line row + 2) replaced by `text`."""
+    lines = (DATASETS / "hc3b-run.csv").read_text().splitlines()
+    cells = lines[row + 1].split(",")
+    cells[lines[0].replace('"', "").split(",").index(column)] = text
+    lines[row + 1] = ",".join(cells)
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def edited_mapping(tmp_path: Path, name: str, old: str, new: str) -> Path:
     text = (DATASETS / name).read_text()
     assert old in text
@@ -91,6 +102,24 @@ def test_unknown_node_in_the_mapping(store: Path, tmp_path: Path) -> None:
 def test_nan_and_inf(store: Path, tmp_path: Path, value: float, word: str) -> None:
     line = fails(store, edited_csv(tmp_path, "q_bshin_joint", 17, value), DATASETS / "csv.mapping.yaml")
     assert "bad.csv" in line and "row 17" in line and "episode 0" in line and "q_bshin_joint" in line and word in line
+
+
+def test_text_in_a_number_column(store: Path, tmp_path: Path) -> None:
+    path = edited_cell(tmp_path, "q_bshin_joint", 17, "abc")
+    line = fails(store, path, DATASETS / "csv.mapping.yaml")
+    where = "episode 0, row 17 (t=0.281 s): column 'q_bshin_joint' (joints.nodes.bshin)"
+    assert line == f"error: {path}: {where}: holds text 'abc', not a number"
+    path = edited_cell(tmp_path, "t", 39, "x1")  # the time column: episodes are not known yet
+    assert fails(store, path, DATASETS / "csv.mapping.yaml") == f"error: {path}: row 39: column 't' holds text 'x1', not a number"
+
+
+def test_csv_row_with_too_few_cells(store: Path, tmp_path: Path) -> None:
+    path = tmp_path / "short.csv"
+    lines = (DATASETS / "hc3b-run.csv").read_text().splitlines()
+    lines[18] = "0,0.1,2,3,4"
+    path.write_text("\n".join(lines) + "\n")
+    line = fails(store, path, DATASETS / "csv.mapping.yaml")
+    assert line == f"error: {path}: line 19: 5 cells, but the header has 17 columns (truncated or corrupt?)"
 
 
 def test_timestamps_going_backwards(store: Path, tmp_path: Path) -> None:
@@ -152,6 +181,35 @@ def test_truncated_files(store: Path, tmp_path: Path, sample: str, mapping: str)
     assert str(path.name) in line and ("truncated" in line or "corrupt" in line)
 
 
+@pytest.mark.parametrize("name, mapping, extra", [
+    ("nosuch.csv", "csv", ()), ("nosuch.h5", "d4rl", ()), ("nosuch.parquet", "parquet", ()),
+    ("nosuch-bag", "rosbag", ("--format", "mcap")), ("nosuch-bag", "rosbag", ()),
+])  # fmt: skip
+def test_missing_recording(store: Path, tmp_path: Path, name: str, mapping: str, extra: tuple[str, ...]) -> None:
+    path = tmp_path / name
+    assert fails(store, path, DATASETS / f"{mapping}.mapping.yaml", *extra) == f"error: {path}: no such file or folder"
+
+
+@pytest.mark.parametrize("sample, mapping, fmt, data, message", [
+    ("hc3b-run.csv", "csv", "parquet", "", "not a Parquet file but a text (CSV) file"),
+    ("hc3b-run.parquet", "parquet", "csv", "", "not a text (CSV) file but a Parquet file"),
+    ("hc3b-run.d4rl.h5", "d4rl", "csv", "", "not a text (CSV) file but an HDF5 file"),
+    ("hc3b-run.csv", "csv", "hdf5", "", "not an HDF5 file but a text (CSV) file"),
+    ("hc3b-run.mcap-bag", "rosbag", "rosbag2", "/hc3b-run.mcap-bag.mcap", "not a ROS 2 .db3 (SQLite) file but an MCAP file"),
+    ("hc3b-run.db3-bag", "rosbag", "mcap", "/hc3b-run.db3-bag.db3", "not an MCAP file but a ROS 2 .db3 (SQLite) file"),
+])  # fmt: skip
+def test_content_that_is_not_the_given_format(store: Path, sample: str, mapping: str, fmt: str, data: str, message: str) -> None:
+    line = fails(store, DATASETS / sample, DATASETS / f"{mapping}.mapping.yaml", "--format", fmt)
+    assert line == f"error: {DATASETS / sample}{data}: {message}; check --format"
+
+
+def test_content_that_is_not_what_the_name_says(store: Path, tmp_path: Path) -> None:
+    path = tmp_path / "run.parquet"
+    shutil.copy(DATASETS / "hc3b-run.csv", path)
+    line = fails(store, path, DATASETS / "csv.mapping.yaml")
+    assert line == f"error: {path}: not a Parquet file but a text (CSV) file; check --format"
+
+
 def test_bad_mapping_names_the_field(store: Path, tmp_path: Path) -> None:
     mapping = edited_mapping(tmp_path, "csv.mapping.yaml", "unit: deg ", "unit: grad ")
     line = fails(store, DATASETS / "hc3b-run.csv", mapping)
@@ -165,6 +223,13 @@ def test_same_file_twice_is_refused_unless_forced(store: Path) -> None:
     result = CliRunner().invoke(app, ["import", *args, "--store", str(store), "--force", "--json"])
     assert result.exit_code == 0, result.output
     assert '"episodes": 2' in result.output
+
+
+def test_a_mismatch_is_reported_before_already_imported(store: Path) -> None:
+    # the store holds hc3b-run.parquet already (the fixture)
+    line = fails(store, DATASETS / "hc3b-run.parquet", DATASETS / "parquet.mapping.yaml",
+                 "--morphology", "hc4", "--design", "0.4,0.4,0.4,0.4")
+    assert line == f"error: {DATASETS / 'parquet.mapping.yaml'}: joints.nodes: node 'fshin' of halfcheetah/hc4 is not mapped"
 
 
 def test_dry_run_reports_and_writes_nothing(tmp_path: Path) -> None:

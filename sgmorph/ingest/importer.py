@@ -9,6 +9,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import h5py
 import numpy as np
 
 import sgmorph
@@ -18,7 +19,7 @@ from sgmorph.ingest.hdf5 import read_hdf5
 from sgmorph.ingest.mapping import GLOBAL_FIELDS, Mapping, load_mapping
 from sgmorph.ingest.recording import Segment, needs
 from sgmorph.ingest.rosbag import read_rosbag
-from sgmorph.ingest.tabular import read_table
+from sgmorph.ingest.tabular import read_csv, read_parquet
 from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.morphology.task import CONTROL_DT
@@ -26,9 +27,12 @@ from sgmorph.store import Episode, Store
 
 FORMATS = ("rosbag2", "mcap", "csv", "parquet", "hdf5")
 READERS: dict[str, Callable[..., list[Segment]]] = {
-    "rosbag2": read_rosbag, "mcap": read_rosbag, "csv": read_table, "parquet": read_table, "hdf5": read_hdf5,
+    "rosbag2": read_rosbag, "mcap": read_rosbag, "csv": read_csv, "parquet": read_parquet, "hdf5": read_hdf5,
 }  # fmt: skip
 SUFFIXES = {".db3": "rosbag2", ".mcap": "mcap", ".csv": "csv", ".parquet": "parquet", ".h5": "hdf5", ".hdf5": "hdf5"}
+SIGNATURES = {"parquet": b"PAR1", "mcap": b"\x89MCAP0\r\n", "rosbag2": b"SQLite format 3\x00"}
+"""The first bytes of each binary format (HDF5 is recognised by h5py: its signature may follow a user block)."""
+NAMES = {"rosbag2": "a ROS 2 .db3 (SQLite)", "mcap": "an MCAP", "csv": "a text (CSV)", "parquet": "a Parquet", "hdf5": "an HDF5"}
 
 
 @dataclass
@@ -83,6 +87,27 @@ def source_files(path: Path, fmt: str) -> list[Path]:
     return files
 
 
+def content_format(file: Path) -> str | None:
+    """The format a file's first bytes show: a binary format's signature, else csv for text; None if unknown."""
+    if h5py.is_hdf5(file):
+        return "hdf5"
+    with file.open("rb") as fh:
+        head = fh.read(1024)
+    found = next((fmt for fmt, magic in SIGNATURES.items() if head.startswith(magic)), None)
+    return found or ("csv" if b"\0" not in head else None)
+
+
+def check_content(path: Path, fmt: str) -> None:
+    """A file (or the storage files of a bag folder) holds the format it is read as: a file's name or
+    --format can be wrong, and rosbags would read a bag by its storage's suffix whatever the format."""
+    files = [p for p in sorted(path.iterdir()) if p.suffix in (".db3", ".mcap")] if path.is_dir() else [path]
+    for file in files:
+        found = content_format(file)
+        if found != fmt:
+            what = f"but {NAMES[found]} file" if found else "(unknown binary content)"
+            raise ImportDataError(f"{file}: not {NAMES[fmt]} file {what}; check --format")
+
+
 def content_hash(path: Path) -> str:
     """sha256 over the bytes of a file, or of every file of a folder (with their relative names)."""
     digest = hashlib.sha256()
@@ -134,6 +159,7 @@ def read_episodes(path: Path, fmt: str, mapping: Mapping, morphology: Morphology
     episodes: list[Episode] = []
     skipped: list[str] = []
     for file in source_files(path, fmt):
+        check_content(file, fmt)
         for segment in READERS[fmt](file, mapping, want):
             check_segment(segment, mapping, morphology)
             for k, rows in enumerate(builder.slices(segment)):
@@ -166,17 +192,19 @@ def import_recording(path: str | Path, mapping_path: str | Path, store: Store | 
                      force: bool = False) -> ImportReport:
     """Import one recording (file or folder). Nothing is written unless every check passes."""
     path = Path(path)
+    if not path.exists():
+        raise ImportDataError(f"{path}: no such file or folder")
     mapping = load_mapping(mapping_path)
     fmt = detect_format(path) if fmt == "auto" else fmt
     if fmt not in READERS:
         raise ImportDataError(f"unknown format {fmt!r} (known: auto, {', '.join(FORMATS)})")
     morphology, x = resolve_robot(mapping, env, morphology_id, design)
+    episodes, skipped = read_episodes(path, fmt, mapping, morphology)  # first, so a real mismatch is not hidden
     digest = content_hash(path)
     if store is not None and not force and not dry_run:
         count = already_imported(store, digest)
         if count:
             raise ImportDataError(f"{path}: already imported ({count} episodes with content hash {digest[:19]}…); use --force to import it again")
-    episodes, skipped = read_episodes(path, fmt, mapping, morphology)
     now = datetime.now(timezone.utc).isoformat()
     for ep in episodes:
         ep.provenance.update({

@@ -19,12 +19,14 @@ TABLE = ""
 class Stream:
     """One topic or table. `time_ns` is None when rows are consecutive steps at the control
     rate. `fields` are arrays [n] or [n, k]; `names[f]` names the k elements of field f
-    (sensor_msgs/JointState.name)."""
+    (sensor_msgs/JointState.name); `text[f]` holds, by row, the cells of a table column that are
+    text, not numbers (NaN in `fields`)."""
 
     name: str
     time_ns: np.ndarray | None
     fields: dict[str, np.ndarray]
     names: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    text: dict[str, dict[int, str]] = field(default_factory=dict)
 
 
 @dataclass

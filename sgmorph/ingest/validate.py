@@ -43,12 +43,18 @@ def check_times(place: Place, t: np.ndarray, first_row: int) -> None:
 
 
 def check_finite(place: Place, t: np.ndarray, values: np.ndarray, first_row: int) -> None:
-    """No NaN or infinite samples."""
+    """No NaN or infinite samples (nor table cells holding text, read as NaN)."""
     bad = ~np.isfinite(values)
     if bad.any():
         i = int(np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))[0])
+        row = first_row + i
+        text = place.segment.streams[place.topic].text
+        columns = place.sig.fields or (place.sig.field or "",)
+        cells = [text[c][row] for c in columns if row in text.get(c, {})]
+        if cells:
+            raise ImportDataError(f"{place.at(row, int(t[i]))}: holds text {cells[0]!r}, not a number")
         what = "NaN" if np.isnan(values[i]).any() else "infinite"
-        raise ImportDataError(f"{place.at(first_row + i, int(t[i]))}: value is {what}")
+        raise ImportDataError(f"{place.at(row, int(t[i]))}: value is {what}")
 
 
 def check_range(place: Place, t: np.ndarray, values: np.ndarray, first_row: int, bounds: tuple[float, float] | None) -> None:
