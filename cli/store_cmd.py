@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
     @store_app.command("info")
     def info(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
         """Episodes, steps, mean and best return and sources per morphology and design."""
-        rows = common.run(lambda: Store(common.store_path(store)).summary())
+        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).summary())
         if json_out:
             common.print_json(jsonable(rows))
             return
@@ -95,7 +95,7 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Run a read-only SQL query (DuckDB) over the store's views."""
-        rows = common.run(lambda: Store(common.store_path(store)).query(sql))
+        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).query(sql))
         if json_out:
             common.print_json(jsonable(rows))
         else:
@@ -109,13 +109,13 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Check every file against its schema and the episodes metadata; exit 1 on problems."""
-        report = common.run(lambda: validate(Store(common.store_path(store)), fix=fix, strict=strict))
+        report = common.run(lambda: validate(Store(common.store_path(store), must_exist=True), fix=fix, strict=strict))
         _print_report(report, json_out, "validate")
 
     @store_app.command("compact")
     def compact_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
         """Merge small batch files of each morphology atomically and remove leftovers."""
-        report = common.run(lambda: compact(Store(common.store_path(store))))
+        report = common.run(lambda: compact(Store(common.store_path(store), must_exist=True)))
         _print_report(report, json_out, "compact")
 
     @app.command("collect")
@@ -127,15 +127,20 @@ def register(app: typer.Typer) -> None:
         policy: str = typer.Option("random", "--policy", help="Policy that acts: random, or sac (a specialist trained online)."),
         from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: first distill the specialist from the newest generalist."),
         train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
-        seed: int = typer.Option(None, "--seed", help="Seed of the design sample, the policy and the resets."),
+        seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
         """Run a policy on a PyBullet robot (G, ξ) and commit its episodes to the store."""
-        from sgmorph.collect import collect, make_policy
+        from sgmorph.collect import RandomPolicy, collect
         from sgmorph.morphology import get_morphology
+
+        if policy not in ("random", "sac"):
+            common.fail(f"--policy must be random or sac, not {policy!r}")
+        if policy != "sac" and (from_generalist or train_iters is not None):
+            common.fail("--from-generalist and --train-iters need --policy sac")
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)
@@ -150,7 +155,8 @@ def register(app: typer.Typer) -> None:
                 def show(event: dict[str, Any]) -> None:
                     bar.update(task, completed=event["episode"], steps=event["steps"], ret=f"{event['return']:.3f}")
                     if event["committed"]:
-                        bar.console.print(f"committed {len(event['committed'])} episodes: {' '.join(event['committed'])}",
+                        n = len(event["committed"])
+                        bar.console.print(f"committed {n} episode{'s' if n != 1 else ''}: {' '.join(event['committed'])}",
                                           highlight=False, soft_wrap=True)
 
                 if policy == "sac":
@@ -160,7 +166,7 @@ def register(app: typer.Typer) -> None:
                     acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen),
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed)
                 else:
-                    acting = make_policy(policy, morph, seed)
+                    acting = RandomPolicy(morph.dof, seed)
                 return collect(Store(common.store_path(store)), morph, chosen, episodes,
                                acting, seed, progress=show,
                                flush_every=flush_every, max_steps=max_steps)

@@ -10,7 +10,6 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
-from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv
 from sgmorph.store import Episode, Store
@@ -40,16 +39,6 @@ class RandomPolicy:
 
     def observe(self, episode: Episode) -> dict[str, float] | None:
         return None
-
-
-POLICIES = ("random",)
-
-
-def make_policy(name: str, morphology: Morphology, seed: int | None = None) -> Policy:
-    """A policy by its --policy name (trained policies arrive with the specialist commands)."""
-    if name == "random":
-        return RandomPolicy(morphology.dof, seed)
-    raise SgmorphError(f"unknown policy {name!r} (known: {', '.join(POLICIES)})")
 
 
 def run_episode(env: MorphEnv, policy: Policy, seed: int | None) -> Episode:

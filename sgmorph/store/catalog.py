@@ -13,8 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import duckdb
+import pyarrow.parquet as pq
 
 from sgmorph.errors import StoreError
+from sgmorph.store.files import DamagedFileError, first_line, reading
 from sgmorph.store.listing import Listing
 from sgmorph.store.schema import TABLES, table_schema
 
@@ -40,8 +42,19 @@ def _view_sql(table: str, files: list[Path]) -> str:
 def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with the five views, locked to reading the store."""
     con = duckdb.connect(":memory:")
-    for table in TABLES:
-        con.execute(f"CREATE VIEW {table} AS {_view_sql(table, listing.files(table))}")
+    try:
+        for table in TABLES:  # binding a view reads the footer of each of its files
+            con.execute(f"CREATE VIEW {table} AS {_view_sql(table, listing.files(table))}")
+    except duckdb.IOException:
+        con.close()
+        raise  # a file of the listing went away (compaction): the Store lists again
+    except duckdb.Error as exc:
+        con.close()
+        # The SQL is ours, so a file is at fault. DuckDB names it, except for some damaged footers.
+        path = _named_file(exc, listing) or _unreadable_footer(listing)
+        if path is None:
+            raise StoreError(f"cannot open the store's tables: {first_line(exc)}") from None
+        raise DamagedFileError(path, first_line(exc)) from None
     root = str(listing.root.resolve())
     con.execute(f"SET allowed_directories = [{sql_str(root)}]")
     con.execute("SET enable_external_access = false")
@@ -65,8 +78,9 @@ def check_read_only(sql: str) -> None:
         raise StoreError(f"store query is read-only: {name} statements are refused (use SELECT)")
 
 
-def run_query(con: duckdb.DuckDBPyConnection, sql: str) -> list[dict[str, Any]]:
-    """Rows of a read-only query as dicts; our errors for refused or failing SQL."""
+def run_query(con: duckdb.DuckDBPyConnection, listing: Listing, sql: str) -> list[dict[str, Any]]:
+    """Rows of a read-only query over the views of `listing` as dicts; our errors for refused or
+    failing SQL and for damaged files."""
     check_read_only(sql)
     try:
         result = con.sql(sql)
@@ -74,6 +88,37 @@ def run_query(con: duckdb.DuckDBPyConnection, sql: str) -> list[dict[str, Any]]:
     except duckdb.IOException:
         raise  # a file of the listing went away (compaction): the Store retries on a fresh listing
     except duckdb.PermissionException as exc:
-        raise StoreError(f"store query may only read the store's tables: {str(exc).splitlines()[0]}") from None
+        raise StoreError(f"store query may only read the store's tables: {first_line(exc)}") from None
     except duckdb.Error as exc:
-        raise StoreError(f"store query failed: {str(exc).splitlines()[0]}") from None
+        raise query_error(exc, listing) from None
+
+
+def query_error(exc: duckdb.Error, listing: Listing) -> StoreError:
+    """A damaged file when DuckDB could not read a file of the store (it names the file in an
+    invalid-input or I/O error), else the query's own error (bad SQL stays bad SQL)."""
+    line = first_line(exc)
+    path = _named_file(exc, listing) if isinstance(exc, (duckdb.InvalidInputException, duckdb.IOException)) else None
+    if path:
+        return DamagedFileError(path, line)
+    if type(exc) is duckdb.Error:  # none of DuckDB's SQL errors: its Parquet reader's libraries failed
+        return StoreError(f"store query failed: {line} (a store file may be damaged; "
+                          "check the store with `sgmorph store validate`)")
+    return StoreError(f"store query failed: {line}")
+
+
+def _named_file(exc: duckdb.Error, listing: Listing) -> Path | None:
+    """The file of the listing that a DuckDB error message names (views read resolved paths);
+    not one that is gone, which a compaction removed."""
+    text = str(exc)
+    return next((p for t in TABLES for p in listing.files(t) if str(p.resolve()) in text and p.is_file()), None)
+
+
+def _unreadable_footer(listing: Listing) -> Path | None:
+    """The first file of the listing whose footer pyarrow cannot read (only asked after a failure)."""
+    for path in (p for t in TABLES for p in listing.files(t)):
+        try:
+            with reading(path):
+                pq.read_metadata(path)
+        except DamagedFileError:
+            return path
+    return None

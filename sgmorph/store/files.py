@@ -132,7 +132,41 @@ def compact_lock(root: Path) -> Iterator[None]:
         os.close(fd)
 
 
+class DamagedFileError(StoreError):
+    """A committed file that cannot be read as Parquet. Readers stop rather than serve a store
+    with data missing; `store validate` lists it as a problem (`problem`) and leaves it in place."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path, self.reason = path, reason
+        super().__init__(f"{path}: not a readable Parquet file; check the store with `sgmorph store validate`")
+
+    @property
+    def problem(self) -> str:
+        return f"{self.path}: not a readable Parquet file ({self.reason})"
+
+
+@contextlib.contextmanager
+def reading(path: Path) -> Iterator[None]:
+    """Turn pyarrow's errors on a damaged `path` into DamagedFileError. A file that is gone
+    (FileNotFoundError: a compaction removed it after the listing) is not damage and passes."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise
+    except (OSError, pa.ArrowException) as exc:
+        # "Could not open Parquet input source '<path>': Parquet magic bytes not found in footer. Either ..."
+        reason = first_line(exc).split("': ", 1)[-1].split(". ")[0].rstrip(".")
+        raise DamagedFileError(path, reason) from None
+
+
+def first_line(exc: Exception) -> str:
+    """An error's first line for a one-line message (a damaged file's bytes can be in it)."""
+    lines = "".join(c for c in str(exc) if c.isprintable() or c == "\n").strip().splitlines()
+    return lines[0].strip() if lines else type(exc).__name__
+
+
 def supersedes(path: Path) -> list[str]:
     """Batches a compacted file replaces (read from its footer)."""
-    meta = pq.read_schema(path).metadata or {}
+    with reading(path):
+        meta = pq.read_schema(path).metadata or {}
     return json.loads(meta.get(META_SUPERSEDES, b"[]"))

@@ -16,9 +16,11 @@ import pyarrow.parquet as pq
 from sgmorph.errors import StoreError
 from sgmorph.store.files import (
     META_SUPERSEDES,
+    DamagedFileError,
     compact_lock,
     file_name,
     new_batch_id,
+    reading,
     supersedes,
     write_parquet_atomic,
     writers_lock,
@@ -51,11 +53,17 @@ class Report:
         return {"ok": self.ok, **self.__dict__}
 
 
-def _read(path: Path, report: Report) -> pa.Table | None:
-    try:
+def _read(path: Path) -> pa.Table:
+    with reading(path):
         return pq.read_table(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        report.problems.append(f"{path}: cannot read Parquet file: {exc}")
+
+
+def _read_reporting(path: Path, report: Report) -> pa.Table | None:
+    """The table, or None with the damage listed as a problem (validate goes on)."""
+    try:
+        return _read(path)
+    except DamagedFileError as exc:
+        report.problems.append(exc.problem)
         return None
 
 
@@ -67,7 +75,7 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
     if not part.morphology_files:
         return
     mpath = part.morphology_files[0]
-    mtable = _read(mpath, report)
+    mtable = _read_reporting(mpath, report)
     report.files += 1
     if mtable is None:
         return
@@ -75,7 +83,7 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
     dof, dim = int(mtable["dof"][0].as_py()), len(mtable["design_names"][0].as_py())
     for batch, epath, spath in zip(part.batches, part.episodes, part.steps):
         report.files += 2
-        meta, steps = _read(epath, report), _read(spath, report)
+        meta, steps = _read_reporting(epath, report), _read_reporting(spath, report)
         if meta is None or steps is None:
             continue
         bad = check_table("episodes", meta.schema, str(epath)) + check_table("steps", steps.schema, str(spath), dof)
@@ -129,11 +137,17 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
 
     Leftovers of interrupted writes (temporary files, steps of uncommitted batches, files a
     compaction superseded) are ignored by readers and listed, not counted as problems unless
-    `strict`; `fix` removes them.
+    `strict` (then they are listed as problems only); `fix` removes them. Damaged committed
+    files are problems that `fix` leaves in place: they hold episodes. StoreError if there is
+    no store at the root.
     """
+    store.check_exists()
     report = Report()
     try:
         listing = list_store(store.root)
+    except DamagedFileError as exc:  # a compacted episodes file whose footer cannot be read
+        report.problems.append(exc.problem)
+        return report
     except StoreError as exc:
         report.problems.append(str(exc))
         return report
@@ -145,23 +159,24 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
     for table in ("models", "proposals"):
         for path in listing.files(table):
             report.files += 1
-            t = _read(path, report)
+            t = _read_reporting(path, report)
             if t is not None:
                 report.problems += check_table(table, t.schema, str(path))
     report.leftovers = [str(p) for p in listing.leftovers + listing.superseded]
     if fix and report.leftovers:
         _remove_leftovers(store, report)
         report.leftovers = []
-    if strict and report.leftovers:
+    if strict:  # each leftover is reported once: as a problem
         report.problems += [f"{p}: leftover of an interrupted write" for p in report.leftovers]
+        report.leftovers = []
     return report
 
 
 def _merge(part: Partition, group: list[int], dof: int) -> str:
     """Write the batches at positions `group` as one compacted pair of files; return its batch."""
     e_schema, s_schema = table_schema("episodes").arrow_schema(), table_schema("steps").arrow_schema(dof)
-    meta = pa.concat_tables([pq.read_table(part.episodes[i]).cast(e_schema) for i in group])
-    steps = pa.concat_tables([pq.read_table(part.steps[i]).cast(s_schema) for i in group])
+    meta = pa.concat_tables([_read(part.episodes[i]).cast(e_schema) for i in group])
+    steps = pa.concat_tables([_read(part.steps[i]).cast(s_schema) for i in group])
     gone = set()
     for i in group:
         gone.add(part.batches[i])
@@ -179,7 +194,10 @@ def _merge(part: Partition, group: list[int], dof: int) -> str:
 
 def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
     """Merge consecutive small batch files of each morphology into files of about `target_rows`
-    steps (each merge commits like a write), then remove leftovers."""
+    steps (each merge commits like a write), then remove leftovers. A damaged file stops it
+    (DamagedFileError) before its group is written; merges committed before stay. StoreError if
+    there is no store at the root."""
+    store.check_exists()  # before the locks, which would create the folder
     report = Report()
     with compact_lock(store.root):
         listing = list_store(store.root)
@@ -187,8 +205,11 @@ def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
             part = listing.partitions[key]
             if len(part.batches) < 2:
                 continue
-            dof = int(pq.read_table(part.morphology_files[0], columns=["dof"])["dof"][0].as_py())
-            rows = [pq.read_metadata(p).num_rows for p in part.steps]
+            dof = int(_read(part.morphology_files[0])["dof"][0].as_py())
+            rows = []
+            for path in part.steps:
+                with reading(path):
+                    rows.append(pq.read_metadata(path).num_rows)
             groups: list[list[int]] = [[]]
             total = 0
             for i, n in enumerate(rows):

@@ -25,7 +25,7 @@ from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.store import catalog
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
-from sgmorph.store.files import file_name, new_batch_id, partition_dir, write_parquet_atomic, writers_lock
+from sgmorph.store.files import file_name, new_batch_id, partition_dir, reading, write_parquet_atomic, writers_lock
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import table_schema
 
@@ -45,17 +45,29 @@ def spec_hash(morphology: Morphology) -> str:
 
 class Store:
     """A store rooted at `root` (created on first write). Reads see the files committed when the
-    store was first read; `refresh()` lists again (every write refreshes)."""
+    store was first read; `refresh()` lists again (every write refreshes).
 
-    def __init__(self, root: str | Path) -> None:
+    `must_exist=True` (commands that only read or maintain a store) raises StoreError unless
+    `root` is a folder, so that a mistyped path is an error rather than an empty store."""
+
+    def __init__(self, root: str | Path, must_exist: bool = False) -> None:
         self.root = Path(root)
         self._listing: Listing | None = None
         self._con: duckdb.DuckDBPyConnection | None = None
+        if must_exist:
+            self.check_exists()
 
     def __repr__(self) -> str:
         return f"Store({str(self.root)!r})"
 
     # -- listing ---------------------------------------------------------------------------
+
+    def check_exists(self) -> None:
+        """Raise StoreError unless the root is a folder (a store something was written to)."""
+        if not self.root.exists():
+            raise StoreError(f"no store at {self.root} (collect or import episodes first)")
+        if not self.root.is_dir():
+            raise StoreError(f"no store at {self.root}: it is not a folder")
 
     @property
     def listing(self) -> Listing:
@@ -82,8 +94,9 @@ class Store:
             raise StoreError(f"the store {self.root} holds no episodes of {family}/{morphology_id}")
         if not part.morphology_files:
             raise StoreError(f"{self.root}: {family}/{morphology_id} has episodes but no morphologies file")
-        dof = pq.read_table(part.morphology_files[0], columns=["dof"])["dof"][0].as_py()
-        return part, int(dof)
+        with reading(part.morphology_files[0]):  # one row: read whole, a missing column is not damage
+            table = pq.read_table(part.morphology_files[0])
+        return part, int(table["dof"][0].as_py())
 
     # -- writing ---------------------------------------------------------------------------
 
@@ -180,14 +193,14 @@ class Store:
         """Rows of one read-only SQL statement over the five views (StoreError otherwise)."""
         catalog.check_read_only(sql)
         for attempt in range(3):
-            if self._con is None:
-                self._con = catalog.open_catalog(self.listing)
             try:
-                return catalog.run_query(self._con, sql)
+                if self._con is None:
+                    self._con = catalog.open_catalog(self.listing)
+                return catalog.run_query(self._con, self.listing, sql)
             except duckdb.IOException as exc:
+                if attempt == 2:  # not a compaction then: a file that cannot be read, or bad SQL
+                    raise catalog.query_error(exc, self.listing) from None
                 self.refresh()  # a compaction removed files of our listing
-                if attempt == 2:
-                    raise StoreError(f"store query failed: {str(exc).splitlines()[0]}") from None
         raise AssertionError("unreachable")
 
     def load_transitions(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
