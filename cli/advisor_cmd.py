@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import typer
+from rich import box
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -32,9 +33,11 @@ def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
 
 def print_proposal(rows: list[dict[str, Any]], title: str) -> None:
     """The ranking as a table: rank, graph, DoF, design by parameter name, score, uncertainty, experience."""
-    table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left")
+    # light borders and two-line headers keep the eight columns within an 80-column terminal
+    table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True)
     width = max((len(f"{name}=0.000") for r in rows for name in r["params"]), default=6)
-    for col in ("rank", "graph", "DoF", "design", "score", "twin gap", "episodes", "designs"):
+    for col in ("rank", "graph", "DoF", "design", "score", "twin\ngap", "stored\nepisodes", "stored\ndesigns"):
         table.add_column(col, justify="left" if col in ("graph", "design") else "right", overflow="fold",
                          min_width=width if col == "design" else None)
     for r in rows:
