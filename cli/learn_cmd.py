@@ -27,8 +27,8 @@ def _losses(metrics: dict[str, float]) -> str:
     return "  ".join(f"{k} {v:.4g}" for k, v in metrics.items())
 
 
-def _config(config_file: Path | None, overrides: list[str] | None) -> LearningConfig:
-    config = load_config(config_file, overrides or [])
+def _config(config_file: Path | None, overrides: list[str] | None, base: LearningConfig | None = None) -> LearningConfig:
+    config = load_config(config_file, overrides or [], base)
     if config.num_threads > 0:
         import torch
 
@@ -58,17 +58,19 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
-        from sgmorph.rl.training import NoDataError, train_generalist
+        from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
 
         def work() -> list[dict[str, Any]]:
-            config = _config(config_file, overrides)
+            config = _config(config_file, overrides)  # checked before the store is touched
             st = Store(common.store_path(store))
             families = [env] if env else sorted({r["family"] for r in st.morphologies()})
             if not families:
                 raise NoDataError(f"the store {st.root} holds no episodes; run `sgmorph collect` first")
             results = []
-            total = iterations or config.graph_sac.iterations
             for family in families:
+                if resume:  # the file and --set change the config of the generalist it continues
+                    config = _config(config_file, overrides, resumed_config(st, family))
+                total = iterations or config.graph_sac.iterations
                 with _progress(json_out, f"train-generalist {family}") as bar:
                     task = bar.add_task("train", total=total, losses="")
 

@@ -30,6 +30,8 @@ PRECISIONS = ("auto", "float32", "bfloat16")
 """Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
 COMPILE_CHOICES = ("auto", "always", "never")
 """Values of `graph_sac.compile`."""
+GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
+"""The graph_sac settings that shape the generalist's weights (fixed once it is trained)."""
 COMPILE_MIN_UPDATES = 2000
 """Updates from which compiling pays for itself under compile=auto (30 s against ~0.03 s saved per update)."""
 
@@ -170,6 +172,11 @@ def _coerce_type(value: Any, current: Any, where: str) -> Any:
     elif isinstance(current, float):
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return float(value)
+        if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
+            try:
+                return float(value)
+            except ValueError:
+                pass
     elif isinstance(current, tuple):
         if isinstance(value, (list, tuple)) and all(isinstance(v, int) and v > 0 for v in value):
             return tuple(value)
@@ -215,9 +222,12 @@ def parse_override(text: str) -> dict[str, Any]:
     return nested
 
 
-def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> LearningConfig:
-    """The paper's defaults, then the config file (JSON or YAML) if given, then each override."""
-    config = LearningConfig()
+def load_config(
+    path: str | Path | None = None, overrides: Iterable[str] = (), base: LearningConfig | None = None
+) -> LearningConfig:
+    """`base` (default: the paper's defaults), then the config file (JSON or YAML) if given, then
+    each override. A resumed training passes the config of the checkpoint it continues as base."""
+    config = base or LearningConfig()
     if path is not None:
         path = Path(path)
         try:

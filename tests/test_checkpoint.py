@@ -85,6 +85,8 @@ def test_config_file_and_overrides(tmp_path: Path) -> None:
     assert config.distill.actor_lr == 0.01 and config.graph_sac.alpha == 0.02
     assert config.sac.gamma == 0.975 and config.graph_sac.actor_lr == 5e-4  # paper defaults elsewhere
     assert LearningConfig.from_dict(config.to_dict()) == config
+    assert load_config(None, ["sac.actor_lr=1e-4"]).sac.actor_lr == 1e-4  # YAML reads 1e-4 as text
+    assert load_config(None, ["graph_sac.rounds=2"], base=config).graph_sac.iterations == 7  # on top of a base
     from sgmorph.config import ConfigError
 
     for bad in (["graph_sac.nope=1"], ["sac.batch_size=big"], ["oops"]):

@@ -68,6 +68,25 @@ def test_train_resume_distill_and_collect_with_the_specialist(store: Path) -> No
     assert [p["policy"] for p in policies] == ["random", "sac"]
 
 
+def test_resume_keeps_the_generalists_config_and_architecture(store: Path) -> None:
+    run("train-generalist", "--env", "crawler", "--iterations", "2", "--store", str(store), "--json", *SMALL,
+        "--set", "graph_sac.alpha=0.02")
+    (resumed,) = run("train-generalist", "--env", "crawler", "--iterations", "2", "--resume", "--store", str(store),
+                     "--json", "--set", "graph_sac.actor_lr=1e-4")
+    gen, meta = load_generalist(model_folder(Store(store), {"path": f"checkpoints/{resumed['model_id']}"}))
+    recorded = meta["config"]["graph_sac"]
+    assert (recorded["hidden_state"], recorded["output_hidden"], recorded["alpha"]) == (8, [16], 0.02)  # the parent's
+    assert recorded["actor_lr"] == 1e-4 and gen.optimizer.param_groups[0]["lr"] == 1e-4  # the new setting, in use
+    assert resumed["iterations_total"] == 4 and resumed["parent"] is not None
+
+    models = len(Store(store).models())
+    result = CliRunner().invoke(app, ["train-generalist", "--env", "crawler", "--iterations", "2", "--resume",
+                                      "--store", str(store), "--set", "graph_sac.output_hidden=[32]"])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert "keeps its architecture: graph_sac.output_hidden is (16,), not (32,)" in result.output
+    assert len(Store(store).models()) == models
+
+
 def test_errors_users_can_cause_are_one_line(tmp_path: Path, store: Path) -> None:
     runner = CliRunner()
     empty = runner.invoke(app, ["train-generalist", "--env", "crawler", "--store", str(tmp_path / "none")])

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from sgmorph.config import LearningConfig
+from sgmorph.config import GraphSACConfig, LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.nn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from sgmorph.rl.graph_sac import Generalist
@@ -68,15 +68,24 @@ def save_model(
     return model_id
 
 
-def load_generalist(folder: str | Path) -> tuple[Generalist, dict[str, Any]]:
-    """A Generalist (with optimiser state, ready to resume) and its model.json."""
+def load_generalist(folder: str | Path, config: GraphSACConfig | None = None) -> tuple[Generalist, dict[str, Any]]:
+    """A Generalist (with optimiser state, ready to resume) and its model.json; built with
+    `config` instead of the recorded one if given (a resumed run's learning rates, say)."""
     tensors, meta = load_checkpoint(folder)
     if meta.get("kind") != "generalist":
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a generalist")
-    config = LearningConfig.from_dict(meta["config"])
-    gen = Generalist(int(meta["shapes"]["params_per_node"]), config.graph_sac)
-    gen.load_tensors(tensors)
+    gen = Generalist(int(meta["shapes"]["params_per_node"]), config or LearningConfig.from_dict(meta["config"]).graph_sac)
+    _load(gen, tensors, folder)
     return gen, meta
+
+
+def _load(model: Generalist | Specialist, tensors: dict[str, Any], folder: str | Path) -> None:
+    """model.load_tensors, with weights of other shapes than the config's as one line."""
+    try:
+        model.load_tensors(tensors)
+    except RuntimeError as exc:  # load_state_dict: size mismatch, missing or unexpected keys
+        detail = str(exc).strip().splitlines()[-1].strip()
+        raise CheckpointError(f"{folder}: the weights do not fit the recorded config ({detail})") from None
 
 
 def load_specialist(folder: str | Path) -> tuple[Specialist, dict[str, Any]]:
@@ -86,7 +95,7 @@ def load_specialist(folder: str | Path) -> tuple[Specialist, dict[str, Any]]:
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a specialist")
     config = LearningConfig.from_dict(meta["config"])
     spec = Specialist(int(meta["shapes"]["obs_dim"]), int(meta["shapes"]["action_dim"]), config.sac)
-    spec.load_tensors(tensors)
+    _load(spec, tensors, folder)
     return spec, meta
 
 

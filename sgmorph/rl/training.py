@@ -11,12 +11,13 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from sgmorph.config import COMPILE_MIN_UPDATES, LearningConfig
+from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
+from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
 from sgmorph.store import Store, Transitions
@@ -74,6 +75,19 @@ def should_compile(setting: str, updates: int) -> bool:
     return setting == "always"
 
 
+def resumed_config(store: Store, family: str) -> LearningConfig:
+    """The config of the family's newest generalist: the base of a resumed run's config."""
+    return LearningConfig.from_dict(load_meta(model_folder(store, find_model(store, "generalist", family)))["config"])
+
+
+def check_architecture(parent: GraphSACConfig, wanted: GraphSACConfig) -> None:
+    """A resumed generalist keeps the shape of its weights: refuse other GNN_ARCHITECTURE values."""
+    changed = [k for k in GNN_ARCHITECTURE if getattr(parent, k) != getattr(wanted, k)]
+    if changed:
+        raise ConfigError("a resumed generalist keeps its architecture: " + ", ".join(
+            f"graph_sac.{k} is {getattr(parent, k)}, not {getattr(wanted, k)}" for k in changed))
+
+
 def train_generalist(
     store: Store,
     family: str,
@@ -86,10 +100,13 @@ def train_generalist(
 ) -> dict[str, Any]:
     """Train (or resume) the family's generalist with Graph-SAC on all its stored experience.
 
-    Returns {"model_id", "family", "iterations", "morphologies", "metrics"}.
+    A resumed run continues the newest generalist; its config defaults to that generalist's
+    (build one with load_config(..., base=resumed_config(store, family)) to change settings);
+    the architecture cannot change. Returns {"model_id", "family", "iterations", "morphologies",
+    "metrics", "parent", "iterations_total"}.
     """
-    config = config or LearningConfig()
     load_family(family)  # an unknown family is named as such, not as one without data
+    config = config or (resumed_config(store, family) if resume else LearningConfig())
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
@@ -98,8 +115,9 @@ def train_generalist(
     parent, done_before = None, 0
     if resume:
         record = find_model(store, "generalist", family)
-        gen, meta = load_generalist(model_folder(store, record))
-        gen.config = config.graph_sac  # lets --set change e.g. the iteration count of a resumed run
+        folder = model_folder(store, record)
+        check_architecture(resumed_config(store, family).graph_sac, config.graph_sac)
+        gen, meta = load_generalist(folder, config.graph_sac)
         parent, done_before = record["model_id"], int(meta.get("iterations_total", 0))
     else:
         gen = Generalist(params_per_node, config.graph_sac)
@@ -125,7 +143,8 @@ def train_generalist(
         "store_snapshot": snapshot,
     }
     model_id = save_model(store, "generalist", gen, meta, config, metrics)
-    return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics}
+    return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics,
+            "parent": parent, "iterations_total": done_before + n}
 
 
 def distill_specialist(
