@@ -42,8 +42,8 @@ def fail(message: str) -> NoReturn:
 
 
 class OneLineErrors(TyperGroup):
-    """The command group: a bad option or argument is one line on stderr and exit 1, like every
-    other bad input (typer's own handler draws a framed box and exits 2)."""
+    """The command group: a usage error (a bad option or argument) is one line on stderr, like
+    every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box."""
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
         try:
@@ -55,7 +55,7 @@ class OneLineErrors(TyperGroup):
             ctx = getattr(exc, "ctx", None)
             where = f"{ctx.command_path}: " if ctx is not None else ""
             err_console.print(f"[bold red]error:[/] {where}{exc.format_message()}", highlight=False, soft_wrap=True)
-            sys.exit(1)
+            sys.exit(exc.exit_code)  # 2 for usage errors
         except typer.Abort:
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)  # an Exit(code) comes back as its code

@@ -1,4 +1,5 @@
-"""Bad input on the command line: one line on stderr, exit 1, nothing written."""
+"""Bad input on the command line: one line on stderr, nothing written; exit 2 for a usage
+error (a bad option or argument), 1 for other errors (DESIGN.md)."""
 
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
     (["propose", "--env", "halfcheetah", "--particles", "0"], "'--particles'"),
     (["nosuchcommand"], "No such command"),
 ])
-def test_usage_errors_are_one_line_and_exit_1(runner: CliRunner, args: list[str], expected: str) -> None:
-    line = one_line_error(runner.invoke(app, args))
+def test_usage_errors_are_one_line_and_exit_2(runner: CliRunner, args: list[str], expected: str) -> None:
+    line = one_line_error(runner.invoke(app, args), status=2)
     assert line.startswith("error: sgmorph") and expected in line
 
 
@@ -37,7 +38,7 @@ def test_usage_errors_are_one_line_and_exit_1(runner: CliRunner, args: list[str]
     ["quickstart"],
 ])
 def test_a_negative_seed_is_refused(runner: CliRunner, tmp_path: Path, command: list[str]) -> None:
-    line = one_line_error(runner.invoke(app, command + ["--seed", "-1"], env={"SGMORPH_STORE": str(tmp_path / "s")}))
+    line = one_line_error(runner.invoke(app, command + ["--seed", "-1"], env={"SGMORPH_STORE": str(tmp_path / "s")}), status=2)
     assert "'--seed'" in line and "greater than or equal to 0" in line
     assert list(tmp_path.iterdir()) == []  # no store was started
 

@@ -53,8 +53,9 @@ def test_render_random_design_is_seeded(runner: CliRunner, tmp_path: Path) -> No
     assert not np.array_equal(image(paths[0]), image(paths[2]))
 
 
-def one_line_error(result) -> str:  # type: ignore[no-untyped-def]
-    assert result.exit_code == 1, result.output
+def one_line_error(result, status: int = 1) -> str:  # type: ignore[no-untyped-def]
+    """The one line of a failed command (status 1: an error; 2: a usage error)."""
+    assert result.exit_code == status, result.output
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1, result.output
     assert "Traceback" not in result.output
