@@ -3,6 +3,7 @@ one-line errors for paths that cannot be written."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 from pathlib import Path
@@ -31,12 +32,18 @@ def write_atomic(path: str | Path, write: Callable[[Path], None]) -> Path:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise
     return path
+
+
+def _remove(tmp: Path) -> None:
+    """Remove a temporary file if it was made (under a path that is not a folder, unlink itself fails)."""
+    with contextlib.suppress(OSError):
+        tmp.unlink()
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:

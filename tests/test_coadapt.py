@@ -141,3 +141,25 @@ def test_committed_episodes_count_by_cycle(tmp_path) -> None:
     coadapt(tmp_path, spec, threads=1)
     counts = committed_episodes(open_run(tmp_path, spec))
     assert counts == {0: 1, 1: 1, 2: 1, 3: 1, 4: 2, 5: 2}
+
+
+def test_a_damaged_run_file_or_a_file_as_runs_is_one_error(tmp_path) -> None:
+    spec = micro("random")
+    folder = tmp_path / "runs" / spec.run_id
+    folder.mkdir(parents=True)
+    for content, message in (("garbage{", "not a co-adaptation run"), ("[1, 2]", "holds list")):
+        (folder / "coadapt.json").write_text(content)
+        with pytest.raises(RunError, match=message):
+            open_run(tmp_path / "runs", spec)
+        with pytest.raises(RunError, match=message):
+            load_spec(folder)
+    settings = spec.to_dict()
+    settings["scale"]["mlp_iters"] = 99
+    (folder / "coadapt.json").write_text(json.dumps(settings))
+    with pytest.raises(RunError, match=r"other settings \(scale.mlp_iters\)"):
+        open_run(tmp_path / "runs", spec)
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    with pytest.raises(RunError, match="is a file, not a folder of runs"):
+        open_run(afile, spec)
+    assert afile.read_text() == ""

@@ -169,13 +169,38 @@ def generalist_start_cycle(spec: RunSpec) -> int:
     return max(0, int(np.ceil(spec.scale.gnn_start_fraction * pool)) - 1)
 
 
+def read_run_file(path: Path) -> dict[str, Any]:
+    """The settings object in a run's coadapt.json (RunError if it is unreadable or not an object)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RunError(f"{path}: not a co-adaptation run ({exc})") from None
+    if not isinstance(data, dict):
+        raise RunError(f"{path}: not a co-adaptation run (holds {type(data).__name__}, not the run's settings)")
+    return data
+
+
+def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"scale": {"mlp_iters": 2}} -> {"scale.mlp_iters": 2}, to name what differs."""
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def open_run(runs: str | Path, spec: RunSpec) -> Store:
     """The run's store; writes coadapt.json on first use and refuses a folder of other settings."""
+    if Path(runs).exists() and not Path(runs).is_dir():
+        raise RunError(f"--runs {runs}: is a file, not a folder of runs")
     root = Path(runs) / spec.run_id
     path = root / RUN_FILE
     if path.exists():
-        stored, wanted = json.loads(path.read_text()), json.loads(json.dumps(spec.to_dict()))
+        stored, wanted = read_run_file(path), json.loads(json.dumps(spec.to_dict()))
         if stored != wanted:
+            stored, wanted = _flat(stored), _flat(wanted)
             keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))
             raise RunError(f"{path} holds a run with other settings ({', '.join(keys)}); use another --runs folder")
     else:

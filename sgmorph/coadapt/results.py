@@ -4,22 +4,23 @@ GNN-predictor dataset and Fig. 3 use it)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-from sgmorph.coadapt.plan import EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles
+from sgmorph.coadapt.plan import (
+    EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
+)
 from sgmorph.store import Store
 
 
 def load_spec(root: str | Path) -> RunSpec:
     """The RunSpec of a run folder (from its coadapt.json)."""
     path = Path(root) / RUN_FILE
+    data = read_run_file(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunError(f"{path}: not a co-adaptation run ({exc})") from None
-    return RunSpec.from_dict(data)
+        return RunSpec.from_dict(data)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RunError(f"{path}: not the settings of a co-adaptation run ({type(exc).__name__}: {exc})") from None
 
 
 def run_results(root: str | Path) -> dict[str, Any]:
