@@ -123,6 +123,7 @@ def register(app: typer.Typer) -> None:
                                       "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
         threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
     ) -> None:
         """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
         from sgmorph.design.advisor import map_design_space
@@ -131,13 +132,17 @@ def register(app: typer.Typer) -> None:
         common.set_threads(threads)
 
         def action() -> Path:
-            with pso_progress(hidden=False) as show:
+            with pso_progress(hidden=json_out) as show:
                 return map_design_space(
                     Store(common.store_path(store)), env, morphology, out, model, particles, pso_iters,
                     start_states, resolution, seed, precision, progress=show,
                 )
 
-        common.console.print(f"wrote {common.run(action)}")
+        path = common.run(action)
+        if json_out:
+            common.print_json({"path": str(path), "family": env, "morphology": morphology})
+        else:
+            common.console.print(f"wrote {path}", highlight=False)
 
 
 __all__ = ["register"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.table import Table
@@ -73,15 +74,21 @@ def register(app: typer.Typer) -> None:
         design: str = typer.Option("random", "--design", help="v1,v2,... in parameter order, or 'random'."),
         out: Path = typer.Option(Path("robot.png"), "-o", "--out", help="PNG file to write."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed for --design random."),
+        json_out: bool = common.JsonOption,
     ) -> None:
         """Save a PNG of a robot (G, ξ) in its start pose."""
 
-        def action() -> Path:
+        def action() -> dict[str, Any]:
             m = get_morphology(env, morphology)
-            return render_design(m, resolve_design(m, design, seed), out)
+            chosen = resolve_design(m, design, seed)
+            path = render_design(m, chosen, out)
+            return {"path": str(path), "family": m.family, "morphology": m.id, "design": chosen}
 
-        path = common.run(action)
-        common.console.print(f"wrote {path}")
+        result = common.run(action)
+        if json_out:
+            common.print_json(result)
+        else:
+            common.console.print(f"wrote {result['path']}", highlight=False)
 
 
 __all__ = ["register", "resolve_design"]

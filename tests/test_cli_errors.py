@@ -19,7 +19,7 @@ RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
 @pytest.mark.parametrize("args, expected", [
     (["collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "0"], "'--episodes'"),
     (["propose", "--env", "halfcheetah", "--select", "best"], "must be greedy or rank"),
-    (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--json"], "No such option: --json"),
+    (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--bogus"], "No such option: --bogus"),
     (["import", "x.csv"], "Missing option '--mapping'"),
     (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--resolution", "1"], "'--resolution'"),
     (["propose", "--env", "halfcheetah", "--particles", "0"], "'--particles'"),

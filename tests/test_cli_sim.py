@@ -47,8 +47,14 @@ def test_render_shows_the_robot_and_designs_differ(runner: CliRunner, tmp_path: 
 
 def test_render_random_design_is_seeded(runner: CliRunner, tmp_path: Path) -> None:
     paths = [tmp_path / f"{k}.png" for k in range(3)]
+    designs = []
     for path, seed in zip(paths, (1, 1, 2)):
-        assert runner.invoke(app, ["render", "--env", "crawler", "--morphology", "cr3", "--seed", str(seed), "-o", str(path)]).exit_code == 0
+        result = runner.invoke(app, ["render", "--env", "crawler", "--morphology", "cr3", "--seed", str(seed), "-o", str(path), "--json"])
+        assert result.exit_code == 0, result.output
+        shown = json.loads(result.stdout)
+        assert (shown["path"], shown["family"], shown["morphology"]) == (str(path), "crawler", "cr3")
+        designs.append(shown["design"])
+    assert designs[0] == designs[1] != designs[2]
     assert np.array_equal(image(paths[0]), image(paths[1]))
     assert not np.array_equal(image(paths[0]), image(paths[2]))
 

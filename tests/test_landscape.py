@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from matplotlib import image as mpimg
@@ -56,8 +58,9 @@ def test_landscape_command_writes_a_map(stores, tmp_path):  # noqa: F811
     out = tmp_path / "map.png"
     result = CliRunner().invoke(app, ["landscape", "--env", "halfcheetah", "--morphology", "hc2", "-o", str(out),
                                       "--particles", "12", "--pso-iters", "3", "--resolution", "30",
-                                      "--start-states", "8", "--store", str(stores["full"])])
+                                      "--start-states", "8", "--store", str(stores["full"]), "--json"])
     assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout) == {"path": str(out), "family": "halfcheetah", "morphology": "hc2"}
     pixels = mpimg.imread(out)[..., :3]
     assert pixels.shape[0] > 400 and pixels.shape[1] > 500
     colours = np.unique((pixels * 255).astype(np.uint8).reshape(-1, 3), axis=0)

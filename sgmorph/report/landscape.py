@@ -100,7 +100,7 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.0, 5.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.0, 6.2), dpi=120)
     try:
         extent = (land.grid_x[0], land.grid_x[-1], land.grid_y[0], land.grid_y[-1])
         image = ax.imshow(land.values, origin="lower", extent=extent, aspect="auto", cmap="viridis")
@@ -120,7 +120,9 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
         ax.set_xlabel(f"PC 1 ({100 * land.explained[0]:.0f}% of variance)")
         ax.set_ylabel(f"PC 2 ({100 * land.explained[1]:.0f}% of variance)")
         ax.set_title(land.title, fontsize=10)
-        ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
+        # below the axes (inside, it could hide designs), on grey so that white and black markers show
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=4, fontsize=8, facecolor="0.6", edgecolor="none")
+        fig.tight_layout()
     except BaseException:
         plt.close(fig)
         raise
