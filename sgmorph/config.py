@@ -185,7 +185,7 @@ def _coerce_type(value: Any, current: Any, where: str) -> Any:
 
 def _apply(obj: Any, data: dict[str, Any], prefix: str) -> Any:
     if not isinstance(data, dict):
-        raise ConfigError(f"config {prefix or '(top level)'}: expected a mapping, got {data!r}")
+        raise ConfigError(f"config {prefix.rstrip('.') or '(top level)'}: expected a mapping, got {data!r}")
     names = {f.name for f in dataclasses.fields(obj)}
     changes: dict[str, Any] = {}
     for key, value in data.items():
@@ -235,8 +235,13 @@ def load_config(
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read config file: {exc.strerror}") from None
         except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid JSON/YAML: {exc}") from None
-        config = _apply(config, data or {}, "")
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            raise ConfigError(f"{path}: not valid JSON/YAML{where}: {getattr(exc, 'problem', None) or exc}") from None
+        try:
+            config = _apply(config, data or {}, "")
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
     for text in overrides:
         config = _apply(config, parse_override(text), "")
     return config

@@ -92,3 +92,10 @@ def test_config_file_and_overrides(tmp_path: Path) -> None:
     for bad in (["graph_sac.nope=1"], ["sac.batch_size=big"], ["oops"]):
         with pytest.raises(ConfigError):
             load_config(None, bad)
+    for text, message in (("graph_sac:\n  iterations: [1, 2\nx: 3\n", "not valid JSON/YAML at line 3, column 2"),
+                          ("graph_sac:\n  iteratons: 5\n", "unknown key 'graph_sac.iteratons'"),
+                          ("graph_sac: 5\n", "config graph_sac: expected a mapping")):
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=f"^{path}: .*{message}") as err:
+            load_config(path)
+        assert "\n" not in str(err.value)  # one line
