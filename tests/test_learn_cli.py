@@ -55,6 +55,7 @@ def test_train_resume_distill_and_collect_with_the_specialist(store: Path) -> No
     out = run("distill", "--env", "crawler", "--morphology", "cr4", "--design", design, "--iterations", "30",
               "--dataset-size", "40", "--seed", "1", "--store", str(store), "--json", *SMALL)
     assert out["generalist"] == again["model_id"] and out["imagined_states"] == 40
+    assert (out["family"], out["morphology"]) == ("crawler", "cr4")
     st = Store(store)
     spec_record = next(r for r in st.models() if r["model_id"] == out["model_id"])
     specialist, meta3 = load_specialist(model_folder(st, spec_record))

@@ -158,7 +158,7 @@ def distill_specialist(
 ) -> dict[str, Any]:
     """Pre-train a specialist for (G, ξ) from the family's newest generalist (or `generalist_id`).
 
-    Returns {"model_id", "generalist", "imagined_states", "metrics"}.
+    Returns {"model_id", "family", "morphology", "generalist", "imagined_states", "metrics"}.
     """
     config = config or LearningConfig()
     generator = torch.Generator().manual_seed(seed) if seed is not None else None
@@ -182,4 +182,5 @@ def distill_specialist(
         "store_snapshot": snapshot,
     }
     model_id = save_model(store, "specialist", specialist, meta, config, metrics)
-    return {"model_id": model_id, "generalist": record["model_id"], "imagined_states": len(states), "metrics": metrics}
+    return {"model_id": model_id, "family": morphology.family, "morphology": morphology.id,
+            "generalist": record["model_id"], "imagined_states": len(states), "metrics": metrics}
