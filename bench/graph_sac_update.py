@@ -1,6 +1,6 @@
 """Graph-SAC update speed: 640 transitions (128 from each of 5 graphs of 2-6 nodes, HalfCheetah
-hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (default precision, float32, and default
-precision with `graph_sac.compile`) against a plain reference measured in the same run, in turn.
+hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (float32, bfloat16,
+and the default precision with `graph_sac.compile`) against a plain reference measured in the same run, in turn.
 
 The reference is the straightforward implementation: a Python loop over the graphs of the
 batch, message passing graph by graph with nn.Linear on concatenated inputs, separate
@@ -133,7 +133,7 @@ def main() -> None:
     data, rng = replay(), random.Random(0)
     plain = plain_graph_sac(5 + 2 + 1)
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
-    for precision, compiled in (("auto", False), ("float32", False), ("auto", True)):
+    for precision, compiled in (("float32", False), ("bfloat16", False), ("auto", True)):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
         if compiled:
             generalist.compile()  # compiled during the warm-up

@@ -1,5 +1,6 @@
-"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (default
-precision, and float32) against a plain CleanRL-style PyTorch SAC, measured in the same run, in turn.
+"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (float32
+and bfloat16; the JSON says which one `auto` picks on this CPU) against a plain CleanRL-style
+PyTorch SAC, measured in the same run, in turn.
 
     python -m bench.sac_update [--runs 5] [--updates 200] [--threads 2] [--dof 6]
 """
@@ -16,7 +17,6 @@ from torch import nn
 
 from bench.update_rates import compare, plain_polyak
 from sgmorph.config import SACConfig
-from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 
@@ -89,9 +89,9 @@ def main() -> None:
     m = 60_000
     buffer.add(torch.randn(m, obs_dim), torch.rand(m, act_dim) * 2 - 1, torch.randn(m), torch.randn(m, obs_dim), torch.zeros(m))
     variants: dict[str, Callable[[], object]] = {"plain": plain_sac(obs_dim, act_dim, buffer, 256)}
-    for precision in ("auto", "float32"):
+    for precision in ("float32", "bfloat16"):
         specialist = Specialist(obs_dim, act_dim, SACConfig(precision=precision))
-        variants[f"sgmorph {resolve_precision(precision)}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
+        variants[f"sgmorph {precision}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
     compare(variants, args.runs, args.updates, args.threads, warmup=20)
 
 

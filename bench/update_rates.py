@@ -10,6 +10,8 @@ from typing import Callable
 
 import torch
 
+from sgmorph.nn.precision import resolve_precision
+
 
 def plain_polyak(sources: list, targets: list, tau: float) -> None:
     """The references' target update: a Python loop over parameter pairs (as CleanRL writes it)."""
@@ -38,7 +40,11 @@ def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, 
             w, c = rate(fn, updates)
             wall[name].append(w)
             cpu[name].append(c)
-    report: dict[str, object] = {"threads": threads, "load_average": round(os.getloadavg()[0], 2)}
+    report: dict[str, object] = {
+        "threads": threads,
+        "load_average": round(os.getloadavg()[0], 2),
+        "auto_precision": resolve_precision("auto"),  # what the default picks on this CPU
+    }
     for label, res in (("wall", wall), ("per_cpu_second", cpu)):
         med = {k: statistics.median(v) for k, v in res.items()}
         report[label] = {

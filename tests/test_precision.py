@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
 from sgmorph.config import ConfigError, load_config
 from sgmorph.nn.mlp import MLP, TwinMLP
-from sgmorph.nn.precision import matmul_precision, native_bfloat16, resolve_precision
+from sgmorph.nn.precision import cpu_flags, matmul_precision, native_bfloat16, resolve_precision
 
 
 def test_hidden_products_run_in_bfloat16_and_outputs_stay_float32() -> None:
@@ -45,6 +47,22 @@ def test_auto_means_bfloat16_only_where_the_cpu_has_it() -> None:
     assert resolve_precision("float32") == "float32"
     with pytest.raises(ValueError, match="precision must be one of"):
         resolve_precision("float16")
+
+
+def test_native_bfloat16_is_read_from_the_cpu_flags_not_from_onednn(tmp_path: Path) -> None:
+    # oneDNN says "supported" on plain AVX-512 too, where bfloat16 is emulated and slower
+    plain_avx512 = tmp_path / "intel"
+    plain_avx512.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512bw avx512vl\n")
+    epyc = tmp_path / "amd"
+    epyc.write_text("processor\t: 0\nflags\t\t: fpu avx2 avx512f avx512_bf16 avx512_vnni\n")
+    arm = tmp_path / "arm"
+    arm.write_text("processor\t: 0\nFeatures\t: fp asimd sve bf16 i8mm\n")
+    assert cpu_flags(str(plain_avx512)) == {"fpu", "sse2", "avx2", "avx512f", "avx512bw", "avx512vl"}
+    assert not native_bfloat16(cpu_flags(str(plain_avx512)))
+    assert native_bfloat16(cpu_flags(str(epyc)))
+    assert native_bfloat16(cpu_flags(str(arm)))
+    assert cpu_flags(str(tmp_path / "missing")) is None
+    assert not native_bfloat16(frozenset())
 
 
 def test_config_checks_precision_values() -> None:

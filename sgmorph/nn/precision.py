@@ -11,16 +11,39 @@ native bfloat16 dot products (AVX512-BF16, AMX) this doubles the speed of the pr
 from __future__ import annotations
 
 from contextlib import AbstractContextManager
+from functools import lru_cache
 
 import torch
 
 from sgmorph.config import PRECISIONS
 
 
-def native_bfloat16() -> bool:
-    """Whether oneDNN multiplies bfloat16 natively on this CPU."""
-    supported = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
-    return bool(supported is not None and supported())
+NATIVE_BFLOAT16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
+"""CPU feature flags of native bfloat16 dot products (x86 AVX512-BF16 and AMX, Arm's BF16)."""
+
+
+@lru_cache(maxsize=None)  # read once: precisions are resolved at every update
+def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> frozenset[str] | None:
+    """The feature flags the kernel reports for the first CPU, or None where it cannot be read."""
+    try:
+        with open(cpuinfo, encoding="utf-8") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() in ("flags", "Features"):
+                    return frozenset(value.split())
+    except OSError:
+        pass
+    return None
+
+
+def native_bfloat16(flags: frozenset[str] | None = None) -> bool:
+    """Whether this CPU multiplies bfloat16 natively (flags: cpu_flags() unless given).
+
+    oneDNN's own check also answers yes on plain AVX-512, where it emulates bfloat16 at a
+    fraction of the float32 speed, so the CPU's flags decide; unknown flags mean no.
+    """
+    flags = cpu_flags() if flags is None else flags
+    return bool(flags and flags & NATIVE_BFLOAT16_FLAGS)
 
 
 def resolve_precision(precision: str) -> str:
