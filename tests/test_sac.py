@@ -1,4 +1,5 @@
-"""MLP SAC learns: on a small control task it clearly beats random actions."""
+"""MLP SAC learns: on a small control task it clearly beats random actions; its hand-written
+float32 backward pass gives autograd's gradients."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ import pytest
 import torch
 
 from sgmorph.config import SACConfig
-from sgmorph.rl.replay import ReplayBuffer
+from sgmorph.nn.heads import gaussian_kl
+from sgmorph.rl.replay import Batch, ReplayBuffer
 from sgmorph.rl.sac import Specialist
+from sgmorph.rl.updates import soft_update
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -84,3 +87,59 @@ def test_one_stacked_critic_pass_gives_the_gradients_of_separate_losses() -> Non
 
     for g_stacked, g_separate in zip(losses(True), losses(False)):
         torch.testing.assert_close(g_stacked, g_separate)
+
+
+def _twin_specialists(config: SACConfig, obs_dim: int = 7, action_dim: int = 3) -> tuple[Specialist, Specialist]:
+    torch.manual_seed(0)
+    first, second = Specialist(obs_dim, action_dim, config), Specialist(obs_dim, action_dim, config)
+    second.load_tensors(first.tensors())
+    return first, second
+
+
+def _batch(obs_dim: int = 7, action_dim: int = 3, n: int = 32) -> Batch:
+    g = torch.Generator().manual_seed(3)
+    return Batch(torch.randn(n, obs_dim, generator=g), torch.rand(n, action_dim, generator=g) * 2 - 1,
+                 torch.randn(n, generator=g), torch.randn(n, obs_dim, generator=g), (torch.rand(n, generator=g) < 0.2).float())
+
+
+def _kl_to_fixed(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    return gaussian_kl(mean, log_std, torch.full_like(mean, 0.3), torch.full_like(log_std, -0.5)).sum(-1).mean()
+
+
+@pytest.mark.parametrize("penalty", [None, _kl_to_fixed])
+def test_hand_written_backward_gives_autograds_losses_and_gradients(penalty) -> None:
+    config = SACConfig(hidden=(32, 32), precision="float32", log_std_min=-0.6, log_std_max=0.6)
+    by_autograd, by_hand = _twin_specialists(config)
+    with torch.no_grad():  # push some log-stds past the clamp on both sides, so its mask matters
+        for sac in (by_autograd, by_hand):
+            sac.actor.layers[-1].weight[3:] *= 20.0
+    batch = _batch()
+    torch.manual_seed(7)
+    expected = by_autograd._update_autograd(batch, penalty, 0.5)
+    torch.manual_seed(7)
+    got = by_hand._update_by_hand(batch, penalty, 0.5)
+    raw = by_hand.actor(batch.obs)[:, 3:]
+    assert (raw < -0.6).any() and (raw > 0.6).any() and ((raw > -0.6) & (raw < 0.6)).any()
+    assert got.keys() == expected.keys()
+    for key in expected:
+        torch.testing.assert_close(got[key], expected[key])
+    pairs = zip(by_autograd.actor.parameters(), by_hand.actor.parameters())
+    for a, b in [*pairs, *zip(by_autograd.critic.parameters(), by_hand.critic.parameters())]:
+        assert b.grad is not None and b.grad.abs().sum() > 0
+        torch.testing.assert_close(b.grad, a.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_float32_updates_follow_the_autograd_ones_over_many_steps() -> None:
+    by_autograd, by_hand = _twin_specialists(SACConfig(hidden=(32, 32), precision="float32"))
+    batch = _batch()
+    for step in range(30):
+        torch.manual_seed(step)
+        by_autograd._update_autograd(batch, None, 1.0)
+        by_autograd.optimizer.step()
+        soft_update(by_autograd.critic_target, by_autograd.critic, by_autograd.config.tau)
+        torch.manual_seed(step)
+        by_hand.update(batch)  # the float32 dispatch: by hand
+    for a, b in zip(by_autograd.actor.parameters(), by_hand.actor.parameters()):
+        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
+    for a, b in zip(by_autograd.critic.parameters(), by_hand.critic.parameters()):
+        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)

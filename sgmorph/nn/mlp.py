@@ -12,7 +12,7 @@ on (s, π(s)) for the policy loss in one pass, so both losses share one backward
 
 from __future__ import annotations
 
-from typing import Any, Callable, Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -60,32 +60,70 @@ def linear(layer: nn.Linear, x: Tensor, weight_grad: WeightGrad = "all") -> Tens
 
 
 class MLP(nn.Module):
-    """in -> hidden... (activation) -> out.
+    """in -> hidden... (ReLU) -> out.
 
     Under `sgmorph.nn.precision.matmul_precision("bfloat16")` the hidden layers multiply in
     bfloat16; the last layer always computes in float32 (outputs are Q values and action
     parameters, which bfloat16's 3 significant digits would blur).
+
+    `forward_saving_inputs` and `backward_by_hand` are the same pass without autograd, for
+    the specialist's float32 update (sgmorph.rl.sac), where autograd's per-operation
+    bookkeeping costs more than the products of these small layers.
     """
 
-    def __init__(
-        self,
-        in_features: int,
-        hidden: tuple[int, ...],
-        out_features: int,
-        activation: Callable[[Tensor], Tensor] = torch.relu,
-    ) -> None:
+    def __init__(self, in_features: int, hidden: tuple[int, ...], out_features: int) -> None:
         super().__init__()
         sizes = (in_features, *hidden, out_features)
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
-        self.activation = activation
 
     def forward(self, x: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
         """Evaluate the network on rows x [B, in] (see `linear` for weight_grad)."""
         for layer in self.layers[:-1]:
-            x = self.activation(linear(layer, x, weight_grad))
+            x = torch.relu(linear(layer, x, weight_grad))
         last = self.layers[-1]
         with full_precision():
             return linear(last, x.to(last.weight.dtype), weight_grad)
+
+    @torch.no_grad()
+    def forward_saving_inputs(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """forward(x) in float32 without autograd; also every layer's input, for backward_by_hand."""
+        inputs = []
+        for i, layer in enumerate(self.layers):
+            inputs.append(x)
+            x = torch.addmm(layer.bias, x, layer.weight.t())
+            if i < len(self.layers) - 1:
+                x = x.relu_()
+        return x, inputs
+
+    @torch.no_grad()
+    def backward_by_hand(
+        self, inputs: list[Tensor], grad: Tensor, weight_rows: int | None = None, input_grad: bool = False
+    ) -> Tensor | None:
+        """Backpropagate grad = dL/d(output) [R, out] through the pass of forward_saving_inputs.
+
+        grad may cover only the first R rows of that pass. The weight and bias gradients of
+        the first `weight_rows` rows (all R by default) are written into each parameter's
+        .grad (replacing it); the other rows only carry gradients towards the input. Returns
+        dL/d(input) [R, in] when input_grad, else None.
+        """
+        rows = grad.shape[0]
+        used = rows if weight_rows is None else weight_rows
+        for i in reversed(range(len(self.layers))):
+            layer, x = self.layers[i], inputs[i][:rows]
+            torch.mm(grad[:used].t(), x[:used], out=_grad_of(layer.weight))
+            torch.sum(grad[:used], 0, out=_grad_of(layer.bias))
+            if i > 0:  # through the ReLU whose output is x: pass where x > 0
+                grad = torch.ops.aten.threshold_backward(grad @ layer.weight, x, 0)
+            elif input_grad:
+                return grad @ layer.weight
+        return None
+
+
+def _grad_of(p: nn.Parameter) -> Tensor:
+    """p.grad, allocated on first use (backward_by_hand writes into it)."""
+    if p.grad is None:
+        p.grad = torch.empty_like(p)
+    return p.grad
 
 
 class TwinMLP(nn.Module):
