@@ -83,14 +83,15 @@ def register(app: typer.Typer) -> None:
         common.set_threads(threads)
 
         def action() -> Any:
+            fixes, graph_ids = parse_fixes(fix), common.parse_ids(graphs, "--graphs") if graphs else None
             with pso_progress(hidden=json_out) as show:
                 return run_propose(
-                    Store(common.store_path(store)),
+                    Store(common.store_path(store), must_exist=True),
                     env,
                     top=top,
                     select=select,  # type: ignore[arg-type]
-                    fixes=parse_fixes(fix),
-                    graphs=common.parse_ids(graphs, "--graphs") if graphs else None,
+                    fixes=fixes,
+                    graphs=graph_ids,
                     model_id=model,
                     particles=particles,
                     pso_iters=pso_iters,
@@ -134,7 +135,7 @@ def register(app: typer.Typer) -> None:
         def action() -> Path:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
-                    Store(common.store_path(store)), env, morphology, out, model, particles, pso_iters,
+                    Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
                     start_states, resolution, seed, precision, progress=show,
                 )
 

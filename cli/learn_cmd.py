@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
 
         def work() -> list[dict[str, Any]]:
             config = _config(config_file, overrides)  # checked before the store is touched
-            st = Store(common.store_path(store))
+            st = Store(common.store_path(store), must_exist=True)
             families = [env] if env else sorted({r["family"] for r in st.morphologies()})
             if not families:
                 raise NoDataError(f"the store {st.root} holds no episodes; run `sgmorph collect` first")
@@ -112,13 +112,14 @@ def register(app: typer.Typer) -> None:
             morph = get_morphology(env, morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
+            st = Store(common.store_path(store), must_exist=True)
             with _progress(json_out, f"distill {env}/{morphology}") as bar:
                 task = bar.add_task("distill", total=config.distill.iterations, losses="")
 
                 def show(it: int, metrics: dict[str, float]) -> None:
                     bar.update(task, completed=it, losses=_losses(metrics))
 
-                result = distill_specialist(Store(common.store_path(store)), morph, np.asarray(x), config, generalist, seed, show)
+                result = distill_specialist(st, morph, np.asarray(x), config, generalist, seed, show)
             return {"design": x.tolist(), **result}
 
         _print_result(common.run(work), json_out)

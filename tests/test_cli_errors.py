@@ -117,5 +117,19 @@ def test_train_generalist_refuses_a_bad_setting_before_touching_the_store(runner
 
 
 def test_train_generalist_names_an_unknown_family(runner: CliRunner, tmp_path: Path) -> None:
-    line = one_line_error(runner.invoke(app, ["train-generalist", "--env", "nosuch", "--store", str(tmp_path / "s")]))
+    line = one_line_error(runner.invoke(app, ["train-generalist", "--env", "nosuch", "--store", str(tmp_path)]))
     assert "unknown family 'nosuch'" in line
+
+
+@pytest.mark.parametrize("command", [
+    ["train-generalist", "--env", "halfcheetah"],
+    ["distill", "--env", "halfcheetah", "--morphology", "hc2", "--design", "random"],
+    ["propose", "--env", "halfcheetah"],
+    ["landscape", "--env", "halfcheetah", "--morphology", "hc2"],
+])
+def test_reading_commands_name_a_missing_store_and_create_nothing(runner: CliRunner, tmp_path: Path,
+                                                                   command: list[str]) -> None:
+    missing = tmp_path / "typo"
+    line = one_line_error(runner.invoke(app, [*command, "--store", str(missing)]))
+    assert f"no store at {missing}" in line
+    assert not missing.exists()
