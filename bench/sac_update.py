@@ -1,5 +1,6 @@
-"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (float32
-and bfloat16; the JSON says which one `auto` picks on this CPU) against a plain CleanRL-style
+"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (float32,
+bfloat16, and float32 through autograd's backward instead of the hand-written one; the JSON
+says which precision `auto` picks on this CPU) against a plain CleanRL-style
 PyTorch SAC, measured in the same run, in turn.
 
     python -m bench.sac_update [--runs 5] [--updates 200] [--threads 2] [--dof 6]
@@ -19,6 +20,7 @@ from bench.update_rates import compare, plain_polyak
 from sgmorph.config import SACConfig
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
+from sgmorph.rl.updates import soft_update
 
 
 class PlainActor(nn.Module):
@@ -75,6 +77,17 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
     return update
 
 
+def autograd_update(specialist: Specialist, buffer: ReplayBuffer) -> Callable[[], None]:
+    """The float32 update with autograd's backward pass instead of the hand-written one."""
+
+    def update() -> None:
+        specialist._update_autograd(buffer.sample(256), None, 1.0)
+        specialist.optimizer.step()
+        soft_update(specialist.critic_target, specialist.critic, specialist.config.tau)
+
+    return update
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=5)
@@ -92,6 +105,7 @@ def main() -> None:
     for precision in ("float32", "bfloat16"):
         specialist = Specialist(obs_dim, act_dim, SACConfig(precision=precision))
         variants[f"sgmorph {precision}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
+    variants["sgmorph float32 autograd"] = autograd_update(Specialist(obs_dim, act_dim, SACConfig(precision="float32")), buffer)
     compare(variants, args.runs, args.updates, args.threads, warmup=20)
 
 
