@@ -14,6 +14,7 @@ computed per node before it is gathered onto the edges.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import torch
@@ -39,13 +40,40 @@ class _Tanh(torch.autograd.Function):
         return torch.ops.aten.tanh_backward(grad, y)
 
 
-def tanh(x: Tensor) -> Tensor:
-    """tanh for the message and hidden-state activations.
-
-    On the CPU builds of torch measured here (bench/graph_sac_update.py) `torch.tanh` is about
-    6x slower than `torch.sigmoid`, so tanh is taken as 2 sigmoid(2x) - 1 (absolute error ~1e-7).
-    """
+def sigmoid_tanh(x: Tensor) -> Tensor:
+    """tanh(x) as 2 sigmoid(2x) - 1 (absolute error ~1e-7), with the fused tanh backward."""
     return _Tanh.apply(x)
+
+
+def _sigmoid_form_is_faster(size: int = 65_536, repeats: int = 5) -> bool:
+    """Whether sigmoid_tanh runs at least twice as fast as torch.tanh on this CPU (best of `repeats`).
+
+    It depends on the CPU: on the AMD EPYC host of docs/benchmarks.md torch.tanh was ~6x
+    slower than torch.sigmoid, on the Intel Xeon host the sigmoid form is ~6x slower than
+    torch.tanh. The 2x margin keeps the answer stable from run to run on one machine.
+    """
+    x = torch.randn(size, generator=torch.Generator().manual_seed(0))
+
+    def best(f: Any) -> float:
+        f(x)  # warm-up: thread pool, allocator
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            f(x)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    with torch.no_grad():
+        return 2.0 * best(sigmoid_tanh) <= best(torch.tanh)
+
+
+SIGMOID_TANH = _sigmoid_form_is_faster()
+"""Whether `tanh` below is sigmoid_tanh (timed once, at import) rather than torch.tanh."""
+
+
+def tanh(x: Tensor) -> Tensor:
+    """tanh for the message and hidden-state activations: the faster form on this CPU."""
+    return sigmoid_tanh(x) if SIGMOID_TANH else torch.tanh(x)
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
