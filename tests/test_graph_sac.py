@@ -123,9 +123,11 @@ def test_compiled_generalist_matches_eager_and_keeps_the_checkpoint_layout() -> 
         torch.testing.assert_close(after_compiled[key], value, rtol=1e-4, atol=1e-5)
 
 
-def test_compile_auto_only_for_long_runs_with_a_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_compile_auto_only_for_long_bfloat16_runs_with_a_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(shutil, "which", lambda name: f"/usr/bin/{name}")
-    assert should_compile("auto", COMPILE_MIN_UPDATES) and not should_compile("auto", COMPILE_MIN_UPDATES - 1)
-    assert should_compile("always", 1) and not should_compile("never", 10**6)
+    long, short = COMPILE_MIN_UPDATES, COMPILE_MIN_UPDATES - 1
+    assert should_compile("auto", long, "bfloat16") and not should_compile("auto", short, "bfloat16")
+    assert not should_compile("auto", long, "float32")  # measured slower than eager float32
+    assert should_compile("always", 1, "float32") and not should_compile("never", 10**6, "bfloat16")
     monkeypatch.setattr(shutil, "which", lambda name: None)
-    assert not should_compile("auto", 10**6)
+    assert not should_compile("auto", 10**6, "bfloat16")

@@ -15,6 +15,7 @@ from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, G
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
 from sgmorph.nn.graph_batch import design_features
+from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.nn.checkpoint import load_meta
@@ -66,12 +67,20 @@ def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | Non
     return GraphReplay(buckets), chosen
 
 
-def should_compile(setting: str, updates: int) -> bool:
+def should_compile(setting: str, updates: int, precision: str) -> bool:
     """graph_sac.compile: "always", "never", or "auto" = a run of at least COMPILE_MIN_UPDATES
-    updates on a machine with a C++ compiler (torch.compile's CPU backend builds C++)."""
+    bfloat16 updates on a machine with a C++ compiler (torch.compile's CPU backend builds C++).
+
+    Only bfloat16 (`precision` as resolved by sgmorph.nn.precision): compiling gave 1.2-1.5x
+    the bfloat16 updates/s on the host with native bfloat16, but 0.6-1.0x the float32 ones on
+    a host without it (docs/benchmarks.md)."""
     if setting == "auto":
         compiler = os.environ.get("CXX") or "g++"
-        return updates >= COMPILE_MIN_UPDATES and shutil.which(compiler) is not None
+        return (
+            updates >= COMPILE_MIN_UPDATES
+            and resolve_precision(precision) == "bfloat16"
+            and shutil.which(compiler) is not None
+        )
     return setting == "always"
 
 
@@ -123,7 +132,7 @@ def train_generalist(
         gen = Generalist(params_per_node, config.graph_sac)
     c = config.graph_sac
     n = c.iterations if iterations is None else iterations
-    if should_compile(c.compile, n):
+    if should_compile(c.compile, n, c.precision):
         gen.compile()
     rng = random.Random(seed)
     metrics: dict[str, float] = {}
