@@ -93,5 +93,6 @@ def test_user_family_works_like_a_builtin(runner: CliRunner, tmp_path: Path) -> 
 
 
 def test_failing_command_leaves_no_progress_bar(runner: CliRunner, tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()  # a store without episodes: the error comes once training has started
     result = runner.invoke(app, ["train-generalist", "--env", "halfcheetah", "--store", str(tmp_path / "empty")])
     assert "holds no transitions" in one_line_error(result)

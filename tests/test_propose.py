@@ -138,6 +138,7 @@ def test_propose_errors_are_one_line_and_exit_1(stores, which, extra, message):
 
 
 def test_propose_on_an_empty_store_is_an_error(tmp_path):
+    (tmp_path / "empty").mkdir()
     code, _, err = invoke("propose", "--store", str(tmp_path / "empty"), *TINY)
     assert code == 1 and "no generalist" in err
 
