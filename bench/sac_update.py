@@ -20,7 +20,6 @@ from bench.update_rates import compare, plain_polyak
 from sgmorph.config import SACConfig
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
-from sgmorph.rl.updates import soft_update
 
 
 class PlainActor(nn.Module):
@@ -77,17 +76,6 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
     return update
 
 
-def autograd_update(specialist: Specialist, buffer: ReplayBuffer) -> Callable[[], None]:
-    """The float32 update with autograd's backward pass instead of the hand-written one."""
-
-    def update() -> None:
-        specialist._update_autograd(buffer.sample(256), None, 1.0)
-        specialist.optimizer.step()
-        soft_update(specialist.critic_target, specialist.critic, specialist.config.tau)
-
-    return update
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=5)
@@ -105,7 +93,8 @@ def main() -> None:
     for precision in ("float32", "bfloat16"):
         specialist = Specialist(obs_dim, act_dim, SACConfig(precision=precision))
         variants[f"sgmorph {precision}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
-    variants["sgmorph float32 autograd"] = autograd_update(Specialist(obs_dim, act_dim, SACConfig(precision="float32")), buffer)
+    autograd = Specialist(obs_dim, act_dim, SACConfig(precision="float32"))
+    variants["sgmorph float32 autograd"] = lambda: autograd.update(buffer.sample(256), by_hand=False)
     compare(variants, args.runs, args.updates, args.threads, warmup=20)
 
 

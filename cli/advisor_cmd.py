@@ -83,7 +83,8 @@ def register(app: typer.Typer) -> None:
         common.set_threads(threads)
 
         def action() -> Any:
-            fixes, graph_ids = parse_fixes(fix), common.parse_ids(graphs, "--graphs") if graphs else None
+            fixes = parse_fixes(fix)  # bad values are reported before the store is looked at
+            graph_ids = common.parse_ids(graphs, "--graphs") if graphs else None
             with pso_progress(hidden=json_out) as show:
                 return run_propose(
                     Store(common.store_path(store), must_exist=True),

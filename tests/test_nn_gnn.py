@@ -119,12 +119,13 @@ def test_gaussian_kl_matches_torch_distributions() -> None:
 
 
 def test_sigmoid_tanh_matches_torch_tanh_and_its_gradient() -> None:
-    from sgmorph.nn.gnn import sigmoid_tanh, tanh
+    from sgmorph.nn.gnn import MessagePassing, faster_tanh, sigmoid_tanh
 
     x = torch.linspace(-12, 12, 2001, dtype=torch.float64, requires_grad=True)
     torch.testing.assert_close(sigmoid_tanh(x), torch.tanh(x))
     assert torch.autograd.gradcheck(sigmoid_tanh, (x[::50].detach().clone().requires_grad_(),))
     x32 = torch.randn(10_000)
     # whichever form this CPU runs faster is used by the GNN; both are tanh
-    for f in (sigmoid_tanh, tanh):
+    assert MessagePassing(3, 8, 8, 2).tanh is faster_tanh() in (sigmoid_tanh, torch.tanh)
+    for f in (sigmoid_tanh, faster_tanh()):
         assert float((f(x32) - torch.tanh(x32)).abs().max()) < 1e-6

@@ -11,7 +11,6 @@ from sgmorph.config import SACConfig
 from sgmorph.nn.heads import gaussian_kl
 from sgmorph.rl.replay import Batch, ReplayBuffer
 from sgmorph.rl.sac import Specialist
-from sgmorph.rl.updates import soft_update
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -115,10 +114,10 @@ def test_hand_written_backward_gives_autograds_losses_and_gradients(penalty) -> 
             sac.actor.layers[-1].weight[3:] *= 20.0
     batch = _batch()
     torch.manual_seed(7)
-    expected = by_autograd._update_autograd(batch, penalty, 0.5)
+    expected = by_autograd.update(batch, penalty, 0.5, by_hand=False)
     torch.manual_seed(7)
-    got = by_hand._update_by_hand(batch, penalty, 0.5)
-    raw = by_hand.actor(batch.obs)[:, 3:]
+    got = by_hand.update(batch, penalty, 0.5, by_hand=True)
+    raw = by_autograd.actor(batch.obs)[:, 3:]  # after the step; its learning rate moves it little
     assert (raw < -0.6).any() and (raw > 0.6).any() and ((raw > -0.6) & (raw < 0.6)).any()
     assert got.keys() == expected.keys()
     for key in expected:
@@ -134,12 +133,16 @@ def test_float32_updates_follow_the_autograd_ones_over_many_steps() -> None:
     batch = _batch()
     for step in range(30):
         torch.manual_seed(step)
-        by_autograd._update_autograd(batch, None, 1.0)
-        by_autograd.optimizer.step()
-        soft_update(by_autograd.critic_target, by_autograd.critic, by_autograd.config.tau)
+        by_autograd.update(batch, by_hand=False)
         torch.manual_seed(step)
         by_hand.update(batch)  # the float32 dispatch: by hand
     for a, b in zip(by_autograd.actor.parameters(), by_hand.actor.parameters()):
         torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
     for a, b in zip(by_autograd.critic.parameters(), by_hand.critic.parameters()):
         torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
+
+
+def test_the_hand_written_backward_is_float32_only() -> None:
+    sac = Specialist(7, 3, SACConfig(hidden=(8,), precision="bfloat16"))
+    with pytest.raises(ValueError, match="float32 only"):
+        sac.update(_batch(), by_hand=True)

@@ -15,7 +15,8 @@ computed per node before it is gathered onto the edges.
 from __future__ import annotations
 
 import time
-from typing import Any
+from functools import lru_cache
+from typing import Any, Callable
 
 import torch
 from torch import Tensor, nn
@@ -45,35 +46,28 @@ def sigmoid_tanh(x: Tensor) -> Tensor:
     return _Tanh.apply(x)
 
 
-def _sigmoid_form_is_faster(size: int = 65_536, repeats: int = 5) -> bool:
-    """Whether sigmoid_tanh runs at least twice as fast as torch.tanh on this CPU (best of `repeats`).
+@lru_cache(maxsize=1)
+def faster_tanh() -> Callable[[Tensor], Tensor]:
+    """torch.tanh, or sigmoid_tanh where that runs at least twice as fast on this CPU; timed
+    once per process (best of 5 on 64k floats), when the first message-passing net is built.
 
     It depends on the CPU: on the AMD EPYC host of docs/benchmarks.md torch.tanh was ~6x
     slower than torch.sigmoid, on the Intel Xeon host the sigmoid form is ~6x slower than
     torch.tanh. The 2x margin keeps the answer stable from run to run on one machine.
     """
-    x = torch.randn(size, generator=torch.Generator().manual_seed(0))
+    x = torch.randn(65_536, generator=torch.Generator().manual_seed(0))
 
-    def best(f: Any) -> float:
+    def best(f: Callable[[Tensor], Tensor]) -> float:
         f(x)  # warm-up: thread pool, allocator
         times = []
-        for _ in range(repeats):
+        for _ in range(5):
             start = time.perf_counter()
             f(x)
             times.append(time.perf_counter() - start)
         return min(times)
 
     with torch.no_grad():
-        return 2.0 * best(sigmoid_tanh) <= best(torch.tanh)
-
-
-SIGMOID_TANH = _sigmoid_form_is_faster()
-"""Whether `tanh` below is sigmoid_tanh (timed once, at import) rather than torch.tanh."""
-
-
-def tanh(x: Tensor) -> Tensor:
-    """tanh for the message and hidden-state activations: the faster form on this CPU."""
-    return sigmoid_tanh(x) if SIGMOID_TANH else torch.tanh(x)
+        return sigmoid_tanh if 2.0 * best(sigmoid_tanh) <= best(torch.tanh) else torch.tanh
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
@@ -94,18 +88,19 @@ class MessagePassing(nn.Module):
         self.process_state = nn.Linear(hidden_state, hidden_state, bias=False)
         self.message_state = nn.Linear(hidden_state, message_size, bias=False)
         self.message_edge = nn.Linear(1, message_size)
+        self.tanh = faster_tanh()  # the message and hidden-state activation
 
     def forward(self, x: Tensor, batch: GraphBatch, weight_grad: WeightGrad = "all") -> Tensor:
         """Run the message-passing rounds over the whole batch at once."""
         s = batch.structure
         xp = linear(self.process_input, x, weight_grad)  # [nodes, H], the same in every round
         ep = linear(self.message_edge, s.edge_attr.to(x.dtype), weight_grad)  # [edges, M]
-        messages = tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
-        h = tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
+        messages = self.tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
+        h = self.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
         for _ in range(self.rounds - 1):
-            messages = tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
+            messages = self.tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
             m_hat = aggregate(messages, s.dst, x.shape[0])
-            h = tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
+            h = self.tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
         return h
 
 

@@ -44,11 +44,8 @@ def sample_tanh_gaussian(mean: Tensor, log_std: Tensor, deterministic: bool = Fa
     log pi(a) = log N(u; mean, std) - log(1 - tanh(u)^2), u the pre-squash sample;
     deterministic=True uses u = mean.
     """
-    if deterministic:
-        u = mean
-        log_normal = -log_std - LOG_SQRT_2PI
-        return torch.tanh(u), log_normal - tanh_log_abs_det(u)
-    return tanh_gaussian_from_noise(mean, log_std, torch.randn_like(mean))
+    eps = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
+    return tanh_gaussian_from_noise(mean, log_std, eps)
 
 
 def tanh_gaussian_from_noise(mean: Tensor, log_std: Tensor, eps: Tensor) -> tuple[Tensor, Tensor]:

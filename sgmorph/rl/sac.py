@@ -58,12 +58,11 @@ def sac_policy_loss(q_of_policy_action: Tensor, log_prob: Tensor, alpha: float) 
     return (alpha * log_prob - q_of_policy_action).mean()
 
 
-def sac_policy_loss_grads(twin_q: Tensor, alpha: float) -> tuple[Tensor, float]:
+def sac_policy_loss_grads(smaller: Tensor, twins: int, alpha: float) -> tuple[Tensor, float]:
     """(d/d twin Q [K, B], d/d log π per transition) of sac_policy_loss applied to the min of
-    the twin Qs [K, B]: -1/B flows to the smaller twin (the first on ties, as torch.min picks)."""
-    k, n = twin_q.shape
-    smaller = twin_q.argmin(dim=0)
-    grad_q = (torch.arange(k).unsqueeze(-1) == smaller).to(twin_q.dtype) * (-1.0 / n)
+    K twin Qs, whose indices [B] `smaller` are (torch.min's): -1/B flows to the smaller twin."""
+    n = smaller.shape[0]
+    grad_q = (torch.arange(twins).unsqueeze(-1) == smaller).float() * (-1.0 / n)
     return grad_q, alpha / n
 
 
@@ -107,13 +106,22 @@ class Specialist:
         batch: Batch,
         policy_penalty: Callable[[Tensor, Tensor], Tensor] | None = None,
         penalty_weight: float = 1.0,
+        by_hand: bool | None = None,
     ) -> dict[str, float]:
         """One SAC update of actor, twin critic and targets from one batch; returns the losses.
 
         policy_penalty(mean, log_std) -> scalar, if given, is added to the policy loss times
         penalty_weight (e.g. a KL prior towards the generalist) and reported as "penalty".
+        by_hand: the hand-written backward pass (float32 only), or autograd's (False); by
+        default the former whenever the precision resolves to float32. The gradients stay in
+        .grad after the step.
         """
-        if resolve_precision(self.config.precision) == "float32":
+        float32 = resolve_precision(self.config.precision) == "float32"
+        if by_hand is None:
+            by_hand = float32
+        elif by_hand and not float32:
+            raise ValueError("the hand-written backward pass is float32 only")
+        if by_hand:
             logged = self._update_by_hand(batch, policy_penalty, penalty_weight)
         else:
             logged = self._update_autograd(batch, policy_penalty, penalty_weight)
@@ -174,15 +182,16 @@ class Specialist:
         q = torch.stack([q_rows.squeeze(-1) for q_rows, _ in passes])  # [K, 2B]
         q_data, q_policy = q[:, :n], q[:, n:]
         q_loss = sac_q_loss(q_data, target)
-        policy_loss = sac_policy_loss(q_policy.min(dim=0).values, log_prob.sum(-1), self.alpha)
-        grad_q_policy, grad_log_prob = sac_policy_loss_grads(q_policy, self.alpha)
+        q_pi, smaller = q_policy.min(dim=0)
+        policy_loss = sac_policy_loss(q_pi, log_prob.sum(-1), self.alpha)
+        grad_q_policy, grad_log_prob = sac_policy_loss_grads(smaller, len(passes), self.alpha)
         grad_q = torch.cat([sac_q_loss_grad(q_data, target), grad_q_policy], dim=-1)  # [K, 2B]
         grad_action = sum(
             member.backward_by_hand(inputs, g.unsqueeze(-1), weight_rows=n, input_grad=True)[n:, d:]
             for member, (_, inputs), g in zip(self.critic.members, passes, grad_q)
         )
         grad_mean, grad_log_std = tanh_gaussian_backward(grad_action, grad_log_prob, action, log_std, eps)
-        logged = {"q_loss": q_loss, "policy_loss": policy_loss, "q": q_policy.min(dim=0).values.mean()}
+        logged = {"q_loss": q_loss, "policy_loss": policy_loss, "q": q_pi.mean()}
         if policy_penalty is not None:
             with torch.enable_grad():
                 leaves = mean.clone().requires_grad_(), log_std.clone().requires_grad_()
