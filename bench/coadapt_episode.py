@@ -2,7 +2,9 @@
 on HalfCheetah hc6 (6 DoF), 1,000 specialist (MLP SAC) updates and 100 generalist
 (Graph-SAC) updates on batches of 128 transitions from 5 (G, ξ) (hc2, hc3b, hc4, hc5f, hc6),
 through the same code the coadapt loop runs (run_episode, SpecialistPolicy.observe,
-GeneralistLearner.refresh/train). Target (issue 7): ≤ 12 s per episode.
+GeneralistLearner.refresh/train). Target (issue 7): ≤ 12 s per episode. It also prints the
+float32 ceiling: the GFLOP of the episode's updates divided by this host's float32 product
+rate, i.e. the least time any float32 implementation of them could take here.
 
     python -m bench.coadapt_episode [--runs 3] [--threads 1] [--mlp-iters 1000] [--gnn-iters 100]
 """
@@ -17,6 +19,8 @@ import tempfile
 import time
 
 import torch
+
+from bench.update_rates import gflop_per_call, peak_matmul_gflops
 
 from sgmorph.coadapt.learner import GeneralistLearner
 from sgmorph.coadapt.loop import learning_config
@@ -65,9 +69,13 @@ def main() -> None:
             t3 = time.perf_counter()
             runs.append({"episode_s": t1 - t0, "steps": len(episode), "mlp_s": t2 - t1, "gnn_s": t3 - t2, "total_s": t3 - t0})
         env.close()
+        gflop = args.mlp_iters * gflop_per_call(lambda: policy.train(1)) + args.gnn_iters * gflop_per_call(
+            lambda: learner.train(1, key, 1))
+    peak = peak_matmul_gflops()
     med = {k: statistics.median(r[k] for r in runs) for k in ("episode_s", "mlp_s", "gnn_s", "total_s")}
+    ceiling = {"gflop_per_episode": round(gflop, 1), "peak_gflops": round(peak, 1), "min_training_s": round(gflop / peak, 1)}
     print(json.dumps({"threads": args.threads, "mlp_iters": args.mlp_iters, "gnn_iters": args.gnn_iters,
-                      "cpus": os.cpu_count(), "runs": runs, "median": med}, indent=2))
+                      "cpus": os.cpu_count(), "runs": runs, "median": med, "float32_ceiling": ceiling}, indent=2))
 
 
 if __name__ == "__main__":

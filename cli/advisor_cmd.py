@@ -13,6 +13,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from sgmorph.config import PRECISIONS
 from sgmorph_cli import common
 
 
@@ -78,8 +79,8 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import propose as run_propose
         from sgmorph.store import Store
 
-        if select not in ("greedy", "rank"):
-            raise typer.BadParameter("must be greedy or rank", param_hint="--select")
+        common.check_choice(select, ("greedy", "rank"), "--select")
+        common.check_choice(precision, PRECISIONS, "--precision")
         common.set_threads(threads)
 
         def action() -> Any:
@@ -131,6 +132,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
+        common.check_choice(precision, PRECISIONS, "--precision")
         common.set_threads(threads)
 
         def action() -> Path:

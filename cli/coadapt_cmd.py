@@ -9,6 +9,7 @@ from typing import Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
+from sgmorph.config import PRECISIONS
 from sgmorph_cli import common
 
 RunsOption = typer.Option(None, "--runs", help="Folder of run stores (default: $SGMORPH_RUNS or ./sgmorph-runs).")
@@ -57,6 +58,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
         from sgmorph.coadapt import RunSpec, coadapt, make_scale
+        from sgmorph.coadapt.plan import METHODS
+        from sgmorph.coadapt.scales import SCALES
+
+        common.check_choice(method, METHODS, "--method")
+        common.check_choice(scale, tuple(SCALES), "--scale")
+        common.check_choice(precision, PRECISIONS, "--precision")
 
         def work() -> dict[str, Any]:
             values = dict(cycles=cycles, initial_episodes=initial_episodes, episodes_per_design=episodes_per_design,

@@ -12,7 +12,7 @@ from typing import Any, Callable, Iterator, NoReturn
 import typer
 from rich.console import Console
 from rich.progress import Progress, ProgressColumn
-from typer._click.exceptions import ClickException, NoArgsIsHelpError  # typer vendors click (>= 0.29)
+from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
 from typer.core import TyperGroup
 
 from sgmorph.errors import SgmorphError
@@ -59,6 +59,17 @@ class OneLineErrors(TyperGroup):
         except typer.Abort:
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)  # an Exit(code) comes back as its code
+
+
+def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> None:
+    """A usage error (one line, exit 2) unless the option's value is one of `allowed` (None: not given)."""
+    if value is not None and value not in allowed:
+        raise typer.BadParameter(f"must be one of {', '.join(allowed)}, not {value!r}", param_hint=option)
+
+
+def usage_error(message: str) -> NoReturn:
+    """A usage error that no single option's value explains (e.g. options that need another): exit 2."""
+    raise UsageError(message)
 
 
 def print_json(data: Any) -> None:

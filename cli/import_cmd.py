@@ -47,6 +47,7 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Import a lab recording into the store (checked completely before anything is written)."""
+        common.check_choice(fmt, ("auto", *FORMATS), "--format")
         parsed = common.parse_design(design) if design is not None else None
         report = common.run(lambda: import_recording(
             path, mapping, Store(common.store_path(store)), fmt=fmt, env=env, morphology_id=morphology,

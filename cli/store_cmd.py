@@ -137,10 +137,9 @@ def register(app: typer.Typer) -> None:
         from sgmorph.collect import RandomPolicy, collect
         from sgmorph.morphology import get_morphology
 
-        if policy not in ("random", "sac"):
-            common.fail(f"--policy must be random or sac, not {policy!r}")
+        common.check_choice(policy, ("random", "sac"), "--policy")
         if policy != "sac" and (from_generalist or train_iters is not None):
-            common.fail("--from-generalist and --train-iters need --policy sac")
+            common.usage_error("--from-generalist and --train-iters need --policy sac")
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)

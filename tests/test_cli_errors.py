@@ -18,7 +18,13 @@ RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
 
 @pytest.mark.parametrize("args, expected", [
     (["collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "0"], "'--episodes'"),
-    (["propose", "--env", "halfcheetah", "--select", "best"], "must be greedy or rank"),
+    (["propose", "--env", "halfcheetah", "--select", "best"], "--select: must be one of greedy, rank, not 'best'"),
+    (["propose", "--env", "halfcheetah", "--precision", "half"], "--precision: must be one of auto, float32, bfloat16"),
+    (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--precision", "half"], "--precision: must be one of"),
+    (["coadapt", "--env", "halfcheetah", "--method", "best"], "--method: must be one of sgmorph, random, predictor"),
+    (["coadapt", "--env", "halfcheetah", "--scale", "huge"], "--scale: must be one of paper, small, tiny, not 'huge'"),
+    (["coadapt", "--env", "halfcheetah", "--precision", "half"], "--precision: must be one of"),
+    (["import", "x.csv", "--mapping", "m.yaml", "--format", "xls"], "--format: must be one of auto, rosbag2, mcap"),
     (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--bogus"], "No such option: --bogus"),
     (["import", "x.csv"], "Missing option '--mapping'"),
     (["landscape", "--env", "halfcheetah", "--morphology", "hc2", "--resolution", "1"], "'--resolution'"),
@@ -60,8 +66,9 @@ def test_lists_with_an_empty_entry_are_refused(runner: CliRunner, tmp_path: Path
 
 def test_collect_names_its_policies(runner: CliRunner, tmp_path: Path) -> None:
     base = ["collect", "--env", "halfcheetah", "--morphology", "hc2", "--store", str(tmp_path / "s")]
-    assert "must be random or sac, not 'nosuch'" in one_line_error(runner.invoke(app, base + ["--policy", "nosuch"]))
-    assert "need --policy sac" in one_line_error(runner.invoke(app, base + ["--from-generalist"]))
+    line = one_line_error(runner.invoke(app, base + ["--policy", "nosuch"]), status=2)
+    assert "--policy: must be one of random, sac, not 'nosuch'" in line
+    assert "need --policy sac" in one_line_error(runner.invoke(app, base + ["--from-generalist"]), status=2)
     assert not (tmp_path / "s").exists()
 
 
