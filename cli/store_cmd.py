@@ -13,6 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.markup import escape
 from rich.table import Table
 
+from sgmorph.config import load_config
 from sgmorph.store import Store, compact, validate
 from sgmorph_cli import common
 
@@ -127,6 +128,7 @@ def register(app: typer.Typer) -> None:
         policy: str = typer.Option("random", "--policy", help="Policy that acts: random, or sac (a specialist trained online)."),
         from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: first distill the specialist from the newest generalist."),
         train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
+        distill_iters: int = typer.Option(None, "--distill-iters", min=1, help="With --from-generalist and no specialist distilled for this design yet: transfer updates (default 20000)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
@@ -140,19 +142,21 @@ def register(app: typer.Typer) -> None:
         common.check_choice(policy, ("random", "sac"), "--policy")
         if policy != "sac" and (from_generalist or train_iters is not None):
             common.usage_error("--from-generalist and --train-iters need --policy sac")
+        if distill_iters is not None and not from_generalist:
+            common.usage_error("--distill-iters needs --from-generalist")
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)
             chosen = common.parse_design(design)
             if chosen != "random":
                 chosen = morph.validate_design(chosen).tolist()
-            columns = (TextColumn("episode"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
-                       TextColumn("steps {task.fields[steps]}  return {task.fields[ret]}"))
+            columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
+                       TextColumn("{task.fields[info]}"))
             with common.progress(*columns, hidden=json_out) as bar:
-                task = bar.add_task("collect", total=episodes, steps=0, ret="-")
+                task = bar.add_task("episode", total=episodes, info="")
 
                 def show(event: dict[str, Any]) -> None:
-                    bar.update(task, completed=event["episode"], steps=event["steps"], ret=f"{event['return']:.3f}")
+                    bar.update(task, completed=event["episode"], info=f"steps {event['steps']}  return {event['return']:.3f}")
                     if event["committed"]:
                         n = len(event["committed"])
                         bar.console.print(f"committed {n} episode{'s' if n != 1 else ''}: {' '.join(event['committed'])}",
@@ -162,8 +166,17 @@ def register(app: typer.Typer) -> None:
                     from sgmorph.rl.specialist_policy import specialist_policy
 
                     chosen = morph.design_space.sample(seed=seed).tolist() if chosen == "random" else chosen
-                    acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen),
-                                               train_iters=train_iters, from_generalist=from_generalist, seed=seed)
+                    config = load_config(overrides=[f"distill.iterations={distill_iters}"] if distill_iters else [])
+                    distill_task: list[Any] = []
+
+                    def distilling(iteration: int, metrics: dict[str, float]) -> None:
+                        if not distill_task:  # a bar only when a specialist is distilled now, not reused
+                            distill_task.append(bar.add_task("distill", total=config.distill.iterations, info=""))
+                        bar.update(distill_task[0], completed=iteration)
+
+                    acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
+                                               train_iters=train_iters, from_generalist=from_generalist, seed=seed,
+                                               distill_progress=distilling)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
                 return collect(Store(common.store_path(store)), morph, chosen, episodes,

@@ -69,6 +69,8 @@ def test_collect_names_its_policies(runner: CliRunner, tmp_path: Path) -> None:
     line = one_line_error(runner.invoke(app, base + ["--policy", "nosuch"]), status=2)
     assert "--policy: must be one of random, sac, not 'nosuch'" in line
     assert "need --policy sac" in one_line_error(runner.invoke(app, base + ["--from-generalist"]), status=2)
+    line = one_line_error(runner.invoke(app, base + ["--policy", "sac", "--distill-iters", "5"]), status=2)
+    assert "--distill-iters needs --from-generalist" in line
     assert not (tmp_path / "s").exists()
 
 

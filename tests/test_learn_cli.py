@@ -68,6 +68,17 @@ def test_train_resume_distill_and_collect_with_the_specialist(store: Path) -> No
     policies = Store(store).query("SELECT DISTINCT policy FROM episodes WHERE morphology = 'cr4' ORDER BY policy")
     assert [p["policy"] for p in policies] == ["random", "sac"]
 
+    other = "0.4,0.0,0.4,0.0,0.4,0.0,0.4,0.0"  # no specialist distilled for it: collect distils one now
+    specialists = [r["model_id"] for r in Store(store).models() if r["kind"] == "specialist"]
+    res = run("collect", "--env", "crawler", "--morphology", "cr4", "--design", other, "--episodes", "1",
+              "--max-steps", "10", "--policy", "sac", "--from-generalist", "--distill-iters", "7", "--train-iters", "1",
+              "--seed", "3", "--store", str(store), "--json")
+    st = Store(store)
+    (new,) = [r for r in st.models() if r["kind"] == "specialist" and r["model_id"] not in specialists]
+    _, meta4 = load_specialist(model_folder(st, new))
+    assert meta4["design"] == [0.4, 0.0] * 4 and meta4["config"]["distill"]["iterations"] == 7
+    assert res["episodes"] == 1 and meta4["generalist"] == again["model_id"]
+
 
 def test_resume_keeps_the_generalists_config_and_architecture(store: Path) -> None:
     run("train-generalist", "--env", "crawler", "--iterations", "2", "--store", str(store), "--json", *SMALL,

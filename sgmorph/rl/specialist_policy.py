@@ -12,6 +12,7 @@ from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
 from sgmorph.nn.checkpoint import CheckpointError
 from sgmorph.rl.models import find_model, load_specialist, model_folder
+from sgmorph.rl.distill import ProgressFn
 from sgmorph.rl.training import distill_specialist
 from sgmorph.store import Episode, Store
 
@@ -54,12 +55,13 @@ class SpecialistPolicy:
 
 
 def _distilled(store: Store, morphology: Morphology, design: np.ndarray, config: LearningConfig,
-               seed: int | None) -> Specialist:
-    """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`), else distil one now."""
+               seed: int | None, progress: ProgressFn | None) -> Specialist:
+    """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`), else distil one now
+    (`config.distill.iterations` updates, reported to `progress`) and register it."""
     try:
         record = find_model(store, "specialist", morphology.family, morphology=morphology, design=design)
     except CheckpointError:
-        model_id = distill_specialist(store, morphology, design, config, seed=seed)["model_id"]
+        model_id = distill_specialist(store, morphology, design, config, seed=seed, progress=progress)["model_id"]
         record = find_model(store, "specialist", morphology.family, model_id=model_id)
     return load_specialist(model_folder(store, record))[0]
 
@@ -72,6 +74,7 @@ def specialist_policy(
     train_iters: int | None = None,
     from_generalist: bool = False,
     seed: int | None = None,
+    distill_progress: ProgressFn | None = None,
 ) -> SpecialistPolicy:
     """The policy of `collect --policy sac`: a fresh specialist, or (`from_generalist`) the one
     distilled for this (G, ξ) by `sgmorph distill`, distilled now from the newest generalist if
@@ -80,7 +83,7 @@ def specialist_policy(
     if seed is not None:
         torch.manual_seed(seed)
     if from_generalist:
-        specialist = _distilled(store, morphology, design, config, seed)
+        specialist = _distilled(store, morphology, design, config, seed, distill_progress)
     else:
         specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac)
     iters = config.sac.train_iters if train_iters is None else train_iters
