@@ -36,11 +36,13 @@ def test_coadapt_and_report_commands(tmp_path: Path) -> None:
 
 def test_user_errors_are_one_line(tmp_path: Path) -> None:
     runner = CliRunner()
-    for extra in (["--method", "evolution"], ["--scale", "huge"], ["--max-steps", "0"], ["--env", "nope"]):
+    # an unknown choice is a usage error (2); a value the run cannot use, an error (1)
+    for extra, status in ((["--method", "evolution"], 2), (["--scale", "huge"], 2), (["--max-steps", "0"], 1),
+                          (["--env", "nope"], 1)):
         args = ["coadapt", "--env", "halfcheetah", "--runs", str(tmp_path), *extra]
         if extra[0] == "--env":
             args = ["coadapt", *extra, "--runs", str(tmp_path)]
         result = runner.invoke(app, args)
-        assert result.exit_code == 1, (extra, result.output)
+        assert result.exit_code == status, (extra, result.output)
         assert "error:" in result.output and "Traceback" not in result.output
     assert not any(tmp_path.iterdir())  # no run folder was made
