@@ -21,7 +21,6 @@ import time
 import torch
 
 from bench.update_rates import gflop_per_call, peak_matmul_gflops
-
 from sgmorph.coadapt.learner import GeneralistLearner
 from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.scales import SCALES

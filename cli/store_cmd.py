@@ -126,7 +126,7 @@ def register(app: typer.Typer) -> None:
         design: str = typer.Option("random", "--design", help="v1,v2,... in the order of the design parameters, or random."),
         episodes: int = typer.Option(10, "--episodes", min=1, help="Number of episodes."),
         policy: str = typer.Option("random", "--policy", help="Policy that acts: random, or sac (a specialist trained online)."),
-        from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: first distill the specialist from the newest generalist."),
+        from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: start from the specialist distilled for this design (sgmorph distill), or distill one now from the newest generalist."),
         train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
         distill_iters: int = typer.Option(None, "--distill-iters", min=1, help="With --from-generalist and no specialist distilled for this design yet: transfer updates (default 20000)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
