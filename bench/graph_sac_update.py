@@ -140,7 +140,7 @@ def main() -> None:
         name = f"sgmorph {resolve_precision(precision)}" + (" compiled" if compiled else "")
         # batch sampling is included in every variant's time
         variants[name] = partial(lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
-    compare(variants, args.runs, args.updates, args.threads, warmup=3)
+    compare(variants, args.runs, args.updates, args.threads, warmup=3, float32=["sgmorph float32"])
 
 
 if __name__ == "__main__":

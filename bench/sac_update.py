@@ -95,7 +95,8 @@ def main() -> None:
         variants[f"sgmorph {precision}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
     autograd = Specialist(obs_dim, act_dim, SACConfig(precision="float32"))
     variants["sgmorph float32 autograd"] = lambda: autograd.update(buffer.sample(256), by_hand=False)
-    compare(variants, args.runs, args.updates, args.threads, warmup=20)
+    compare(variants, args.runs, args.updates, args.threads, warmup=20,
+            float32=["sgmorph float32", "sgmorph float32 autograd"])
 
 
 if __name__ == "__main__":

@@ -61,9 +61,10 @@ def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
     return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
-def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, threads: int, warmup: int) -> None:
+def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, threads: int, warmup: int,
+            float32: list[str]) -> None:
     """Time every variant `runs` times (in turn, after a warm-up) and print medians, ratios to
-    the variant named "plain" and the float32 ceiling of the plain and float32 variants as JSON."""
+    the variant named "plain" and the float32 ceiling of "plain" and the `float32` variants as JSON."""
     for fn in variants.values():
         rate(fn, warmup)
     wall: dict[str, list[float]] = {name: [] for name in variants}
@@ -85,5 +86,5 @@ def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, 
             "median": {k: round(v, 2) for k, v in med.items()},
             "ratio_to_plain": {k: round(v / med["plain"], 2) for k, v in med.items() if k != "plain"},
         }
-    report["float32_ceiling"] = float32_ceiling(variants, [k for k in variants if k == "plain" or ("float32" in k and "compiled" not in k)])
+    report["float32_ceiling"] = float32_ceiling(variants, ["plain", *float32])
     print(json.dumps(report))

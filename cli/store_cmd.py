@@ -167,12 +167,13 @@ def register(app: typer.Typer) -> None:
 
                     chosen = morph.design_space.sample(seed=seed).tolist() if chosen == "random" else chosen
                     config = load_config(overrides=[f"distill.iterations={distill_iters}"] if distill_iters else [])
-                    distill_task: list[Any] = []
+                    distill_task = None
 
                     def distilling(iteration: int, metrics: dict[str, float]) -> None:
-                        if not distill_task:  # a bar only when a specialist is distilled now, not reused
-                            distill_task.append(bar.add_task("distill", total=config.distill.iterations, info=""))
-                        bar.update(distill_task[0], completed=iteration)
+                        nonlocal distill_task
+                        if distill_task is None:  # a bar only when a specialist is distilled now, not reused
+                            distill_task = bar.add_task("distill", total=config.distill.iterations, info="")
+                        bar.update(distill_task, completed=iteration)
 
                     acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed,

@@ -11,8 +11,8 @@ from sgmorph.morphology import Morphology, design_id
 from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
 from sgmorph.nn.checkpoint import CheckpointError
-from sgmorph.rl.models import find_model, load_specialist, model_folder
 from sgmorph.rl.distill import ProgressFn
+from sgmorph.rl.models import find_model, load_specialist, model_folder
 from sgmorph.rl.training import distill_specialist
 from sgmorph.store import Episode, Store
 
