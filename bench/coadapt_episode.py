@@ -4,7 +4,8 @@ on HalfCheetah hc6 (6 DoF), 1,000 specialist (MLP SAC) updates and 100 generalis
 through the same code the coadapt loop runs (run_episode, SpecialistPolicy.observe,
 GeneralistLearner.refresh/train). Target (issue 7): ≤ 12 s per episode. It also prints the
 float32 ceiling: the GFLOP of the episode's updates divided by this host's float32 product
-rate, i.e. the least time any float32 implementation of them could take here.
+rate, i.e. the least time any float32 implementation of them could take here, and the time
+of the updates' own matrix products replayed alone (this implementation with no other work).
 
     python -m bench.coadapt_episode [--runs 3] [--threads 1] [--mlp-iters 1000] [--gnn-iters 100]
 """
@@ -20,7 +21,7 @@ import time
 
 import torch
 
-from bench.update_rates import gflop_per_call, peak_matmul_gflops
+from bench.update_rates import gflop_per_call, peak_matmul_gflops, products_only_rate
 from sgmorph.coadapt.learner import GeneralistLearner
 from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.scales import SCALES
@@ -68,11 +69,13 @@ def main() -> None:
             t3 = time.perf_counter()
             runs.append({"episode_s": t1 - t0, "steps": len(episode), "mlp_s": t2 - t1, "gnn_s": t3 - t2, "total_s": t3 - t0})
         env.close()
-        gflop = args.mlp_iters * gflop_per_call(lambda: policy.train(1)) + args.gnn_iters * gflop_per_call(
-            lambda: learner.train(1, key, 1))
+        mlp_update, gnn_update = (lambda: policy.train(1)), (lambda: learner.train(1, key, 1))
+        gflop = args.mlp_iters * gflop_per_call(mlp_update) + args.gnn_iters * gflop_per_call(gnn_update)
+        products_s = args.mlp_iters / products_only_rate(mlp_update) + args.gnn_iters / products_only_rate(gnn_update)
     peak = peak_matmul_gflops()
     med = {k: statistics.median(r[k] for r in runs) for k in ("episode_s", "mlp_s", "gnn_s", "total_s")}
-    ceiling = {"gflop_per_episode": round(gflop, 1), "peak_gflops": round(peak, 1), "min_training_s": round(gflop / peak, 1)}
+    ceiling = {"gflop_per_episode": round(gflop, 1), "peak_gflops": round(peak, 1), "min_training_s": round(gflop / peak, 1),
+               "products_only_training_s": round(products_s, 1)}
     print(json.dumps({"threads": args.threads, "mlp_iters": args.mlp_iters, "gnn_iters": args.gnn_iters,
                       "cpus": os.cpu_count(), "runs": runs, "median": med, "float32_ceiling": ceiling}, indent=2))
 

@@ -9,6 +9,7 @@ import time
 from typing import Callable
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from sgmorph.nn.precision import resolve_precision
@@ -44,13 +45,66 @@ def gflop_per_call(fn: Callable[[], object]) -> float:
     return counter.get_total_flops() / 1e9
 
 
+_PRODUCTS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm}
+
+
+class _ProductRecorder(TorchDispatchMode):
+    """Notes every matrix product (the ops FlopCounterMode counts) run under it, forward and backward."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None) -> object:
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        if func.overloadpacket in _PRODUCTS:
+            self.calls.append((func.overloadpacket, args, kwargs, out))
+        return out
+
+
+def _like(x: object) -> object:
+    """Random data with x's shape, strides (transposed operands stay transposed) and dtype; non-tensors as they are."""
+    if not isinstance(x, torch.Tensor):
+        return x
+    storage = 1 + sum((n - 1) * s for n, s in zip(x.shape, x.stride()))
+    return torch.randn(storage, dtype=x.dtype).as_strided(x.shape, x.stride())
+
+
+def product_replay(fn: Callable[[], object]) -> Callable[[], None]:
+    """Run fn once and return a function that runs exactly its matrix products again (same
+    shapes, layouts and order, into preallocated outputs) and nothing else: the time of one
+    replay is the least time of one call of fn with these products at this host's speed."""
+    with _ProductRecorder() as recorder:
+        fn()
+    calls = [(op.out, [_like(a) for a in args], {**{k: _like(v) for k, v in kwargs.items()}, "out": _like(out)})
+             for op, args, kwargs, out in recorder.calls]
+
+    def replay() -> None:
+        for op, args, kwargs in calls:
+            op(*args, **kwargs)
+
+    return replay
+
+
+def products_only_rate(fn: Callable[[], object], runs: int = 5, seconds: float = 0.5) -> float:
+    """Calls/s of fn's products alone (product_replay): median of `runs` timings of about `seconds` each."""
+    replay = product_replay(fn)
+    calls = max(3, round(seconds * rate(replay, 3)[0]))  # the 3 also warm up
+    return statistics.median(rate(replay, calls)[0] for _ in range(runs))
+
+
 def float32_ceiling(variants: dict[str, Callable[[], object]], names: list[str]) -> dict[str, object]:
-    """GFLOP per update of the named variants, the host's float32 product rate, and so the most
-    updates/s these variants could reach here in float32 if every product ran at that rate."""
+    """Two bounds on the float32 update rate here, for the named variants: GFLOP per update over
+    the host's best product rate (any implementation with these products' FLOP), and the rate
+    of the update's own products replayed alone (this implementation with zero other work)."""
     peak = peak_matmul_gflops()
     gflop = {name: gflop_per_call(variants[name]) for name in names}
+    replayed = {name: products_only_rate(variants[name]) for name in names}
     return {"peak_gflops": round(peak, 1), "gflop_per_update": {k: round(v, 3) for k, v in gflop.items()},
-            "max_updates_per_s": {k: round(peak / v, 1) for k, v in gflop.items()}}
+            "max_updates_per_s": {k: round(peak / v, 1) for k, v in gflop.items()},
+            "products_only_updates_per_s": {k: round(v, 1) for k, v in replayed.items()},
+            "products_only_gflops": {k: round(v * gflop[k], 1) for k, v in replayed.items()}}
 
 
 def rate(update: Callable[[], object], n: int) -> tuple[float, float]:

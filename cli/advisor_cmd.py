@@ -77,15 +77,20 @@ def register(app: typer.Typer) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
         from sgmorph.design.advisor import parse_fixes
         from sgmorph.design.advisor import propose as run_propose
+        from sgmorph.errors import AdvisorError
         from sgmorph.store import Store
 
         common.check_choice(select, ("greedy", "rank"), "--select")
         common.check_choice(precision, PRECISIONS, "--precision")
         common.set_threads(threads)
 
+        try:
+            fixes = parse_fixes(fix)  # a malformed pin is a usage error, before the store is looked at
+        except AdvisorError as exc:
+            common.usage_error(str(exc))
+        graph_ids = common.parse_ids(graphs, "--graphs") if graphs else None
+
         def action() -> Any:
-            fixes = parse_fixes(fix)  # bad values are reported before the store is looked at
-            graph_ids = common.parse_ids(graphs, "--graphs") if graphs else None
             with pso_progress(hidden=json_out) as show:
                 return run_propose(
                     Store(common.store_path(store), must_exist=True),

@@ -59,19 +59,23 @@ def register(app: typer.Typer) -> None:
         """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
         from sgmorph.coadapt import RunSpec, coadapt, make_scale
         from sgmorph.coadapt.plan import METHODS
-        from sgmorph.coadapt.scales import SCALES
+        from sgmorph.coadapt.scales import SCALES, ScaleError
 
         common.check_choice(method, METHODS, "--method")
         common.check_choice(scale, tuple(SCALES), "--scale")
         common.check_choice(precision, PRECISIONS, "--precision")
+        values = dict(cycles=cycles, initial_episodes=initial_episodes, episodes_per_design=episodes_per_design,
+                      max_steps=max_steps, mlp_iters=mlp_iters, gnn_iters=gnn_iters,
+                      gnn_start_fraction=gnn_start_fraction, distill_iters=distill_iters,
+                      distill_states=distill_states, particles=particles, pso_iters=pso_iters,
+                      start_states=start_states, checkpoint_every=checkpoint_every, graphs=graphs)
+        try:
+            chosen = make_scale(scale, **values)
+        except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
+            common.usage_error(str(exc))
 
         def work() -> dict[str, Any]:
-            values = dict(cycles=cycles, initial_episodes=initial_episodes, episodes_per_design=episodes_per_design,
-                          max_steps=max_steps, mlp_iters=mlp_iters, gnn_iters=gnn_iters,
-                          gnn_start_fraction=gnn_start_fraction, distill_iters=distill_iters,
-                          distill_states=distill_states, particles=particles, pso_iters=pso_iters,
-                          start_states=start_states, checkpoint_every=checkpoint_every, graphs=graphs)
-            spec = RunSpec(env, method, scale, make_scale(scale, **values), seed, gnn_prior, precision)
+            spec = RunSpec(env, method, scale, chosen, seed, gnn_prior, precision)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
             with common.progress(*columns, hidden=json_out) as bar:

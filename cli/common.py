@@ -125,18 +125,19 @@ def run(action: Callable[[], Any]) -> Any:
 
 
 def parse_design(text: str) -> list[float] | str:
-    """--design 'v1,v2,...' or 'random'."""
+    """--design 'v1,v2,...' or 'random'; anything else is a usage error (whether the numbers
+    suit the robot is the library's to say, exit 1)."""
     if text.strip().lower() == "random":
         return "random"
     try:
         return [float(v) for v in text.split(",")]  # an empty field is an error, not a dropped value
     except ValueError:
-        fail(f"--design must be 'random' or comma-separated numbers, got {text!r}")
+        usage_error(f"--design must be 'random' or comma-separated numbers, got {text!r}")
 
 
 def parse_ids(text: str, option: str) -> list[str]:
-    """A comma-separated list of ids ('hc4,hc2'); an empty entry is an error."""
+    """A comma-separated list of ids ('hc4,hc2'); an empty entry is a usage error."""
     ids = [v.strip() for v in text.split(",")]
     if not all(ids):
-        fail(f"{option} must be comma-separated ids without empty entries, got {text!r}")
+        usage_error(f"{option} must be comma-separated ids without empty entries, got {text!r}")
     return ids

@@ -54,14 +54,21 @@ def test_help_is_not_an_error(runner: CliRunner) -> None:
     assert result.exit_code == 0 and "Usage" in result.output
 
 
-def test_lists_with_an_empty_entry_are_refused(runner: CliRunner, tmp_path: Path) -> None:
+def test_malformed_lists_are_usage_errors(runner: CliRunner, tmp_path: Path) -> None:
     out = tmp_path / "x.png"
-    line = one_line_error(runner.invoke(app, RENDER + ["--design", "0.3,,0.4", "-o", str(out)]))
+    line = one_line_error(runner.invoke(app, RENDER + ["--design", "0.3,,0.4", "-o", str(out)]), status=2)
     assert "comma-separated numbers" in line and "'0.3,,0.4'" in line
+    line = one_line_error(runner.invoke(app, ["distill", "--env", "halfcheetah", "--morphology", "hc2",
+                                              "--design", "0.3,abc", "--store", str(tmp_path / "s")]), status=2)
+    assert line.startswith("error: sgmorph distill: --design must be") and "'0.3,abc'" in line
     line = one_line_error(runner.invoke(app, ["propose", "--env", "halfcheetah", "--graphs", "hc4,,hc2",
-                                              "--store", str(tmp_path / "s")]))
+                                              "--store", str(tmp_path / "s")]), status=2)
     assert "--graphs" in line and "empty" in line
-    assert not out.exists()
+    for pin in ("bthigh.length", "bthigh.length=nan"):
+        line = one_line_error(runner.invoke(app, ["propose", "--env", "halfcheetah", "--fix", pin,
+                                                  "--store", str(tmp_path / "s")]), status=2)
+        assert "--fix wants NAME=VALUE" in line
+    assert not out.exists() and not (tmp_path / "s").exists()
 
 
 def test_collect_names_its_policies(runner: CliRunner, tmp_path: Path) -> None:

@@ -75,7 +75,8 @@ def test_bad_input_gives_one_line_and_exit_1(runner: CliRunner, tmp_path: Path) 
     assert "unknown family" in one_line_error(runner.invoke(app, base + ["--env", "walker", "--morphology", "w1"]))
     assert "outside [0.2, 0.6]" in one_line_error(runner.invoke(app, base + ["--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3,0.9"]))
     assert "needs 2" in one_line_error(runner.invoke(app, base + ["--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3"]))
-    assert "comma-separated numbers" in one_line_error(runner.invoke(app, base + ["--env", "halfcheetah", "--morphology", "hc2", "--design", "a,b"]))
+    not_numbers = runner.invoke(app, base + ["--env", "halfcheetah", "--morphology", "hc2", "--design", "a,b"])
+    assert "comma-separated numbers" in one_line_error(not_numbers, status=2)  # a usage error
     bad = tmp_path / "bad.json"
     bad.write_text('{"schema_version": "1.0", "name": "bad", "torso": {}}')
     line = one_line_error(runner.invoke(app, ["envs", "--env", str(bad)]))

@@ -36,9 +36,9 @@ def test_coadapt_and_report_commands(tmp_path: Path) -> None:
 
 def test_user_errors_are_one_line(tmp_path: Path) -> None:
     runner = CliRunner()
-    # an unknown choice is a usage error (2); a value the run cannot use, an error (1)
-    for extra, status in ((["--method", "evolution"], 2), (["--scale", "huge"], 2), (["--max-steps", "0"], 1),
-                          (["--env", "nope"], 1)):
+    # an unknown choice or a count the run cannot use is a usage error (2); an unknown family, an error (1)
+    for extra, status in ((["--method", "evolution"], 2), (["--scale", "huge"], 2), (["--max-steps", "0"], 2),
+                          (["--gnn-start-fraction", "1.5"], 2), (["--env", "nope"], 1)):
         args = ["coadapt", "--env", "halfcheetah", "--runs", str(tmp_path), *extra]
         if extra[0] == "--env":
             args = ["coadapt", *extra, "--runs", str(tmp_path)]

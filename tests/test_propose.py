@@ -126,8 +126,6 @@ def test_rank_selection_marks_one_row(stores):
         ("full", ["--graphs", "hc4"], "no start states for halfcheetah/hc4"),
         ("full", ["--fix", "tail.length=0.3"], "--fix tail.length"),
         ("full", ["--fix", "bthigh.length=9"], "outside"),
-        ("full", ["--fix", "bthigh.length"], "NAME=VALUE"),
-        ("full", ["--fix", "bthigh.length=nan"], "NAME=VALUE"),
         ("full", ["--model", "nope"], "no model 'nope'"),
     ],
 )
