@@ -1,0 +1,50 @@
+"""The speed bounds the benchmarks print: the products-only replay runs exactly the matrix
+products of the call it recorded, and the FLOP count matches the products' sizes."""
+
+from __future__ import annotations
+
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+from bench.update_rates import _ProductRecorder, gflop_per_call, product_replay
+
+
+class _AllOps(TorchDispatchMode):
+    def __init__(self) -> None:
+        super().__init__()
+        self.ops: list[str] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None) -> object:
+        self.ops.append(func.overloadpacket.__name__)
+        return func(*args, **(kwargs or {}))
+
+
+def _layers() -> None:
+    """A forward and backward pass of two linear layers: products, a ReLU, sums, copies."""
+    x = torch.randn(32, 8)
+    w1, w2 = torch.randn(16, 8, requires_grad=True), torch.randn(4, 16, requires_grad=True)
+    b = torch.zeros(16, requires_grad=True)
+    (torch.relu(torch.addmm(b, x, w1.t())) @ w2.t()).square().sum().backward()
+
+
+def _layout(calls: list[tuple]) -> list[tuple]:
+    return [(op.__name__, [(tuple(a.shape), a.stride()) for a in args if isinstance(a, torch.Tensor)])
+            for op, args, _, _ in calls]
+
+
+def test_replay_runs_the_same_products_and_nothing_else() -> None:
+    with _ProductRecorder() as original:
+        _layers()
+    replay = product_replay(_layers)
+    with _ProductRecorder() as replayed:
+        replay()
+    assert len(original.calls) >= 4  # forward and backward products
+    assert _layout(replayed.calls) == _layout(original.calls)  # same shapes, same (transposed) layouts, same order
+    with _AllOps() as everything:
+        replay()
+    assert set(everything.ops) <= {"mm", "addmm"}  # no ReLU, sum or copy in the replay
+
+
+def test_flop_count_is_that_of_the_products() -> None:
+    a, b = torch.randn(64, 32), torch.randn(32, 16)
+    assert gflop_per_call(lambda: a @ b) * 1e9 == 2 * 64 * 32 * 16
