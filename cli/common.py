@@ -60,6 +60,15 @@ class OneLineErrors(TyperGroup):
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)  # an Exit(code) comes back as its code
 
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        """`--debug` belongs to `sgmorph` itself, but is also taken after the command
+        (`sgmorph collect ... --debug`), where users add it to a command that failed: it is
+        moved in front, unless it follows a `--` that ends the options."""
+        end = args.index("--") if "--" in args else len(args)
+        if "--debug" in args[:end]:
+            args = ["--debug", *(a for i, a in enumerate(args) if i >= end or a != "--debug")]
+        return super().parse_args(ctx, args)
+
 
 def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> None:
     """A usage error (one line, exit 2) unless the option's value is one of `allowed` (None: not given)."""

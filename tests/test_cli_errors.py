@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from sgmorph.config import ConfigError, load_config
+from sgmorph.errors import UnknownMorphologyError
 from sgmorph.outputs import OutputError, write_atomic
 from sgmorph_cli.app import app
 from tests.test_cli_sim import one_line_error
@@ -47,6 +48,22 @@ def test_a_negative_seed_is_refused(runner: CliRunner, tmp_path: Path, command: 
     line = one_line_error(runner.invoke(app, command + ["--seed", "-1"], env={"SGMORPH_STORE": str(tmp_path / "s")}), status=2)
     assert "'--seed'" in line and "greater than or equal to 0" in line
     assert list(tmp_path.iterdir()) == []  # no store was started
+
+
+@pytest.mark.parametrize("args", [
+    ["--debug", "render", "--env", "halfcheetah", "--morphology", "hc9"],
+    ["render", "--env", "halfcheetah", "--morphology", "hc9", "--debug"],  # where users add it to a failed command
+])
+def test_debug_shows_the_error_with_its_traceback(runner: CliRunner, args: list[str]) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 1 and isinstance(result.exception, UnknownMorphologyError)
+    plain = runner.invoke(app, [a for a in args if a != "--debug"])
+    assert isinstance(plain.exception, SystemExit) and "no morphology 'hc9'" in one_line_error(plain)
+
+
+def test_debug_after_a_double_dash_is_an_argument(runner: CliRunner) -> None:
+    line = one_line_error(runner.invoke(app, RENDER + ["--", "--debug"]), status=2)
+    assert "unexpected extra argument(s) (--debug)" in line
 
 
 def test_help_is_not_an_error(runner: CliRunner) -> None:
