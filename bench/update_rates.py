@@ -48,17 +48,19 @@ def gflop_per_call(fn: Callable[[], object]) -> float:
 _PRODUCTS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm}
 
 
-class _ProductRecorder(TorchDispatchMode):
-    """Notes every matrix product (the ops FlopCounterMode counts) run under it, forward and backward."""
+class OpRecorder(TorchDispatchMode):
+    """Notes every aten op in `ops` (all ops if None) run under it, forward and backward, with
+    its arguments and result. The default is the matrix products FlopCounterMode counts."""
 
-    def __init__(self) -> None:
+    def __init__(self, ops: set | None = _PRODUCTS) -> None:
         super().__init__()
+        self.ops = ops
         self.calls: list[tuple] = []
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None) -> object:
         kwargs = kwargs or {}
         out = func(*args, **kwargs)
-        if func.overloadpacket in _PRODUCTS:
+        if self.ops is None or func.overloadpacket in self.ops:
             self.calls.append((func.overloadpacket, args, kwargs, out))
         return out
 
@@ -73,9 +75,9 @@ def _like(x: object) -> object:
 
 def product_replay(fn: Callable[[], object]) -> Callable[[], None]:
     """Run fn once and return a function that runs exactly its matrix products again (same
-    shapes, layouts and order, into preallocated outputs) and nothing else: the time of one
-    replay is the least time of one call of fn with these products at this host's speed."""
-    with _ProductRecorder() as recorder:
+    shapes, layouts and order, into preallocated outputs) and nothing else: one replay takes
+    the time fn's products take one after the other, with no other work between them."""
+    with OpRecorder() as recorder:
         fn()
     calls = [(op.out, [_like(a) for a in args], {**{k: _like(v) for k, v in kwargs.items()}, "out": _like(out)})
              for op, args, kwargs, out in recorder.calls]

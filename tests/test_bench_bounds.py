@@ -4,19 +4,8 @@ products of the call it recorded, and the FLOP count matches the products' sizes
 from __future__ import annotations
 
 import torch
-from torch.utils._python_dispatch import TorchDispatchMode
 
-from bench.update_rates import _ProductRecorder, gflop_per_call, product_replay
-
-
-class _AllOps(TorchDispatchMode):
-    def __init__(self) -> None:
-        super().__init__()
-        self.ops: list[str] = []
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None) -> object:
-        self.ops.append(func.overloadpacket.__name__)
-        return func(*args, **(kwargs or {}))
+from bench.update_rates import OpRecorder, gflop_per_call, product_replay
 
 
 def _layers() -> None:
@@ -33,16 +22,16 @@ def _layout(calls: list[tuple]) -> list[tuple]:
 
 
 def test_replay_runs_the_same_products_and_nothing_else() -> None:
-    with _ProductRecorder() as original:
+    with OpRecorder() as original:
         _layers()
     replay = product_replay(_layers)
-    with _ProductRecorder() as replayed:
+    with OpRecorder() as replayed:
         replay()
     assert len(original.calls) >= 4  # forward and backward products
     assert _layout(replayed.calls) == _layout(original.calls)  # same shapes, same (transposed) layouts, same order
-    with _AllOps() as everything:
+    with OpRecorder(ops=None) as everything:
         replay()
-    assert set(everything.ops) <= {"mm", "addmm"}  # no ReLU, sum or copy in the replay
+    assert {op.__name__ for op, *_ in everything.calls} <= {"mm", "addmm"}  # no ReLU, sum or copy in the replay
 
 
 def test_flop_count_is_that_of_the_products() -> None:
