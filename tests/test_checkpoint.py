@@ -10,10 +10,13 @@ import pytest
 import torch
 
 from sgmorph.config import LearningConfig, load_config
+from sgmorph.morphology import get_morphology
 from sgmorph.nn.checkpoint import WEIGHTS, CheckpointError, load_checkpoint, save_checkpoint
 from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.replay import ReplayBuffer
+from sgmorph.store import Store
 
 SMALL = {"graph_sac": {"hidden_state": 8, "message_size": 8, "rounds": 2, "output_hidden": [16]}, "sac": {"hidden": [16]}}
 
@@ -99,3 +102,15 @@ def test_config_file_and_overrides(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=f"^{path}: .*{message}") as err:
             load_config(path)
         assert "\n" not in str(err.value)  # one line
+
+
+def test_a_generalist_loaded_for_a_morphology_must_fit_its_design(tmp_path: Path) -> None:
+    config = LearningConfig.from_dict(SMALL)
+    store = Store(tmp_path)
+    model_id = save_model(store, "generalist", Generalist(1, config.graph_sac), {"family": "halfcheetah"}, config)
+    folder = model_folder(store, find_model(store, "generalist", "halfcheetah", model_id))
+    assert load_generalist(folder)[0].actor.training  # to resume training
+    gen, meta = load_generalist(folder, morphology=get_morphology("halfcheetah", "hc3b"))
+    assert meta["model_id"] == model_id and not gen.actor.training and not gen.critic.training
+    with pytest.raises(CheckpointError, match=f"generalist {model_id} takes 1 design values per node, crawler has 2"):
+        load_generalist(folder, morphology=get_morphology("crawler", "cr3"))

@@ -20,13 +20,14 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from sgmorph.design.generalist import find_generalist, load_generalist
+from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import DEFAULT_CHUNK, GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.errors import AdvisorError, StoreError
 from sgmorph.morphology import Morphology, load_family
+from sgmorph.rl.models import load_generalist, model_folder
 
 DEFAULT_START_STATES = 32
 """Start states per graph in the objective (a seeded random subset of the stored ones)."""
@@ -213,7 +214,7 @@ def propose(
     model = find_generalist(store, family, model_id)
     family = family or str(model["family"])
     pool = candidate_pool(store, family, graphs)
-    generalist = load_generalist(store, model, pool[0])
+    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
     ranking = optimise_pool(generalist, store, pool, fixes, particles, pso_iters, start_states, seed,
                             precision=precision, progress=progress)
     selected = select_rank(len(ranking), select, np.random.default_rng(seed))
@@ -251,7 +252,7 @@ def map_design_space(
     out = png_path(out)  # a bad file name fails before the search
     model = find_generalist(store, family, model_id)
     (morphology,) = candidate_pool(store, family, [morphology_id])
-    generalist = load_generalist(store, model, morphology)
+    generalist, _ = load_generalist(model_folder(store, model), morphology=morphology)
     (best,) = optimise_pool(
         generalist, store, [morphology], None, particles, pso_iters, start_states, seed, precision=precision,
         progress=progress,

@@ -6,14 +6,12 @@ from __future__ import annotations
 from typing import Any
 
 from sgmorph.errors import AdvisorError
-from sgmorph.morphology import Morphology
+from sgmorph.rl.models import find_model
 
 
 def find_generalist(store: Any, family: str | None, model_id: str | None) -> dict[str, Any]:
     """The models row of `model_id`, else of the latest generalist of `family` (of any family
     when family is None)."""
-    from sgmorph.rl.models import find_model
-
     if family is None and model_id is None:
         rows = [r for r in store.models() if r["kind"] == "generalist"]
         if not rows:
@@ -27,18 +25,3 @@ def find_generalist(store: Any, family: str | None, model_id: str | None) -> dic
     if family is not None and record["family"] != family:
         raise AdvisorError(f"model {model_id!r} is a generalist of {record['family']}, not of {family}")
     return record
-
-
-def load_generalist(store: Any, record: dict[str, Any], morphology: Morphology) -> Any:
-    """The Generalist of a models row in evaluation mode; it must take the morphology's design features."""
-    from sgmorph.rl.models import load_generalist as load_checkpoint, model_folder
-
-    generalist, _ = load_checkpoint(model_folder(store, record))
-    if generalist.params_per_node != morphology.design_space.params_per_node:
-        raise AdvisorError(
-            f"generalist {record['model_id']} takes {generalist.params_per_node} design values per node, "
-            f"{morphology.family} has {morphology.design_space.params_per_node}"
-        )
-    generalist.actor.eval()
-    generalist.critic.eval()
-    return generalist

@@ -68,14 +68,29 @@ def save_model(
     return model_id
 
 
-def load_generalist(folder: str | Path, config: GraphSACConfig | None = None) -> tuple[Generalist, dict[str, Any]]:
+def load_generalist(
+    folder: str | Path, config: GraphSACConfig | None = None, morphology: Morphology | None = None
+) -> tuple[Generalist, dict[str, Any]]:
     """A Generalist (with optimiser state, ready to resume) and its model.json; built with
-    `config` instead of the recorded one if given (a resumed run's learning rates, say)."""
+    `config` instead of the recorded one if given (a resumed run's learning rates, say).
+
+    With `morphology` it is loaded to evaluate that morphology's designs (the advisor):
+    CheckpointError unless it takes the morphology's design values per node, and its
+    networks are in evaluation mode."""
     tensors, meta = load_checkpoint(folder)
     if meta.get("kind") != "generalist":
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a generalist")
-    gen = Generalist(int(meta["shapes"]["params_per_node"]), config or LearningConfig.from_dict(meta["config"]).graph_sac)
+    params_per_node = int(meta["shapes"]["params_per_node"])
+    if morphology is not None and params_per_node != morphology.design_space.params_per_node:
+        raise CheckpointError(
+            f"generalist {meta.get('model_id', folder)} takes {params_per_node} design values per node, "
+            f"{morphology.family} has {morphology.design_space.params_per_node}"
+        )
+    gen = Generalist(params_per_node, config or LearningConfig.from_dict(meta["config"]).graph_sac)
     _load(gen, tensors, folder)
+    if morphology is not None:
+        gen.actor.eval()
+        gen.critic.eval()
     return gen, meta
 
 
