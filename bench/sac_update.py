@@ -1,7 +1,11 @@
-"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist (float32,
-bfloat16, and float32 through autograd's backward instead of the hand-written one; the JSON
-says which precision `auto` picks on this CPU) against a plain CleanRL-style
-PyTorch SAC, measured in the same run, in turn.
+"""MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist in float32 and
+in bfloat16 (the JSON says which precision `auto` picks on this CPU) against a plain PyTorch SAC
+written with care, measured in the same run, in turn, batch sampling included.
+
+The reference is CleanRL's `sac_continuous_action.py` update written the way a careful engineer
+would: one Adam per network (actor, twin critic; torch's fused kernel), a critic step, then an
+actor step with the critics frozen (requires_grad_(False), so no weight gradients are computed
+for them), and one foreach Polyak update of the targets.
 
     python -m bench.sac_update [--runs 5] [--updates 200] [--threads 2] [--dof 6]
 """
@@ -16,62 +20,71 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bench.update_rates import compare, plain_polyak
+from bench.update_rates import compare, plain_adam, plain_polyak, plain_tanh_gaussian
 from sgmorph.config import SACConfig
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 
 
-class PlainActor(nn.Module):
-    """CleanRL's actor: trunk, mean and log-std heads, Normal + tanh with the 1e-6 log correction."""
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 200) -> None:
-        super().__init__()
-        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                                   nn.Linear(hidden, hidden), nn.ReLU())
-        self.mean, self.log_std = nn.Linear(hidden, act_dim), nn.Linear(hidden, act_dim)
-
-    def get_action(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.trunk(x)
-        normal = torch.distributions.Normal(self.mean(h), self.log_std(h).clamp(-20, 2).exp())
-        u = normal.rsample()
-        a = torch.tanh(u)
-        return a, (normal.log_prob(u) - torch.log(1 - a.pow(2) + 1e-6)).sum(1)
-
-
-def plain_q(in_dim: int, hidden: int = 200) -> nn.Module:
+def mlp(in_dim: int, out_dim: int, hidden: int = 200) -> nn.Sequential:
+    """Three ReLU layers of `hidden` units and a linear output layer."""
     return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                         nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+                         nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
+
+
+class PlainActor(nn.Module):
+    """Tanh-Gaussian actor: one MLP whose output holds the mean and the log-std of each joint."""
+
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim, 2 * act_dim)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action, log π summed over joints) of a reparameterised sample."""
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        a, log_prob = plain_tanh_gaussian(mean, log_std.clamp(-20, 2))
+        return a, log_prob.sum(-1)
+
+
+class PlainTwinQ(nn.Module):
+    """Two independent Q networks on [s, a]."""
+
+    def __init__(self, in_dim: int) -> None:
+        super().__init__()
+        self.q1, self.q2 = mlp(in_dim, 1), mlp(in_dim, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([obs, action], -1)
+        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
 
 
 def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> Callable[[], None]:
-    """A straightforward SAC update: critic step, then actor step, then a Polyak loop."""
-    actor = PlainActor(obs_dim, act_dim)
-    q1, q2, q1t, q2t = (plain_q(obs_dim + act_dim) for _ in range(4))
-    q1t.load_state_dict(q1.state_dict())
-    q2t.load_state_dict(q2.state_dict())
-    q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=1e-3)
-    a_opt = torch.optim.Adam(actor.parameters(), lr=1e-3)
+    """One SAC update: critic step, actor step through the frozen critics, foreach Polyak."""
+    actor, critic, target = PlainActor(obs_dim, act_dim), PlainTwinQ(obs_dim + act_dim), PlainTwinQ(obs_dim + act_dim)
+    target.load_state_dict(critic.state_dict())
+    target.requires_grad_(False)
+    critic_params, target_params = list(critic.parameters()), list(target.parameters())
+    q_opt, a_opt = plain_adam(critic_params, 1e-3), plain_adam(actor.parameters(), 1e-3)
     alpha, gamma, tau = 0.01 / act_dim, 0.975, 0.01
 
     def update() -> None:
         b = buffer.sample(batch)
         with torch.no_grad():
-            na, nlp = actor.get_action(b.next_obs)
-            x = torch.cat([b.next_obs, na], 1)
-            y = b.reward + (1 - b.terminated) * gamma * (torch.min(q1t(x), q2t(x)).view(-1) - alpha * nlp)
-        x = torch.cat([b.obs, b.action], 1)
-        q_loss = F.mse_loss(q1(x).view(-1), y) + F.mse_loss(q2(x).view(-1), y)
+            next_action, next_log_prob = actor(b.next_obs)
+            y = b.reward + (1 - b.terminated) * gamma * (torch.min(*target(b.next_obs, next_action)) - alpha * next_log_prob)
+        q1, q2 = critic(b.obs, b.action)
+        q_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
         q_opt.zero_grad()
         q_loss.backward()
         q_opt.step()
-        a, lp = actor.get_action(b.obs)
-        x = torch.cat([b.obs, a], 1)
-        pi_loss = (alpha * lp - torch.min(q1(x), q2(x)).view(-1)).mean()
+        critic.requires_grad_(False)
+        action, log_prob = actor(b.obs)
+        pi_loss = (alpha * log_prob - torch.min(*critic(b.obs, action))).mean()
         a_opt.zero_grad()
         pi_loss.backward()
         a_opt.step()
-        plain_polyak([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()], tau)
+        critic.requires_grad_(True)
+        plain_polyak(target_params, critic_params, tau)
 
     return update
 
@@ -93,10 +106,7 @@ def main() -> None:
     for precision in ("float32", "bfloat16"):
         specialist = Specialist(obs_dim, act_dim, SACConfig(precision=precision))
         variants[f"sgmorph {precision}"] = partial(lambda s: s.update(buffer.sample(256)), specialist)
-    autograd = Specialist(obs_dim, act_dim, SACConfig(precision="float32"))
-    variants["sgmorph float32 autograd"] = lambda: autograd.update(buffer.sample(256), by_hand=False)
-    compare(variants, args.runs, args.updates, args.threads, warmup=20,
-            float32=["sgmorph float32", "sgmorph float32 autograd"])
+    compare(variants, args.runs, args.updates, args.threads, warmup=20, float32=["sgmorph float32"])
 
 
 if __name__ == "__main__":

@@ -1,12 +1,15 @@
-"""Shared timing of learning updates: variants against a plain reference, alternately in one process."""
+"""Shared timing of learning updates: variants against a plain reference, alternately in one
+process; the plain references' optimiser, target update and policy sample; and two bounds on
+the float32 update rate (FLOP over the host's product rate, the update's products replayed alone)."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import time
-from typing import Callable
+from typing import Callable, Iterable
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
@@ -15,11 +18,26 @@ from torch.utils.flop_counter import FlopCounterMode
 from sgmorph.nn.precision import resolve_precision
 
 
-def plain_polyak(sources: list, targets: list, tau: float) -> None:
-    """The references' target update: a Python loop over parameter pairs (as CleanRL writes it)."""
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+
+
+def plain_adam(params: Iterable[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    """The references' optimiser, one per network: torch's Adam with its fused CPU kernel."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+def plain_polyak(targets: list[torch.Tensor], sources: list[torch.Tensor], tau: float) -> None:
+    """The references' target update θ̂ <- θ̂ + τ (θ - θ̂), one foreach call over all parameters."""
     with torch.no_grad():
-        for p, tp in zip(sources, targets):
-            tp.data.copy_(tau * p.data + (1 - tau) * tp.data)
+        torch._foreach_lerp_(targets, sources, tau)
+
+
+def plain_tanh_gaussian(mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The references' policy sample, element-wise: a = tanh(u), u = mean + std ε, and
+    log π(a) = log N(u; mean, std) - log(1 - a² + 1e-6) (CleanRL's correction)."""
+    eps = torch.randn_like(mean)
+    a = torch.tanh(mean + log_std.exp() * eps)
+    return a, -0.5 * eps.square() - log_std - LOG_SQRT_2PI - torch.log(1 - a.square() + 1e-6)
 
 
 def peak_matmul_gflops(size: int = 2048, repeats: int = 10) -> float:

@@ -1,11 +1,12 @@
-"""The speed bounds the benchmarks print: the products-only replay runs exactly the matrix
-products of the call it recorded, and the FLOP count matches the products' sizes."""
+"""The benchmarks' own pieces: the products-only replay runs exactly the matrix products of the
+call it recorded, the FLOP count matches the products' sizes, and the plain references' policy
+sample and target update compute what their docstrings say."""
 
 from __future__ import annotations
 
 import torch
 
-from bench.update_rates import OpRecorder, gflop_per_call, product_replay
+from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay
 
 
 def _layers() -> None:
@@ -37,3 +38,21 @@ def test_replay_runs_the_same_products_and_nothing_else() -> None:
 def test_flop_count_is_that_of_the_products() -> None:
     a, b = torch.randn(64, 32), torch.randn(32, 16)
     assert gflop_per_call(lambda: a @ b) * 1e9 == 2 * 64 * 32 * 16
+
+
+def test_plain_tanh_gaussian_log_prob_is_that_of_the_squashed_normal() -> None:
+    torch.manual_seed(0)
+    mean, log_std = torch.randn(64), torch.randn(64).clamp(-2, 1)
+    torch.manual_seed(1)
+    a, log_prob = plain_tanh_gaussian(mean, log_std)
+    torch.manual_seed(1)
+    u = mean + log_std.exp() * torch.randn(64)
+    expected = torch.distributions.Normal(mean, log_std.exp()).log_prob(u) - torch.log(1 - torch.tanh(u) ** 2 + 1e-6)
+    torch.testing.assert_close(a, torch.tanh(u))
+    torch.testing.assert_close(log_prob, expected)
+
+
+def test_plain_polyak_moves_targets_tau_of_the_way() -> None:
+    sources, targets = [torch.ones(3), torch.full((2, 2), 3.0)], [torch.zeros(3), torch.ones(2, 2)]
+    plain_polyak(targets, sources, 0.25)
+    torch.testing.assert_close(targets, [torch.full((3,), 0.25), torch.full((2, 2), 1.5)])
