@@ -1,10 +1,13 @@
 """Graph-SAC update speed: 640 transitions (128 from each of 5 graphs of 2-6 nodes, HalfCheetah
 hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (float32, bfloat16,
-and the default precision with `graph_sac.compile`) against a plain reference measured in the same run, in turn.
+and the default precision with `Generalist.compile`) against a plain reference measured in the
+same run, in turn, batch sampling included.
 
-The reference is the straightforward implementation: a Python loop over the graphs of the
-batch, message passing graph by graph with nn.Linear on concatenated inputs, separate
-twin-Q networks, a critic step then an actor step (two backward passes), a Polyak loop.
+The reference is what PyTorch Geometric-style code does, written with care: all graphs of the
+batch as one flat node tensor (the batch's own src/dst/edge-feature tensors), sum aggregation
+with index_add, nn.Linear on concatenated inputs in every round, torch.tanh, a mean over each
+transition's nodes by index_add; twin Q networks; one Adam per network (actor, twin critic); a
+critic step, then an actor step with the critics frozen; one foreach Polyak update.
 
     python -m bench.graph_sac_update [--runs 5] [--updates 20] [--threads 2]
 """
@@ -19,11 +22,10 @@ from typing import Callable
 import torch
 from torch import nn
 
-from bench.update_rates import compare, plain_polyak
+from bench.update_rates import compare, plain_adam, plain_polyak, plain_tanh_gaussian
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import design_features
-from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, GraphTransitions
@@ -32,79 +34,86 @@ MORPHOLOGIES = ("hc2", "hc3b", "hc4", "hc5f", "hc6")
 
 
 class PlainGNN(nn.Module):
-    """Message passing on one graph at a time: h' = tanh(W [x, m̂, h]), m = tanh(W [h_src, e])."""
+    """Message passing over a flat batch of graphs: m = tanh(W [h_src, e]), m̂ = Σ_{edges into i} m,
+    h' = tanh(W [x, m̂, h]) for `rounds` rounds from h = 0, then an output MLP on h."""
 
-    def __init__(self, in_dim: int, out_dim: int, hidden: int = 64, rounds: int = 4) -> None:
+    def __init__(self, in_dim: int, edge_dim: int, out_dim: int, hidden: int = 64, rounds: int = 4) -> None:
         super().__init__()
         self.rounds, self.hidden = rounds, hidden
         self.process = nn.Linear(in_dim + 2 * hidden, hidden)
-        self.message = nn.Linear(hidden + 1, hidden)
+        self.message = nn.Linear(hidden + edge_dim, hidden)
         self.output = nn.Sequential(nn.Linear(hidden, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, out_dim))
 
-    def forward(self, graphs: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]]) -> list[torch.Tensor]:
-        outs = []
-        for x, src, dst, e in graphs:  # one graph (batched over its transitions) at a time
-            h = x.new_zeros(x.shape[0], self.hidden)
-            for _ in range(self.rounds):
-                m = torch.tanh(self.message(torch.cat([h[src], e], -1)))
-                agg = x.new_zeros(x.shape[0], self.hidden).index_add(0, dst, m)
-                h = torch.tanh(self.process(torch.cat([x, agg, h], -1)))
-            outs.append(self.output(h))
-        return outs
+    def forward(self, x: torch.Tensor, src: torch.Tensor, dst: torch.Tensor, edge_attr: torch.Tensor) -> torch.Tensor:
+        h = x.new_zeros(x.shape[0], self.hidden)
+        for _ in range(self.rounds):
+            m = torch.tanh(self.message(torch.cat([h[src], edge_attr], -1)))
+            aggregated = x.new_zeros(x.shape[0], self.hidden).index_add_(0, dst, m)
+            h = torch.tanh(self.process(torch.cat([x, aggregated, h], -1)))
+        return self.output(h)
 
 
-def plain_graph_sac(in_dim: int) -> Callable[[GraphTransitions], None]:
-    actor, q1, q2 = PlainGNN(in_dim, 2), PlainGNN(in_dim + 1, 1), PlainGNN(in_dim + 1, 1)
-    q1t, q2t = PlainGNN(in_dim + 1, 1), PlainGNN(in_dim + 1, 1)
-    q1t.load_state_dict(q1.state_dict())
-    q2t.load_state_dict(q2.state_dict())
-    q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=5e-4)
-    a_opt = torch.optim.Adam(actor.parameters(), lr=5e-4)
+class PlainTwinGraphQ(nn.Module):
+    """Two independent graph Q networks on [x, a] per node."""
+
+    def __init__(self, in_dim: int, edge_dim: int) -> None:
+        super().__init__()
+        self.q1, self.q2 = PlainGNN(in_dim + 1, edge_dim, 1), PlainGNN(in_dim + 1, edge_dim, 1)
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor, *graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        xa = torch.cat([x, action.unsqueeze(-1)], -1)
+        return self.q1(xa, *graph).squeeze(-1), self.q2(xa, *graph).squeeze(-1)
+
+
+def node_inputs(t: GraphTransitions) -> tuple[torch.Tensor, torch.Tensor]:
+    """Node inputs of s and s', with the batch's fixed node features where it has them."""
+    node_attr = getattr(t.batch.structure, "node_attr", None)
+    if node_attr is None:
+        return t.batch.x, t.next_x
+    return torch.cat([t.batch.x, node_attr], -1), torch.cat([t.next_x, node_attr], -1)
+
+
+def plain_graph_sac(sample: GraphTransitions) -> Callable[[GraphTransitions], None]:
+    """One Graph-SAC update (node-level losses of Eqs. GNN::value and GNN::policy): critic step,
+    actor step through the frozen critics, foreach Polyak. Input widths are read from `sample`."""
+    in_dim, edge_dim = node_inputs(sample)[0].shape[-1], sample.batch.structure.edge_attr.shape[-1]
+    actor, critic, target = PlainGNN(in_dim, edge_dim, 2), PlainTwinGraphQ(in_dim, edge_dim), PlainTwinGraphQ(in_dim, edge_dim)
+    target.load_state_dict(critic.state_dict())
+    target.requires_grad_(False)
+    critic_params, target_params = list(critic.parameters()), list(target.parameters())
+    q_opt, a_opt = plain_adam(critic_params, 5e-4), plain_adam(actor.parameters(), 5e-4)
     alpha, gamma, tau = 0.01, 0.975, 0.01
 
-    def split(t: GraphTransitions, x: torch.Tensor) -> list[tuple[torch.Tensor, ...]]:
-        s, out, node, edge = t.batch.structure, [], 0, 0
-        for m, n in s.groups:  # per-graph index tensors, rebuilt for every batch
-            e = int(((s.src >= node) & (s.src < node + m * n)).sum())
-            out.append((x[node:node + m * n], s.src[edge:edge + e] - node, s.dst[edge:edge + e] - node, s.edge_attr[edge:edge + e]))
-            node, edge = node + m * n, edge + e
-        return out
-
-    def with_action(graphs: list[tuple[torch.Tensor, ...]], action: torch.Tensor) -> list[tuple[torch.Tensor, ...]]:
-        out, k = [], 0
-        for x, src, dst, e in graphs:
-            out.append((torch.cat([x, action[k:k + x.shape[0], None]], -1), src, dst, e))
-            k += x.shape[0]
-        return out
-
-    def node_mean(values: list[torch.Tensor], t: GraphTransitions) -> torch.Tensor:
-        return torch.cat([v.reshape(m, n).mean(1) for v, (m, n) in zip(values, t.batch.structure.groups)])
+    def policy(x: torch.Tensor, *graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = actor(x, *graph).unbind(-1)
+        return plain_tanh_gaussian(mean, log_std.clamp(-20, 2))
 
     def update(t: GraphTransitions) -> None:
-        s, g1 = t.batch.structure, split(t, t.batch.x)
-        g2 = split(t, t.next_x)
+        s = t.batch.structure
+        graph, owner = (s.src, s.dst, s.edge_attr), s.graph_of_node
+        nodes_per_transition = torch.bincount(owner).float()
+
+        def node_mean(v: torch.Tensor) -> torch.Tensor:
+            return v.new_zeros(nodes_per_transition.shape[0]).index_add_(0, owner, v) / nodes_per_transition
+
+        x, next_x = node_inputs(t)
         with torch.no_grad():
-            out = torch.cat(actor(g2))
-            na, nlp = sample_tanh_gaussian(out[:, 0], out[:, 1].clamp(-20, 2))
-            gn = with_action(g2, na)
-            qn = torch.min(node_mean(q1t(gn), t), node_mean(q2t(gn), t))
-            owner = s.graph_of_node
-            y = t.reward[owner] + gamma * (1 - t.terminated[owner]) * (qn[owner] - alpha * nlp)
-        ga = with_action(g1, t.action)
-        per_node = [(torch.cat(q(ga)).squeeze(-1) - y).square() for q in (q1, q2)]
-        q_loss = sum(node_mean(list(p.split([m * n for m, n in s.groups])), t).mean() for p in per_node)
+            next_action, next_log_prob = policy(next_x, *graph)
+            next_q = torch.min(*(node_mean(q) for q in target(next_x, next_action, *graph)))
+            y = t.reward[owner] + gamma * (1 - t.terminated[owner]) * (next_q[owner] - alpha * next_log_prob)
+        q_loss = sum(node_mean((q - y).square()).mean() for q in critic(x, t.action, *graph))
         q_opt.zero_grad()
         q_loss.backward()
         q_opt.step()
-        out = torch.cat(actor(g1))
-        a, lp = sample_tanh_gaussian(out[:, 0], out[:, 1].clamp(-20, 2))
-        gp = with_action(g1, a)
-        qp = torch.min(node_mean(q1(gp), t), node_mean(q2(gp), t))
-        pi_loss = (alpha * node_mean(list(lp.split([m * n for m, n in s.groups])), t) - qp).mean()
+        critic.requires_grad_(False)
+        action, log_prob = policy(x, *graph)
+        q_pi = torch.min(*(node_mean(q) for q in critic(x, action, *graph)))
+        pi_loss = (alpha * node_mean(log_prob) - q_pi).mean()
         a_opt.zero_grad()
         pi_loss.backward()
         a_opt.step()
-        plain_polyak([*q1.parameters(), *q2.parameters()], [*q1t.parameters(), *q2t.parameters()], tau)
+        critic.requires_grad_(True)
+        plain_polyak(target_params, critic_params, tau)
 
     return update
 
@@ -131,14 +140,13 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     data, rng = replay(), random.Random(0)
-    plain = plain_graph_sac(5 + 2 + 1)
+    plain = plain_graph_sac(data.sample(128, 5, rng=rng))
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
     for precision, compiled in (("float32", False), ("bfloat16", False), ("auto", True)):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
         if compiled:
             generalist.compile()  # compiled during the warm-up
         name = f"sgmorph {resolve_precision(precision)}" + (" compiled" if compiled else "")
-        # batch sampling is included in every variant's time
         variants[name] = partial(lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
     compare(variants, args.runs, args.updates, args.threads, warmup=3, float32=["sgmorph float32"])
 
