@@ -1,13 +1,15 @@
 """Benchmark: one evaluation of the design objective (Eq. mopt) for 80 designs x 256 start
 states on a 6-node graph (halfcheetah hc6), against a plain reference measured in the same run.
 
-Reference: all 80 x 256 pairs in one unchunked forward pass with autograd enabled (the
-generalist's parameters require gradients, as during training). Ours: Objective.evaluate
-(chunked forward passes, inference mode) in float32 for several chunk sizes, and with
-bfloat16 autocast at the default chunk size (its largest deviation from the reference is
-reported beside the spread of the scores over the designs).
+Reference: what a careful engineer writes without tricks: under torch.no_grad, all 80 x 256
+design x start-state pairs in one forward pass of the generalist's policy and twin critic, the
+node mean, the min over the twins and the mean over the start states. Ours: Objective.evaluate
+(chunked forward passes, inference mode) in float32 for several chunk sizes, whose values must
+agree with the reference's (< 1e-4), and with bfloat16 hidden products at the default chunk
+size (its largest deviation from the reference is reported beside the spread of the scores
+over the designs).
 
-    .venv/bin/python bench/objective.py [--repeats 3] [--chunks 1024,2048,4096,8192,16384]
+    python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,4096,8192,16384]
 """
 
 from __future__ import annotations
@@ -20,16 +22,21 @@ import time
 
 import torch
 
-from sgmorph.design.objective import DEFAULT_CHUNK, Objective, node_averaged_q
-from sgmorph.morphology import load_family
-from sgmorph.nn.graph_batch import design_features
+from sgmorph.design.objective import DEFAULT_CHUNK, Objective
+from sgmorph.morphology import Morphology, load_family
+from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
 
 
-def reference(gen: Generalist, morphology, designs: torch.Tensor, s0_global, s0_nodes) -> torch.Tensor:
-    """All pairs in one forward pass, autograd on: min-twin node-averaged Q, mean over start states."""
-    q = node_averaged_q(gen, morphology, design_features(morphology.design_space, designs), s0_global, s0_nodes)
-    return q.min(dim=0).values.mean(dim=-1)
+@torch.no_grad()
+def reference(gen: Generalist, morphology: Morphology, designs: torch.Tensor, s0_global: torch.Tensor,
+              s0_nodes: torch.Tensor) -> torch.Tensor:
+    """Scores [P]: all P x S pairs in one pass; Q at the mean action, node mean, min over twins, mean over states."""
+    p, s, n = designs.shape[0], s0_global.shape[0], morphology.dof
+    batch = GraphBatch.from_design_grid(morphology.graph, design_features(morphology.design_space, designs), s0_global, s0_nodes)
+    mean, _ = gen.policy(batch)
+    q = gen.critic(batch, torch.tanh(mean))  # [twins, P * S * N], transition p * S + k, its nodes inside
+    return q.reshape(-1, p, s, n).mean(-1).min(0).values.mean(-1)
 
 
 def timed(fn) -> tuple[float, object]:
@@ -68,7 +75,7 @@ def main() -> None:
         for name, obj in objectives.items():
             t, ours = timed(lambda: obj.evaluate(designs))
             times[name].append(t)
-            error = float((torch.as_tensor(ours.score).float() - ref.detach()).abs().max())
+            error = float((torch.as_tensor(ours.score).float() - ref).abs().max())
             if obj.precision == "float32":
                 assert error < 1e-4, f"{name}: values differ from the reference by {error}"
             else:
@@ -83,7 +90,7 @@ def main() -> None:
         "median_s": med,
         "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
         "bfloat16_max_abs_error": bf16_error,
-        "score_std_over_designs": float(ref.detach().std()),
+        "score_std_over_designs": float(ref.std()),
         "all_s": times,
     }
     print(json.dumps(result, indent=2))
