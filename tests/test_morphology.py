@@ -40,8 +40,8 @@ def test_multiped_legs_and_stairs_terrain() -> None:
 
 def test_edges_have_both_directions() -> None:
     g = MorphGraph(("a", "b", "c"), (TORSO, 0, TORSO))
-    edge_index, direction = g.edges()
-    pairs = {(int(s), int(d)): float(e) for s, d, e in zip(edge_index[0], edge_index[1], direction)}
+    edge_index, features = g.edges()
+    pairs = {(int(s), int(d)): float(e) for s, d, e in zip(edge_index[0], edge_index[1], features[:, 0])}
     assert pairs[(0, 1)] == 1.0 and pairs[(1, 0)] == -1.0
     assert pairs[(0, 2)] == 0.0 and pairs[(2, 0)] == 0.0
     assert len(pairs) == 4
@@ -56,7 +56,8 @@ def test_cyclic_graph_is_rejected() -> None:
 def tree_and_permutation(draw: st.DrawFn) -> tuple[MorphGraph, list[int]]:
     n = draw(st.integers(1, 8))
     parents = tuple(TORSO if i == 0 else draw(st.integers(-1, i - 1)) for i in range(n))
-    return MorphGraph(tuple(f"n{i}" for i in range(n)), parents), draw(st.permutations(range(n)))
+    mounts = tuple(draw(st.floats(-1, 1)) for _ in range(n))
+    return MorphGraph(tuple(f"n{i}" for i in range(n)), parents, mounts), draw(st.permutations(range(n)))
 
 
 @given(tree_and_permutation())
@@ -65,11 +66,12 @@ def test_relabelled_graph_has_the_same_edges(case: tuple[MorphGraph, list[int]])
     graph, order = case
     relabelled = graph.permuted(order)
 
-    def named_edges(g: MorphGraph) -> set[tuple[str, str, float]]:
-        ei, d = g.edges()
-        return {(g.nodes[s], g.nodes[t], float(e)) for s, t, e in zip(ei[0], ei[1], d)}
+    def named_edges(g: MorphGraph) -> set[tuple[str, str, tuple[float, ...]]]:
+        ei, features = g.edges()
+        return {(g.nodes[s], g.nodes[t], tuple(f.tolist())) for s, t, f in zip(ei[0], ei[1], features)}
 
     assert named_edges(relabelled) == named_edges(graph)
+    np.testing.assert_array_equal(relabelled.body_features(), graph.body_features()[order])
     assert [relabelled.depth(k) for k in range(graph.num_nodes)] == [graph.depth(i) for i in order]
 
 

@@ -1,4 +1,5 @@
-"""The GNN: relabelling invariance, mixed-graph batches, tanh-Gaussian maths."""
+"""The GNN: it sees the body layout, the numbering of the nodes does not matter, mixed-graph
+batches, tanh-Gaussian maths."""
 
 from __future__ import annotations
 
@@ -8,10 +9,15 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import numpy as np
+
+from sgmorph.config import GraphSACConfig
+from sgmorph.design.objective import Objective
 from sgmorph.morphology import TORSO, MorphGraph, load_family
 from sgmorph.nn.gnn import GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
 from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
+from sgmorph.rl.graph_sac import Generalist
 
 SMALL = dict(hidden_state=16, message_size=16, rounds=4, output_hidden=(32, 32))
 D = 2  # design params per node
@@ -38,7 +44,8 @@ def trees_and_orders(draw: st.DrawFn) -> tuple[MorphGraph, list[int]]:
     n = draw(st.integers(2, 7))
     parents = [TORSO] + [draw(st.integers(-1, i - 1)) for i in range(1, n)]
     order = draw(st.permutations(list(range(n))))
-    return MorphGraph(tuple(f"j{i}" for i in range(n)), tuple(parents)), list(order)
+    layout = [tuple(draw(st.sampled_from([-1.0, -0.5, 0.0, 0.9, 1.0])) for _ in range(n)) for _ in range(3)]
+    return MorphGraph(tuple(f"j{i}" for i in range(n)), tuple(parents), *layout), list(order)
 
 
 @settings(max_examples=25, deadline=None)
@@ -118,14 +125,44 @@ def test_gaussian_kl_matches_torch_distributions() -> None:
     assert math.isclose(float(gaussian_kl(mp, lp, mp, lp).abs().max()), 0.0, abs_tol=1e-12)
 
 
-def test_sigmoid_tanh_matches_torch_tanh_and_its_gradient() -> None:
-    from sgmorph.nn.gnn import MessagePassing, faster_tanh, sigmoid_tanh
+def _objective_values(morphology_id: str, designs: list[list[float]]) -> torch.Tensor:
+    """o(ξ, G) of an untrained generalist (fixed seed) at fixed start states, one value per design."""
+    morph = load_family("halfcheetah").morphology(morphology_id)
+    torch.manual_seed(0)
+    gen = Generalist(1, GraphSACConfig(precision="float32"))
+    g = torch.Generator().manual_seed(1)
+    s0_global, s0_nodes = torch.randn(8, 5, generator=g), torch.randn(8, morph.dof, 2, generator=g)
+    return torch.as_tensor(Objective(gen, morph, s0_global, s0_nodes)(np.array(designs)))
 
-    x = torch.linspace(-12, 12, 2001, dtype=torch.float64, requires_grad=True)
-    torch.testing.assert_close(sigmoid_tanh(x), torch.tanh(x))
-    assert torch.autograd.gradcheck(sigmoid_tanh, (x[::50].detach().clone().requires_grad_(),))
-    x32 = torch.randn(10_000)
-    # whichever form this CPU runs faster is used by the GNN; both are tanh
-    assert MessagePassing(3, 8, 8, 2).tanh is faster_tanh() in (sigmoid_tanh, torch.tanh)
-    for f in (sigmoid_tanh, faster_tanh()):
-        assert float((f(x32) - torch.tanh(x32)).abs().max()) < 1e-6
+
+def test_mirrored_graphs_hc3b_and_hc3f_are_told_apart() -> None:
+    """hc3b and hc3f are one tree up to relabelling (a shin behind or in front); the body layout
+    must make their Q values and objective differ for the same design values and start states."""
+    family = load_family("halfcheetah")
+    torch.manual_seed(0)
+    gen = Generalist(1, GraphSACConfig(precision="float32"))
+    g = torch.Generator().manual_seed(2)
+    s0_global, s0_nodes, action = torch.randn(6, 5, generator=g), torch.randn(6, 3, 2, generator=g), torch.zeros(18)
+    q = {}
+    for mid in ("hc3b", "hc3f"):
+        morph = family.morphology(mid)
+        batch = GraphBatch.from_morphology(morph, s0_global, s0_nodes, design_features(morph.design_space, [0.3, 0.45, 0.55]))
+        with torch.no_grad():
+            q[mid] = gen.q(batch, action)
+    assert (q["hc3b"] - q["hc3f"]).abs().min() > 1e-4
+    o_back, o_front = _objective_values("hc3b", [[0.3, 0.45, 0.55]]), _objective_values("hc3f", [[0.3, 0.45, 0.55]])
+    assert abs(float(o_back - o_front)) > 1e-4
+
+
+def test_hc2_back_and_front_thigh_are_not_interchangeable() -> None:
+    o = _objective_values("hc2", [[0.25, 0.55], [0.55, 0.25]])
+    assert abs(float(o[0] - o[1])) > 1e-4
+
+
+def test_torso_sibling_edges_say_which_way_they_point() -> None:
+    graph = load_family("halfcheetah").morphology("hc2").graph
+    edge_index, features = graph.edges()
+    by_edge = {(int(s), int(d)): tuple(float(v) for v in f) for s, d, f in zip(edge_index[0], edge_index[1], features)}
+    # bthigh (back, mount -1) -> fthigh (front, mount 1) points forwards; the reverse edge backwards
+    assert by_edge == {(0, 1): (0.0, 1.0), (1, 0): (0.0, -1.0)}
+    assert graph.body_features()[:, 0].tolist() == [-1.0, 1.0]

@@ -24,7 +24,7 @@ def test_hidden_products_run_in_bfloat16_and_outputs_stay_float32() -> None:
     assert 0 < error < 2e-2  # rounded (so bfloat16 really ran), but only at bfloat16's resolution
 
 
-def test_stacked_pass_in_bfloat16_gives_float32_gradients_along_the_exact_ones() -> None:
+def test_critic_pass_in_bfloat16_gives_float32_gradients_along_the_exact_ones() -> None:
     torch.manual_seed(0)
     critic = TwinMLP(8, (64, 64), 1)
     rows = torch.randn(64, 8, requires_grad=True)
@@ -32,7 +32,7 @@ def test_stacked_pass_in_bfloat16_gives_float32_gradients_along_the_exact_ones()
 
     def grads(precision: str) -> list[torch.Tensor]:
         with matmul_precision(precision):
-            q_data, q_other = critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
+            q_data, q_other = critic(rows).squeeze(-1).chunk(2, dim=-1)
             loss = (q_data - target).square().mean() + q_other.mean()
         return list(torch.autograd.grad(loss, [rows, *critic.parameters()]))
 

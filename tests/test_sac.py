@@ -1,5 +1,5 @@
-"""MLP SAC learns: on a small control task it clearly beats random actions; its hand-written
-float32 backward pass gives autograd's gradients."""
+"""MLP SAC learns: on a small control task it clearly beats random actions; one update gives
+the critic the gradients of the critic loss alone and the actor those of the policy loss alone."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import torch
 from sgmorph.config import SACConfig
 from sgmorph.nn.heads import gaussian_kl
 from sgmorph.rl.replay import Batch, ReplayBuffer
-from sgmorph.rl.sac import Specialist
+from sgmorph.nn.heads import sample_tanh_gaussian
+from sgmorph.rl.sac import Specialist, sac_policy_loss, sac_q_loss, sac_q_target
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -63,31 +64,6 @@ def test_sac_beats_random_actions_on_a_small_control_task(precision: str) -> Non
     assert sac_return > -14.0
 
 
-def test_one_stacked_critic_pass_gives_the_gradients_of_separate_losses() -> None:
-    torch.manual_seed(0)
-    sac = Specialist(5, 2, SACConfig(hidden=(16, 16)))
-    obs, a, target = torch.randn(8, 5), torch.rand(8, 2), torch.randn(8)
-    params = [*sac.actor.parameters(), *sac.critic.parameters()]
-
-    def losses(stacked: bool) -> list[torch.Tensor]:
-        torch.manual_seed(1)
-        from sgmorph.nn.heads import sample_tanh_gaussian
-        from sgmorph.rl.sac import sac_policy_loss, sac_q_loss
-
-        action, log_prob = sample_tanh_gaussian(*sac.policy(obs))
-        if stacked:
-            rows = torch.cat([torch.cat([obs, a], -1), torch.cat([obs, action], -1)])
-            q_data, q_pol = sac.critic(rows, weight_grad="first_half").squeeze(-1).chunk(2, dim=-1)
-        else:
-            q_data = sac.critic(torch.cat([obs, a], -1)).squeeze(-1)
-            q_pol = sac.critic(torch.cat([obs, action], -1), weight_grad="none").squeeze(-1)
-        total = sac_q_loss(q_data, target) + sac_policy_loss(q_pol.min(0).values, log_prob.sum(-1), 0.01)
-        return list(torch.autograd.grad(total, params))
-
-    for g_stacked, g_separate in zip(losses(True), losses(False)):
-        torch.testing.assert_close(g_stacked, g_separate)
-
-
 def _twin_specialists(config: SACConfig, obs_dim: int = 7, action_dim: int = 3) -> tuple[Specialist, Specialist]:
     torch.manual_seed(0)
     first, second = Specialist(obs_dim, action_dim, config), Specialist(obs_dim, action_dim, config)
@@ -106,43 +82,29 @@ def _kl_to_fixed(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("penalty", [None, _kl_to_fixed])
-def test_hand_written_backward_gives_autograds_losses_and_gradients(penalty) -> None:
-    config = SACConfig(hidden=(32, 32), precision="float32", log_std_min=-0.6, log_std_max=0.6)
-    by_autograd, by_hand = _twin_specialists(config)
-    with torch.no_grad():  # push some log-stds past the clamp on both sides, so its mask matters
-        for sac in (by_autograd, by_hand):
-            sac.actor.layers[-1].weight[3:] *= 20.0
-    batch = _batch()
+def test_update_gives_each_network_the_gradient_of_its_own_loss(penalty) -> None:
+    """The oracle takes each loss's gradient separately (critic loss -> critic, policy loss ->
+    actor through the critic's input), with the same noise; the update's single backward must match."""
+    sac, oracle = _twin_specialists(SACConfig(hidden=(32, 32), precision="float32"))
+    batch, c = _batch(), oracle.config
     torch.manual_seed(7)
-    expected = by_autograd.update(batch, penalty, 0.5, by_hand=False)
+    logged = sac.update(batch, penalty, 0.5)
     torch.manual_seed(7)
-    got = by_hand.update(batch, penalty, 0.5, by_hand=True)
-    raw = by_autograd.actor(batch.obs)[:, 3:]  # after the step; its learning rate moves it little
-    assert (raw < -0.6).any() and (raw > 0.6).any() and ((raw > -0.6) & (raw < 0.6)).any()
-    assert got.keys() == expected.keys()
-    for key in expected:
-        torch.testing.assert_close(got[key], expected[key])
-    pairs = zip(by_autograd.actor.parameters(), by_hand.actor.parameters())
-    for a, b in [*pairs, *zip(by_autograd.critic.parameters(), by_hand.critic.parameters())]:
-        assert b.grad is not None and b.grad.abs().sum() > 0
-        torch.testing.assert_close(b.grad, a.grad, rtol=1e-4, atol=1e-6)
-
-
-def test_float32_updates_follow_the_autograd_ones_over_many_steps() -> None:
-    by_autograd, by_hand = _twin_specialists(SACConfig(hidden=(32, 32), precision="float32"))
-    batch = _batch()
-    for step in range(30):
-        torch.manual_seed(step)
-        by_autograd.update(batch, by_hand=False)
-        torch.manual_seed(step)
-        by_hand.update(batch)  # the float32 dispatch: by hand
-    for a, b in zip(by_autograd.actor.parameters(), by_hand.actor.parameters()):
-        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
-    for a, b in zip(by_autograd.critic.parameters(), by_hand.critic.parameters()):
-        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4)
-
-
-def test_the_hand_written_backward_is_float32_only() -> None:
-    sac = Specialist(7, 3, SACConfig(hidden=(8,), precision="bfloat16"))
-    with pytest.raises(ValueError, match="float32 only"):
-        sac.update(_batch(), by_hand=True)
+    with torch.no_grad():
+        next_action, next_log_prob = sample_tanh_gaussian(*oracle.policy(batch.next_obs))
+        next_q = oracle.q(batch.next_obs, next_action, target=True).min(dim=0).values
+        target = sac_q_target(batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, oracle.alpha)
+    q_loss = sac_q_loss(oracle.q(batch.obs, batch.action), target)
+    mean, log_std = oracle.policy(batch.obs)
+    action, log_prob = sample_tanh_gaussian(mean, log_std)
+    policy_loss = sac_policy_loss(oracle.q(batch.obs, action).min(dim=0).values, log_prob.sum(-1), oracle.alpha)
+    if penalty is not None:
+        policy_loss = policy_loss + 0.5 * penalty(mean, log_std)
+    critic_grads = torch.autograd.grad(q_loss, list(oracle.critic.parameters()))
+    actor_grads = torch.autograd.grad(policy_loss, list(oracle.actor.parameters()))
+    assert logged["q_loss"] == pytest.approx(q_loss.item(), rel=1e-5)
+    assert logged["policy_loss"] == pytest.approx(policy_loss.item(), rel=1e-5)
+    for p, g in [*zip(sac.critic.parameters(), critic_grads), *zip(sac.actor.parameters(), actor_grads)]:
+        assert g.abs().sum() > 0
+        torch.testing.assert_close(p.grad, g, rtol=1e-4, atol=1e-6)
+    assert all(p.requires_grad for p in sac.critic.parameters())  # unfrozen again after the policy loss

@@ -2,11 +2,12 @@
 a GNN mapping (G, ξ) to the best episodic return of that design, trained on one datum per
 built design, then maximised with PSO per graph in place of the Q-based objective.
 
-Node inputs are the node's body layout (mount, lateral offset, rest angle of its joint)
-and its design features ξ^i. Without the layout, two limbs on the torso with no edge
-between them (HalfCheetah hc2: back and front thigh) would be indistinguishable, and
-the prediction symmetric in their lengths; the generalist tells them apart by their
-joint states, which the predictor does not have."""
+Its node inputs are the design features ξ^i; the body layout f^i and the edge features come
+from the graph, through the same message passing (sgmorph.nn.gnn.MessagePassing) as the
+generalist's, so the ablation compares the two on the same view of the body. Without the
+layout, graphs that differ only in where their legs are mounted would be one graph to it:
+HalfCheetah hc3b and hc3f are mirror images under a graph automorphism, and hc2's two
+thighs are interchangeable."""
 
 from __future__ import annotations
 
@@ -25,8 +26,6 @@ from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
 from sgmorph.nn.mlp import MLP
 from sgmorph.store import Store
 
-LAYOUT_FEATURES = 3
-"""Per-node body layout given to the predictor: mount, lateral, rest_angle (NodeSpec)."""
 FIT_ITERS = 500
 """Full-batch Adam steps of one fit (the dataset has one row per built design)."""
 
@@ -37,7 +36,7 @@ class ReturnPredictor(nn.Module):
 
     def __init__(self, params_per_node: int, hidden: int = 64, rounds: int = 4) -> None:
         super().__init__()
-        self.gnn = MessagePassing(LAYOUT_FEATURES + params_per_node, hidden, hidden, rounds)
+        self.gnn = MessagePassing(params_per_node, hidden, hidden, rounds)
         self.output = MLP(hidden, (64, 64), 1)
 
     def forward(self, batch: GraphBatch) -> Tensor:
@@ -46,13 +45,12 @@ class ReturnPredictor(nn.Module):
 
 
 def design_batch(items: Sequence[tuple[Morphology, np.ndarray]]) -> GraphBatch:
-    """One GraphBatch of designs (grouped by graph); node inputs: layout (3) ++ design features (d)."""
+    """One GraphBatch of designs (grouped by graph); node inputs: the design features ξ^i only."""
     groups = []
     for morphology, designs in items:
         feats = design_features(morphology.design_space, torch.as_tensor(np.atleast_2d(designs), dtype=torch.float32))
-        layout = torch.tensor([[n.mount, n.lateral, n.rest_angle] for n in morphology.node_specs], dtype=torch.float32)
-        groups.append(GraphGroup(morphology.graph, feats.new_zeros(feats.shape[0], 0),
-                                 layout.expand(feats.shape[0], *layout.shape), feats))
+        m, n = feats.shape[:2]
+        groups.append(GraphGroup(morphology.graph, feats.new_zeros(m, 0), feats.new_zeros(m, n, 0), feats))
     return GraphBatch.from_groups(groups)
 
 

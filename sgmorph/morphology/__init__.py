@@ -1,6 +1,8 @@
 """Morphology graphs, design spaces and robot families (loaded from JSON data)."""
 
 from sgmorph.morphology.graph import (
+    BODY_FEATURES,
+    EDGE_FEATURES,
     TORSO,
     DesignSpace,
     MorphGraph,
@@ -12,6 +14,8 @@ from sgmorph.morphology.graph import (
 from sgmorph.morphology.spec import Family, family_names, get_morphology, load_family, load_family_file
 
 __all__ = [
+    "BODY_FEATURES",
+    "EDGE_FEATURES",
     "TORSO",
     "DesignSpace",
     "Family",

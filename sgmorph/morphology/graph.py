@@ -24,24 +24,47 @@ SIBLING = 0.0
 """Edge direction features. Nodes mounted on the torso share it as their common parent;
 they are joined pairwise with direction 0 so that the graph is connected (docs/decisions.md)."""
 
+BODY_FEATURES = ("mount", "lateral", "rest_angle", "depth")
+"""The fixed node features f^i of the body layout (paper: h = MLP(s^i, f^i, m̂, h)): where the
+node's leg is mounted along the torso (-1 back .. 1 front, the mount of the leg's torso joint),
+its lateral offset (m), its limb's rest angle (rad) and its depth from the torso (0 for a limb
+on the torso). See docs/learning.md, "What the generalist sees"."""
+EDGE_FEATURES = ("direction", "mount_offset")
+"""Edge features e_{j->i}: the direction (+1 parent->child, -1 child->parent, 0 between limbs on
+the torso) and, between limbs on the torso, (mount_i - mount_j) / 2: positive on an edge that
+points forwards, so that a back-to-front edge differs from a front-to-back one."""
+
 
 @dataclass(frozen=True)
 class MorphGraph:
     """A tree of actuated joints: node names, the parent of each node (TORSO for the root
-    limbs) and the derived bidirectional edge list with its direction feature."""
+    limbs), where each node sits on the body, and the derived bidirectional edge list.
+
+    `mount`, `lateral` and `rest_angle` are per node (NodeSpec's values; zeros if not given);
+    two graphs with the same tree but legs mounted elsewhere are different graphs."""
 
     nodes: tuple[str, ...]
     parents: tuple[int, ...]
+    mount: tuple[float, ...] = ()
+    lateral: tuple[float, ...] = ()
+    rest_angle: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        if len(self.nodes) != len(self.parents):
+        n = len(self.nodes)
+        if len(self.parents) != n:
             raise ValueError("nodes and parents differ in length")
-        if len(set(self.nodes)) != len(self.nodes):
+        for name in ("mount", "lateral", "rest_angle"):
+            values = getattr(self, name)
+            if not values:
+                object.__setattr__(self, name, (0.0,) * n)
+            elif len(values) != n:
+                raise ValueError(f"{name} has {len(values)} values for {n} nodes")
+        if len(set(self.nodes)) != n:
             raise ValueError("node names must be unique")
         for i, p in enumerate(self.parents):
-            if p != TORSO and not 0 <= p < len(self.nodes):
+            if p != TORSO and not 0 <= p < n:
                 raise ValueError(f"node {self.nodes[i]!r}: parent index {p} out of range")
-        for i in range(len(self.nodes)):
+        for i in range(n):
             seen, j = set(), i
             while j != TORSO:
                 if j in seen:
@@ -53,27 +76,44 @@ class MorphGraph:
     def num_nodes(self) -> int:
         return len(self.nodes)
 
+    def root(self, i: int) -> int:
+        """The limb on the torso that node i's leg starts from."""
+        while self.parents[i] != TORSO:
+            i = self.parents[i]
+        return i
+
+    def leg_mount(self, i: int) -> float:
+        """Where node i's leg is mounted along the torso: the mount of its root limb."""
+        return self.mount[self.root(i)]
+
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return (edge_index [2, E] of (source, target) int64, direction [E] float32)."""
+        """Return (edge_index [2, E] of (source, target) int64, features [E, len(EDGE_FEATURES)] float32)."""
         src: list[int] = []
         dst: list[int] = []
-        direction: list[float] = []
+        features: list[tuple[float, float]] = []
         roots = [i for i, p in enumerate(self.parents) if p == TORSO]
         for i, p in enumerate(self.parents):
             if p != TORSO:
                 src += [p, i]
                 dst += [i, p]
-                direction += [PARENT_TO_CHILD, CHILD_TO_PARENT]
+                features += [(PARENT_TO_CHILD, 0.0), (CHILD_TO_PARENT, 0.0)]
         for a in roots:
             for b in roots:
                 if a != b:
                     src.append(a)
                     dst.append(b)
-                    direction.append(SIBLING)
+                    features.append((SIBLING, 0.5 * (self.mount[b] - self.mount[a])))
         return (
             np.array([src, dst], dtype=np.int64).reshape(2, -1),
-            np.array(direction, dtype=np.float32),
+            np.array(features, dtype=np.float32).reshape(-1, len(EDGE_FEATURES)),
         )
+
+    def body_features(self) -> np.ndarray:
+        """The fixed node features f^i [N, len(BODY_FEATURES)] float32 (see BODY_FEATURES)."""
+        return np.array(
+            [[self.leg_mount(i), self.lateral[i], self.rest_angle[i], self.depth(i)] for i in range(self.num_nodes)],
+            dtype=np.float32,
+        ).reshape(-1, len(BODY_FEATURES))
 
     def depth(self, i: int) -> int:
         """Number of limbs between node i and the torso (root limbs have depth 0)."""
@@ -89,7 +129,13 @@ class MorphGraph:
         parents = tuple(
             TORSO if self.parents[old] == TORSO else new_index[self.parents[old]] for old in order
         )
-        return MorphGraph(tuple(self.nodes[old] for old in order), parents)
+        return MorphGraph(
+            tuple(self.nodes[old] for old in order),
+            parents,
+            tuple(self.mount[old] for old in order),
+            tuple(self.lateral[old] for old in order),
+            tuple(self.rest_angle[old] for old in order),
+        )
 
 
 @dataclass(frozen=True)
@@ -237,7 +283,8 @@ class Morphology:
         }
 
     def to_dgl(self) -> Any:
-        """Export the graph to a DGL graph with the direction edge feature in edata['direction'].
+        """Export the graph to a DGL graph: edge features in edata['direction'] and edata['mount_offset'],
+        the body layout f^i in ndata['body'].
 
         DGL is optional (see DESIGN.md); it is imported only here.
         """
@@ -248,7 +295,9 @@ class Morphology:
             raise ImportError(
                 "Morphology.to_dgl() needs DGL, which sgmorph does not install: pip install dgl"
             ) from None
-        edge_index, direction = self.graph.edges()
+        edge_index, features = self.graph.edges()
         g = dgl.graph((torch.from_numpy(edge_index[0]), torch.from_numpy(edge_index[1])), num_nodes=self.dof)
-        g.edata["direction"] = torch.from_numpy(direction).unsqueeze(-1)
+        g.edata["direction"] = torch.from_numpy(features[:, :1])
+        g.edata["mount_offset"] = torch.from_numpy(features[:, 1:])
+        g.ndata["body"] = torch.from_numpy(self.graph.body_features())
         return g

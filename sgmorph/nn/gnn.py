@@ -1,106 +1,89 @@
 """The message-passing GNN of the paper (section "Background: Graph Neural Networks").
 
-Per node i and round t (h_0 = 0, T = 4 rounds):
+For node i in round t = 0 .. T-1 (h_0 = 0, T = 4 rounds, sum aggregation):
 
-    m^j_t     = tanh(W_h h^j_t + W_e e_{j->i} + b_m)             message net, size 64
-    m̂^i_t     = sum over edges j->i of m^j_t                       sum aggregation
-    h^i_{t+1} = tanh(W_x [s^i, ξ^i] + W_m m̂^i_t + W_s h^i_t + b)   processing net, size 64
-    o^i       = MLP(h^i_T), hidden (256, 256), ReLU                  output net
+    m_{j->i}  = M(h^j_t, e_{j->i})          = tanh(W_h h^j_t + W_e e_{j->i} + b_m)        message net
+    m̂^i_t     = Σ_{j->i} m_{j->i}                                                        aggregation
+    h^i_{t+1} = P(x^i, f^i, m̂^i_t, h^i_t)   = tanh(W_x [x^i, f^i] + W_m m̂^i_t + W_s h^i_t + b)  processing net
+    o^i       = MLP(h^i_T), hidden (256, 256), ReLU                                       output net
 
-The processing and message nets are one tanh layer each; their first layer is split
-by input so the node-input term W_x x is computed once for all rounds, and W_h h is
-computed per node before it is gathered onto the edges.
+x^i = s^g ++ s^i ++ ξ^i (++ a^i for Q) are the node inputs of a transition, f^i the fixed
+body layout of node i and e_{j->i} the edge features (sgmorph.morphology.BODY_FEATURES,
+EDGE_FEATURES). The processing and message nets are one tanh layer each (size 64). The
+terms that do not change between rounds, W_x [x, f] + b and W_e e + b_m, are computed once
+per forward pass; W_h h is computed per node before it is gathered onto the edges.
 """
 
 from __future__ import annotations
 
-import time
-from functools import lru_cache
-from typing import Any, Callable
-
 import torch
 from torch import Tensor, nn
 
+from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import split_mean_log_std
-from sgmorph.nn.mlp import MLP, WeightGrad, linear
-
-
-class _Tanh(torch.autograd.Function):
-    """tanh(x) computed as 2 sigmoid(2x) - 1, with the fused tanh backward."""
-
-    @staticmethod
-    def forward(ctx: Any, x: Tensor) -> Tensor:
-        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
-        ctx.save_for_backward(y)
-        return y
-
-    @staticmethod
-    def backward(ctx: Any, grad: Tensor) -> Tensor:
-        (y,) = ctx.saved_tensors
-        return torch.ops.aten.tanh_backward(grad, y)
-
-
-def sigmoid_tanh(x: Tensor) -> Tensor:
-    """tanh(x) as 2 sigmoid(2x) - 1 (absolute error ~1e-7), with the fused tanh backward."""
-    return _Tanh.apply(x)
-
-
-@lru_cache(maxsize=1)
-def faster_tanh() -> Callable[[Tensor], Tensor]:
-    """torch.tanh, or sigmoid_tanh where that runs at least twice as fast on this CPU; timed
-    once per process (best of 5 on 64k floats), when the first message-passing net is built.
-
-    It depends on the CPU: on the AMD EPYC host of docs/benchmarks.md torch.tanh was ~6x
-    slower than torch.sigmoid, on the Intel Xeon host the sigmoid form is ~6x slower than
-    torch.tanh. The 2x margin keeps the answer stable from run to run on one machine.
-    """
-    x = torch.randn(65_536, generator=torch.Generator().manual_seed(0))
-
-    def best(f: Callable[[Tensor], Tensor]) -> float:
-        f(x)  # warm-up: thread pool, allocator
-        times = []
-        for _ in range(5):
-            start = time.perf_counter()
-            f(x)
-            times.append(time.perf_counter() - start)
-        return min(times)
-
-    with torch.no_grad():
-        return sigmoid_tanh if 2.0 * best(sigmoid_tanh) <= best(torch.tanh) else torch.tanh
+from sgmorph.nn.mlp import MLP
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
-    """Sum aggregation m̂^i = sum of the messages on edges into node i: [edges, M] -> [nodes, M]."""
+    """Sum aggregation m̂^i = Σ of the messages on edges into node i: [edges, M] -> [nodes, M]."""
     return messages.new_zeros(num_nodes, messages.shape[-1]).index_add_(0, dst, messages)
 
 
+class MessageNet(nn.Module):
+    """M(h^j, e_{j->i}) = tanh(W_h h^j + W_e e_{j->i} + b_m): what node j sends along edge j -> i."""
+
+    def __init__(self, hidden_state: int, edge_features: int, message_size: int) -> None:
+        super().__init__()
+        self.state = nn.Linear(hidden_state, message_size, bias=False)
+        self.edge = nn.Linear(edge_features, message_size)
+
+    def edge_term(self, edge_attr: Tensor) -> Tensor:
+        """W_e e + b_m [edges, M], the same in every round."""
+        return self.edge(edge_attr)
+
+    def forward(self, h: Tensor, edge_term: Tensor, src: Tensor) -> Tensor:
+        """Messages [edges, M] from the hidden states h [nodes, H] of the edges' sources."""
+        return torch.tanh(self.state(h).index_select(0, src) + edge_term)
+
+
+class ProcessingNet(nn.Module):
+    """P(x^i, f^i, m̂^i, h^i) = tanh(W_x [x^i, f^i] + W_m m̂^i + W_s h^i + b): the next hidden state."""
+
+    def __init__(self, in_features: int, message_size: int, hidden_state: int) -> None:
+        super().__init__()
+        self.input = nn.Linear(in_features, hidden_state)
+        self.message = nn.Linear(message_size, hidden_state, bias=False)
+        self.state = nn.Linear(hidden_state, hidden_state, bias=False)
+
+    def input_term(self, x: Tensor, body: Tensor) -> Tensor:
+        """W_x [x, f] + b [nodes, H], the same in every round."""
+        return self.input(torch.cat([x, body.to(x.dtype)], dim=-1))
+
+    def forward(self, input_term: Tensor, m_hat: Tensor, h: Tensor) -> Tensor:
+        return torch.tanh(input_term + self.message(m_hat) + self.state(h))
+
+
 class MessagePassing(nn.Module):
-    """Processing and message nets, repeated for `rounds` rounds: node inputs -> h_T [nodes, hidden]."""
+    """T rounds of message and processing nets over a whole batch: node inputs x -> h_T [nodes, hidden]."""
 
     def __init__(self, in_features: int, hidden_state: int, message_size: int, rounds: int) -> None:
         super().__init__()
         if rounds < 1:
             raise ValueError("message passing needs at least one round")
-        self.rounds = rounds
-        self.process_input = nn.Linear(in_features, hidden_state)
-        self.process_message = nn.Linear(message_size, hidden_state, bias=False)
-        self.process_state = nn.Linear(hidden_state, hidden_state, bias=False)
-        self.message_state = nn.Linear(hidden_state, message_size, bias=False)
-        self.message_edge = nn.Linear(1, message_size)
-        self.tanh = faster_tanh()  # the message and hidden-state activation
+        self.rounds, self.hidden_state = rounds, hidden_state
+        self.processing = ProcessingNet(in_features + len(BODY_FEATURES), message_size, hidden_state)
+        self.message = MessageNet(hidden_state, len(EDGE_FEATURES), message_size)
 
-    def forward(self, x: Tensor, batch: GraphBatch, weight_grad: WeightGrad = "all") -> Tensor:
-        """Run the message-passing rounds over the whole batch at once."""
+    def forward(self, x: Tensor, batch: GraphBatch) -> Tensor:
+        """h_T of every node; x [nodes, in_features], the body layout and edges from the batch."""
         s = batch.structure
-        xp = linear(self.process_input, x, weight_grad)  # [nodes, H], the same in every round
-        ep = linear(self.message_edge, s.edge_attr.to(x.dtype), weight_grad)  # [edges, M]
-        messages = self.tanh(ep)  # round 1: h_0 = 0, so only the edge term is left
-        h = self.tanh(xp + linear(self.process_message, aggregate(messages, s.dst, x.shape[0]), weight_grad))
-        for _ in range(self.rounds - 1):
-            messages = self.tanh(ep + linear(self.message_state, h, weight_grad).index_select(0, s.src))
-            m_hat = aggregate(messages, s.dst, x.shape[0])
-            h = self.tanh(xp + linear(self.process_message, m_hat, weight_grad) + linear(self.process_state, h, weight_grad))
+        input_term = self.processing.input_term(x, s.node_attr)
+        edge_term = self.message.edge_term(s.edge_attr.to(x.dtype))
+        h = x.new_zeros(x.shape[0], self.hidden_state)
+        for _ in range(self.rounds):
+            m_hat = aggregate(self.message(h, edge_term, s.src), s.dst, x.shape[0])
+            h = self.processing(input_term, m_hat, h)
         return h
 
 
@@ -144,7 +127,7 @@ class GraphQ(nn.Module):
         self.gnns = nn.ModuleList(MessagePassing(in_features + 1, hidden_state, message_size, rounds) for _ in range(k))
         self.outputs = nn.ModuleList(MLP(hidden_state, output_hidden, 1) for _ in range(k))
 
-    def forward(self, batch: GraphBatch, action: Tensor, weight_grad: WeightGrad = "all") -> Tensor:
-        """Node-level Q values [K, nodes] for per-node actions [nodes] (weight_grad: see nn.mlp.linear)."""
+    def forward(self, batch: GraphBatch, action: Tensor) -> Tensor:
+        """Node-level Q values [K, nodes] for per-node actions [nodes]."""
         x = torch.cat([batch.x, action.unsqueeze(-1)], dim=-1)
-        return torch.stack([out(gnn(x, batch, weight_grad), weight_grad).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])
+        return torch.stack([out(gnn(x, batch)).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])

@@ -1,7 +1,9 @@
 """Batches of transitions from several morphology graphs as one flat node tensor.
 
 The nodes of every transition are laid out one after another (transition-major, node
-order of the graph inside), and one global edge index joins them. A batch is made of
+order of the graph inside), and one global edge index joins them. Besides the node inputs
+x (states and design), a batch carries each graph's fixed body-layout features f^i and its
+edge features, from the graph itself (MorphGraph.body_features, MorphGraph.edges). A batch is made of
 *groups*: all transitions of one group share a graph. The index tensors of a group
 layout are built with tensor arithmetic (edge index of the graph + node offset per
 transition, no Python loop over transitions) and cached, so the per-step cost of a
@@ -30,7 +32,9 @@ class GraphStructure:
     dst: Tensor
     """[E] int64 target node of each edge."""
     edge_attr: Tensor
-    """[E, 1] float32 direction feature (+1 parent->child, -1 child->parent, 0 torso siblings)."""
+    """[E, len(EDGE_FEATURES)] float32 edge features e_{j->i} (MorphGraph.edges)."""
+    node_attr: Tensor
+    """[num_nodes, len(BODY_FEATURES)] float32 fixed node features f^i, the body layout (MorphGraph.body_features)."""
     graph_of_node: Tensor
     """[num_nodes] int64 index of the transition a node belongs to."""
     layout: tuple[tuple[MorphGraph, int], ...]
@@ -53,23 +57,25 @@ class GraphStructure:
 @lru_cache(maxsize=512)
 def graph_structure(layout: tuple[tuple[MorphGraph, int], ...]) -> GraphStructure:
     """The (cached) index tensors for groups of (graph, number of transitions)."""
-    src, dst, attr, owner = [], [], [], []
+    src, dst, attr, body, owner = [], [], [], [], []
     node_offset = graph_offset = 0
     for graph, m in layout:
         n = graph.num_nodes
-        edge_index, direction = graph.edges()
+        edge_index, features = graph.edges()
         ei = torch.from_numpy(edge_index)
         offsets = torch.arange(m, dtype=torch.int64).mul_(n).add_(node_offset).unsqueeze(1)  # [m, 1]
         src.append((ei[0].unsqueeze(0) + offsets).reshape(-1))
         dst.append((ei[1].unsqueeze(0) + offsets).reshape(-1))
-        attr.append(torch.from_numpy(direction).repeat(m))
+        attr.append(torch.from_numpy(features).repeat(m, 1))
+        body.append(torch.from_numpy(graph.body_features()).repeat(m, 1))
         owner.append(torch.arange(graph_offset, graph_offset + m).repeat_interleave(n))
         node_offset += m * n
         graph_offset += m
     return GraphStructure(
         src=torch.cat(src),
         dst=torch.cat(dst),
-        edge_attr=torch.cat(attr).unsqueeze(1),
+        edge_attr=torch.cat(attr),
+        node_attr=torch.cat(body),
         graph_of_node=torch.cat(owner),
         layout=layout,
     )
@@ -139,11 +145,6 @@ class GraphBatch:
             design_features.repeat_interleave(k, dim=0),
         )
         return cls.from_groups([group])
-
-    def stacked_twice(self, x_second: Tensor) -> "GraphBatch":
-        """This batch followed by a copy with node inputs x_second: nodes and edges of the
-        first copy form the first half of every row tensor (see nn.mlp weight_grad)."""
-        return GraphBatch(torch.cat([self.x, x_second]), graph_structure(self.structure.layout * 2))
 
     def with_x(self, x: Tensor) -> "GraphBatch":
         """The same layout with other node inputs (e.g. next states)."""

@@ -23,16 +23,6 @@ def split_mean_log_std(out: Tensor, log_std_min: float, log_std_max: float) -> t
     return mean, log_std.clamp(log_std_min, log_std_max)
 
 
-def split_mean_log_std_backward(
-    grad_mean: Tensor, grad_log_std: Tensor, out: Tensor, log_std_min: float, log_std_max: float
-) -> Tensor:
-    """dL/d(out) [..., 2 * A] of split_mean_log_std from dL/d(mean) and dL/d(log_std): the
-    clamp passes gradients where the raw log-std lies within its bounds (as torch.clamp does)."""
-    raw = out.chunk(2, dim=-1)[1]
-    inside = (raw >= log_std_min) & (raw <= log_std_max)
-    return torch.cat([grad_mean, grad_log_std * inside], dim=-1)
-
-
 def tanh_log_abs_det(u: Tensor) -> Tensor:
     """log |d tanh(u) / du| = log(1 - tanh(u)^2), computed stably as 2 (log 2 - u - softplus(-2u))."""
     return 2.0 * (LOG_2 - u - F.softplus(-2.0 * u))
@@ -53,18 +43,6 @@ def tanh_gaussian_from_noise(mean: Tensor, log_std: Tensor, eps: Tensor) -> tupl
     u = mean + log_std.exp() * eps
     log_normal = -0.5 * eps.square() - log_std - LOG_SQRT_2PI
     return torch.tanh(u), log_normal - tanh_log_abs_det(u)
-
-
-def tanh_gaussian_backward(
-    grad_action: Tensor, grad_log_prob: Tensor | float, action: Tensor, log_std: Tensor, eps: Tensor
-) -> tuple[Tensor, Tensor]:
-    """(dL/d mean, dL/d log_std) of tanh_gaussian_from_noise, the noise eps held fixed.
-
-    With u = mean + exp(log_std) eps: da/du = 1 - a^2, d log pi/du = 2a (from
-    -log(1 - tanh(u)^2)), du/d log_std = exp(log_std) eps, and log pi holds -log_std directly.
-    """
-    grad_u = grad_action * (1.0 - action.square()) + grad_log_prob * 2.0 * action
-    return grad_u, grad_u * log_std.exp() * eps - grad_log_prob
 
 
 def gaussian_kl(mean_p: Tensor, log_std_p: Tensor, mean_q: Tensor, log_std_q: Tensor) -> Tensor:

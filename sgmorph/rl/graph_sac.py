@@ -24,17 +24,28 @@ import torch
 from torch import Tensor
 
 from sgmorph.config import GraphSACConfig
+from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
 from sgmorph.nn.gnn import GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import GraphTransitions
-from sgmorph.rl.updates import load_module_tensors, make_adam, module_tensors, soft_update
+from sgmorph.rl.updates import frozen, load_module_tensors, make_adam, module_tensors, soft_update
 
 GLOBAL_DIM = 5
 """Torso state given to every node (MorphEnv.GLOBAL_DIM)."""
 NODE_DIM = 2
 """Joint position and velocity of a node (MorphEnv.NODE_DIM)."""
+
+
+def input_layout(params_per_node: int) -> dict[str, list[str]]:
+    """What the generalist's networks read, by name, in order: recorded in its checkpoints so
+    that one trained on other inputs is refused rather than misread (sgmorph.rl.models)."""
+    return {
+        "node": ["s^g"] * GLOBAL_DIM + ["s^i"] * NODE_DIM + [f"xi^i[{k}]" for k in range(params_per_node)],
+        "body": list(BODY_FEATURES),
+        "edge": list(EDGE_FEATURES),
+    }
 
 
 def graph_q_target(
@@ -73,7 +84,8 @@ def graph_policy_loss(batch: GraphBatch, q_of_policy_action: Tensor, log_prob_no
 class Generalist:
     """Graph-SAC actor and twin critic shared by every morphology of one family.
 
-    Node input = s^g (5) ++ s^i (2) ++ ξ^i (params_per_node) (++ a^i for Q).
+    Node input x^i = s^g (5) ++ s^i (2) ++ ξ^i (params_per_node) (++ a^i for Q), with the
+    body layout f^i and the edge features of the graph (sgmorph.nn.gnn).
     """
 
     def __init__(self, params_per_node: int, config: GraphSACConfig | None = None) -> None:
@@ -121,13 +133,10 @@ class Generalist:
                 next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
                 next_q = self.q(next_batch, next_action, target=True)
                 target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
+            q_loss = graph_q_loss(batch, self.critic(batch, t.action), target)
             action, log_prob = sample_tanh_gaussian(*self.policy(batch))
-            # one critic pass over [(s, a); (s, π(s))]: weight gradients from the first half only
-            both = batch.stacked_twice(batch.x)
-            q_nodes = self.critic(both, torch.cat([t.action, action]), weight_grad="first_half")
-            q_data, q_policy_nodes = q_nodes.chunk(2, dim=-1)
-            q_loss = graph_q_loss(batch, q_data, target)
-            q_pi = batch.node_mean(q_policy_nodes).min(dim=0).values
+            with frozen(self.critic):
+                q_pi = self.q(batch, action)
             policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
         self.optimizer.zero_grad(set_to_none=True)
         (q_loss + policy_loss).backward()
@@ -146,7 +155,7 @@ class Generalist:
 
     def describe(self) -> dict[str, Any]:
         """Shapes needed to rebuild the networks from a checkpoint."""
-        return {"params_per_node": self.params_per_node}
+        return {"params_per_node": self.params_per_node, "input_layout": input_layout(self.params_per_node)}
 
     def _modules(self) -> dict[str, torch.nn.Module]:
         return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}

@@ -13,7 +13,7 @@ import numpy as np
 from sgmorph.config import GraphSACConfig, LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.nn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.graph_sac import Generalist, input_layout
 from sgmorph.rl.sac import Specialist
 from sgmorph.store import Store
 
@@ -81,6 +81,13 @@ def load_generalist(
     if meta.get("kind") != "generalist":
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a generalist")
     params_per_node = int(meta["shapes"]["params_per_node"])
+    recorded = meta["shapes"].get("input_layout")
+    if recorded != input_layout(params_per_node):
+        why = "without an input layout (before the body-layout inputs)" if recorded is None else "with other inputs"
+        raise CheckpointError(
+            f"generalist {meta.get('model_id', folder)} was saved {why}; this version cannot read it: "
+            "retrain it (sgmorph train-generalist)"
+        )
     if morphology is not None and params_per_node != morphology.design_space.params_per_node:
         raise CheckpointError(
             f"generalist {meta.get('model_id', folder)} takes {params_per_node} design values per node, "

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Iterable
+from contextlib import contextmanager
+from typing import Iterable, Iterator
 
 import torch
 from torch import Tensor, nn
@@ -18,6 +19,17 @@ def make_adam(groups: Iterable[tuple[Iterable[nn.Parameter], float]]) -> torch.o
         return torch.optim.Adam(param_groups, fused=True)
     except (RuntimeError, TypeError):  # a torch build without fused CPU Adam
         return torch.optim.Adam(param_groups, foreach=True)
+
+
+@contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Evaluate `module` without gradients to its weights (gradients still flow to its inputs):
+    the critic inside the policy loss, which trains the actor alone."""
+    module.requires_grad_(False)
+    try:
+        yield
+    finally:
+        module.requires_grad_(True)
 
 
 @torch.no_grad()
