@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import random
 import subprocess
 import sys
 import tempfile
@@ -19,6 +20,7 @@ from hypothesis import strategies as st
 
 from sgmorph.errors import StoreError
 from sgmorph.morphology import design_id, get_morphology
+from sgmorph.rl.training import NoDataError, family_replay
 from sgmorph.store import Episode, Store, compact, validate
 
 CR3 = get_morphology("crawler", "cr3")
@@ -130,20 +132,28 @@ def test_filters_by_source_design_and_time(tmp_path: Path) -> None:
         store.load_transitions("crawler", "cr4")
 
 
-def test_replay_samples_across_morphologies(tmp_path: Path) -> None:
+def test_the_generalists_replay_holds_every_stored_design_of_a_family(tmp_path: Path) -> None:
+    """The path of training data: Store.load_transitions of each morphology of the family, one
+    bucket per (G, ξ), batches drawn from several buckets."""
     rng = np.random.default_rng(3)
     store = Store(tmp_path)
-    store.write_episodes(CR3, CR3.design_space.sample(seed=1), [make_episode(3, 20, rng)])
-    store.write_episodes(HC6, HC6.design_space.sample(seed=1), [make_episode(6, 30, rng)])
-    replay = store.replay()
-    assert replay.keys == [("crawler", "cr3"), ("halfcheetah", "hc6")]
-    keys = replay.random_keys(5, include=("halfcheetah", "hc6"), generator=torch.Generator().manual_seed(0))
-    assert keys[0] == ("halfcheetah", "hc6") and sorted(keys) == replay.keys
-    batch = replay.sample(8, keys, generator=torch.Generator().manual_seed(0))
-    assert batch[("crawler", "cr3")].obs_nodes.shape == (8, 3, 2)
-    assert batch[("halfcheetah", "hc6")].action.shape == (8, 6)
-    full = replay.data[("halfcheetah", "hc6")]
-    assert all(any(torch.equal(r, row) for row in full.reward) for r in batch[("halfcheetah", "hc6")].reward)
+    hc3b = get_morphology("halfcheetah", "hc3b")
+    d1, d2 = HC6.design_space.sample(2, seed=1)
+    store.write_episodes(HC6, d1, [make_episode(6, 30, rng)])
+    store.write_episodes(HC6, d2, [make_episode(6, 10, rng)])
+    store.write_episodes(hc3b, hc3b.design_space.sample(seed=1), [make_episode(3, 20, rng)])
+    store.write_episodes(CR3, CR3.design_space.sample(seed=1), [make_episode(3, 5, rng)])  # another family
+    replay, morphologies = family_replay(store, "halfcheetah")
+    assert morphologies == ["hc3b", "hc6"]
+    assert sorted((b.key.split("/")[0], len(b)) for b in replay.buckets) == [("hc3b", 20), ("hc6", 10), ("hc6", 30)]
+    hc6 = torch.cat([b.reward for b in replay.buckets if b.key.startswith("hc6/")])
+    assert torch.equal(hc6.sort().values, store.load_transitions("halfcheetah", "hc6").reward.sort().values)
+    batch = replay.sample(8, 3, current=0, rng=random.Random(0), generator=torch.Generator().manual_seed(0))
+    assert batch.reward.shape == (24,) and batch.action.shape == (8 * (3 + 6 + 6),)
+    assert torch.isin(batch.reward[:8], replay.buckets[0].reward).all()  # the current graph's rows come first
+    assert torch.isin(batch.reward, torch.cat([b.reward for b in replay.buckets])).all()
+    with pytest.raises(NoDataError, match="no transitions of family 'crawler' for morphologies cr4"):
+        family_replay(store, "crawler", ["cr4"])
 
 
 def test_bad_episodes_write_nothing(tmp_path: Path) -> None:

@@ -9,13 +9,13 @@ from sgmorph.store.episode import Episode
 from sgmorph.store.maintenance import Report, compact, validate
 from sgmorph.store.store import Store
 
-__all__ = ["Episode", "Replay", "Report", "Store", "Transitions", "compact", "validate"]
+__all__ = ["Episode", "Report", "Store", "Transitions", "compact", "validate"]
 
 
 def __getattr__(name: str) -> Any:
-    """Replay and Transitions live with torch, which is imported only when first asked for."""
-    if name in ("Replay", "Transitions"):
-        from sgmorph.store import loading
+    """Transitions live with torch, which is imported only when first asked for."""
+    if name == "Transitions":
+        from sgmorph.store.loading import Transitions
 
-        return getattr(loading, name)
+        return Transitions
     raise AttributeError(f"module 'sgmorph.store' has no attribute {name!r}")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from sgmorph.errors import StoreError
 from sgmorph.store.files import FILE_RE, is_temporary, parse_partition, supersedes
-from sgmorph.store.schema import table_schema
+from sgmorph.store.schema import FLAT_TABLES, table_schema
 
 MORPH_RE = re.compile(r"^m(?P<hash>[0-9a-f]{16})-v(?P<major>\d+)\.parquet$")
 Key = tuple[str, str]
@@ -38,8 +38,8 @@ class Partition:
 class Listing:
     root: Path
     partitions: dict[Key, Partition]
-    models: list[Path]
-    proposals: list[Path]
+    flat: dict[str, list[Path]]
+    """Committed files of each of FLAT_TABLES."""
     leftovers: list[Path]
     superseded: list[Path]
     unknown: list[Path]
@@ -47,16 +47,15 @@ class Listing:
 
     def files(self, table: str) -> list[Path]:
         """All committed files of a table, in a stable order."""
-        if table == "models":
-            return list(self.models)
-        if table == "proposals":
-            return list(self.proposals)
+        if table in self.flat:
+            return list(self.flat[table])
         attr = {"episodes": "episodes", "steps": "steps", "morphologies": "morphology_files"}[table]
         return [p for key in sorted(self.partitions) for p in getattr(self.partitions[key], attr)]
 
     @property
     def snapshot_id(self) -> str:
-        names = sorted(str(p.relative_to(self.root)) for t in ("episodes", "models", "proposals") for p in self.files(t))
+        # the episodes files name the committed batches (their steps and morphologies follow)
+        names = sorted(str(p.relative_to(self.root)) for t in ("episodes", *FLAT_TABLES) for p in self.files(t))
         return "s" + hashlib.sha1("\n".join(names).encode()).hexdigest()[:16]
 
 
@@ -147,8 +146,7 @@ def _list_once(root: Path) -> Listing:
     return Listing(
         root,
         partitions,
-        _scan_flat(root, "models", leftovers, unknown),
-        _scan_flat(root, "proposals", leftovers, unknown),
+        {table: _scan_flat(root, table, leftovers, unknown) for table in FLAT_TABLES},
         leftovers,
         superseded,
         unknown,

@@ -1,5 +1,4 @@
-"""Fast loading for training: steps of one morphology as torch tensors, start states, and
-random batches across several morphologies.
+"""Fast loading for training: steps of one morphology as torch tensors, and start states.
 
 Path: Parquet (pyarrow, multithreaded) → Arrow buffers → numpy views → torch.from_numpy,
 with no Python loop over rows. Filters are applied to the (small) episodes table first;
@@ -12,7 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -175,36 +174,3 @@ def start_states_of(part: Partition, num_nodes: int, **filters: Any) -> tuple[to
     return (torch.from_numpy(g.reshape(e, GLOBAL_DIM).copy()),
             torch.from_numpy(nodes.reshape(e, num_nodes, NODE_DIM).copy()))
 
-
-class Replay:
-    """Transitions of several morphologies in memory, for random batches across graphs
-    (the generalist trains on batches from the current graph and 4 random others)."""
-
-    def __init__(self, data: dict[tuple[str, str], Transitions]) -> None:
-        if not data:
-            raise StoreError("a replay needs transitions of at least one morphology")
-        self.data = data
-
-    @property
-    def keys(self) -> list[tuple[str, str]]:
-        return sorted(self.data)
-
-    def random_keys(
-        self, count: int, include: tuple[str, str] | None = None, generator: torch.Generator | None = None
-    ) -> list[tuple[str, str]]:
-        """`count` distinct morphologies (fewer if the replay holds fewer), `include` first."""
-        others = [k for k in self.keys if k != include]
-        order = torch.randperm(len(others), generator=generator).tolist()
-        chosen = [others[i] for i in order[: count - (include is not None)]]
-        return ([include] if include is not None else []) + chosen
-
-    def sample(
-        self, batch_size: int, keys: Sequence[tuple[str, str]] | None = None, generator: torch.Generator | None = None
-    ) -> dict[tuple[str, str], Transitions]:
-        """`batch_size` transitions drawn uniformly with replacement from each morphology in `keys`."""
-        out = {}
-        for key in keys if keys is not None else self.keys:
-            data = self.data[key]
-            idx = torch.randint(len(data), (batch_size,), generator=generator)
-            out[key] = data.index(idx)
-        return out

@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 
 from sgmorph.errors import StoreError
 from sgmorph.store.files import (
+    FILE_RE,
     META_SUPERSEDES,
     DamagedFileError,
     compact_lock,
@@ -25,8 +26,8 @@ from sgmorph.store.files import (
     write_parquet_atomic,
     writers_lock,
 )
-from sgmorph.store.listing import FILE_RE, Partition, list_store
-from sgmorph.store.schema import check_table, table_schema
+from sgmorph.store.listing import Partition, list_store
+from sgmorph.store.schema import FLAT_TABLES, check_table, table_schema
 from sgmorph.store.store import Store
 
 COMPACT_TARGET_ROWS = 2_000_000
@@ -156,7 +157,7 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
     seen: set[str] = set()
     for key in sorted(listing.partitions):
         _check_partition(listing.partitions[key], report, seen)
-    for table in ("models", "proposals"):
+    for table in FLAT_TABLES:
         for path in listing.files(table):
             report.files += 1
             t = _read_reporting(path, report)

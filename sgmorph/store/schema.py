@@ -118,6 +118,10 @@ def table_schema(table: str) -> TableSchema:
     return TableSchema(raw["table"], raw["schema_version"], tuple(raw["partitioning"]), cols)
 
 
+FLAT_TABLES = tuple(t for t in TABLES if not table_schema(t).partitioning)
+"""The tables kept in one folder (models, proposals); the others are partitioned by family and morphology."""
+
+
 def check_version(table: str, metadata: dict[bytes, bytes] | None, where: str) -> None:
     """Refuse a file whose table or schema major version this sgmorph does not know."""
     meta = metadata or {}

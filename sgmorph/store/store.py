@@ -23,16 +23,14 @@ import pyarrow.parquet as pq
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
-from sgmorph.store import catalog
+from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
 from sgmorph.store.files import file_name, new_batch_id, partition_dir, reading, write_parquet_atomic, writers_lock
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import table_schema
 
 if TYPE_CHECKING:  # torch is imported only when training data is loaded (fast CLI start)
-    from sgmorph.store import loading
-
-Filters = dict[str, Any]
+    from sgmorph.store.loading import Transitions
 
 
 def spec_hash(morphology: Morphology) -> str:
@@ -191,48 +189,41 @@ class Store:
 
     def query(self, sql: str) -> list[dict[str, Any]]:
         """Rows of one read-only SQL statement over the five views (StoreError otherwise)."""
-        catalog.check_read_only(sql)
+        check_read_only(sql)
         for attempt in range(3):
             try:
                 if self._con is None:
-                    self._con = catalog.open_catalog(self.listing)
-                return catalog.run_query(self._con, self.listing, sql)
+                    self._con = open_catalog(self.listing)
+                return run_query(self._con, self.listing, sql)
             except duckdb.IOException as exc:
                 if attempt == 2:  # not a compaction then: a file that cannot be read, or bad SQL
-                    raise catalog.query_error(exc, self.listing) from None
+                    raise query_error(exc, self.listing) from None
                 self.refresh()  # a compaction removed files of our listing
         raise AssertionError("unreachable")
 
     def load_transitions(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
                          source: str | None = None, since: datetime | int | None = None,
-                         until: datetime | int | None = None) -> loading.Transitions:
+                         until: datetime | int | None = None) -> Transitions:
         """All stored transitions of one morphology as torch tensors, optionally filtered by
         design ids, source ('sim'/'lab') and creation time (since ≤ created_at < until)."""
-        from sgmorph.store import loading
+        from sgmorph.store.loading import load_partition
 
         part, dof = self._partition(family, morphology_id)
-        return loading.load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until)
+        return load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until)
 
     def start_states(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
                      source: str | None = None, since: datetime | int | None = None,
                      until: datetime | int | None = None) -> tuple[Any, Any]:
         """Step-0 observations (s0_global [E, 5], s0_nodes [E, N, 2]) of all stored episodes of
         one graph, whatever their design (the s0 of the design objective)."""
-        from sgmorph.store import loading
+        from sgmorph.store.loading import start_states_of
 
         part, dof = self._partition(family, morphology_id)
-        return loading.start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until)
-
-    def replay(self, keys: Sequence[tuple[str, str]] | None = None, **filters: Any) -> loading.Replay:
-        """Transitions of several morphologies (all stored ones by default) for random batches."""
-        from sgmorph.store import loading
-
-        chosen = list(keys) if keys is not None else [k for k, p in sorted(self.listing.partitions.items()) if p.batches]
-        return loading.Replay({k: self.load_transitions(k[0], k[1], **filters) for k in chosen})
+        return start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until)
 
     def morphologies(self, family: str | None = None) -> list[dict[str, Any]]:
         """One dict per stored morphology: family, morphology, dof, designs, episodes, steps."""
-        where = "" if family is None else f"WHERE e.family = {catalog.sql_str(family)}"
+        where = "" if family is None else f"WHERE e.family = {sql_str(family)}"
         return self.query(
             "SELECT e.family, e.morphology, any_value(m.dof) AS dof, count(DISTINCT e.design_id) AS designs, "
             "count(*) AS episodes, sum(e.num_steps)::BIGINT AS steps FROM episodes e "
@@ -246,7 +237,7 @@ class Store:
             "SELECT design_id, any_value(design) AS design, count(*) AS episodes, sum(num_steps)::BIGINT AS steps, "
             'avg("return") AS mean_return, max("return") AS best_return, '
             "list(DISTINCT source ORDER BY source) AS sources FROM episodes "
-            f"WHERE family = {catalog.sql_str(family)} AND morphology = {catalog.sql_str(morphology_id)} "
+            f"WHERE family = {sql_str(family)} AND morphology = {sql_str(morphology_id)} "
             "GROUP BY design_id ORDER BY mean_return DESC, design_id"
         )
 
