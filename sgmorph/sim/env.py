@@ -11,6 +11,7 @@ from sgmorph.sim.bullet import pybullet as p
 from sgmorph.errors import DesignError
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
+from sgmorph.sim.camera import camera_image
 from sgmorph.morphology.task import (
     CONTROL_DT,
     EPISODE_STEPS,
@@ -155,8 +156,6 @@ class MorphEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from sgmorph.sim.render import camera_image
-
         return camera_image(self._client, self._robot)
 
     def close(self) -> None:

@@ -1,4 +1,4 @@
-"""Pictures of robots from PyBullet's software renderer (works headless)."""
+"""PNG pictures of robots (G, ξ) in their start pose, from the env's camera (works headless)."""
 
 from __future__ import annotations
 
@@ -6,29 +6,11 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from sgmorph.sim.bullet import pybullet as p
 
 from sgmorph.morphology import Morphology
 from sgmorph.outputs import save_figure
-
-WIDTH, HEIGHT = 640, 400
-
-
-def camera_image(client: int, robot: int, width: int = WIDTH, height: int = HEIGHT) -> np.ndarray:
-    """An RGB image (height, width, 3) of the robot seen from its side."""
-    torso = p.getLinkState(robot, 2, physicsClientId=client)[4]
-    lo, hi = p.getAABB(robot, -1, physicsClientId=client)
-    for j in range(p.getNumJoints(robot, physicsClientId=client)):
-        a, b = p.getAABB(robot, j, physicsClientId=client)
-        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-    extent = float(max(hi[0] - lo[0], hi[2] - 0.0, 0.8))
-    target = (float(torso[0]), 0.0, float(max(hi[2], 0.3)) / 2)
-    view = p.computeViewMatrixFromYawPitchRoll(target, extent * 1.7, yaw=0, pitch=-12, roll=0, upAxisIndex=2)
-    proj = p.computeProjectionMatrixFOV(fov=50, aspect=width / height, nearVal=0.05, farVal=50)
-    _, _, rgba, _, _ = p.getCameraImage(
-        width, height, view, proj, renderer=p.ER_TINY_RENDERER, lightDirection=(1, -2, 3), physicsClientId=client
-    )
-    return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+from sgmorph.sim.camera import HEIGHT, WIDTH
+from sgmorph.sim.env import MorphEnv
 
 
 def render_design(morphology: Morphology, design: Sequence[float] | np.ndarray, path: str | Path) -> Path:
@@ -37,8 +19,6 @@ def render_design(morphology: Morphology, design: Sequence[float] | np.ndarray, 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from sgmorph.sim.env import MorphEnv
 
     env = MorphEnv(morphology, design, render_mode="rgb_array")
     try:
