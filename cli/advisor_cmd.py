@@ -1,5 +1,5 @@
-"""Commands of the design advisor: `propose` ranks the candidate robots, `landscape` maps a
-graph's design space (docs/advisor.md)."""
+"""Commands of the design advisor: `propose` ranks the candidate robots, `score` scores given
+designs, `landscape` maps a graph's design space (docs/advisor.md)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,12 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.config import PRECISIONS
+from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES, PRECISIONS
 from sgmorph_cli import common
+
+StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
+                            help="What the objective averages over: start (step-0 states), trajectory "
+                                 "(states along stored episodes) or both.")
 
 
 @contextlib.contextmanager
@@ -32,27 +36,37 @@ def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
         yield show
 
 
-def print_proposal(rows: list[dict[str, Any]], title: str) -> None:
-    """The ranking as a table: rank, graph, DoF, design by parameter name, score, uncertainty, experience."""
-    # light borders and two-line headers keep the eight columns within an 80-column terminal
-    table = Table(title=title, title_justify="left", caption="* selected to build next", caption_justify="left",
+def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -> None:
+    """Designs as a table: rank, graph, DoF, design by parameter name, score, twin gap, data support."""
+    # light borders and two-line headers keep the columns within an 80-column terminal
+    table = Table(title=title, title_justify="left", caption=caption, caption_justify="left",
                   box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True)
     width = max((len(f"{name}=0.000") for r in rows for name in r["params"]), default=6)
-    for col in ("rank", "graph", "DoF", "design", "score", "twin\ngap", "stored\nepisodes", "stored\ndesigns"):
+    for col in ("rank", "graph", "DoF", "design", "score", "twin\ngap", "stored\nepisodes", "nearest\nstored"):
         table.add_column(col, justify="left" if col in ("graph", "design") else "right", overflow="fold",
                          min_width=width if col == "design" else None)
     for r in rows:
+        nearest = r["nearest_stored"]
         table.add_row(
-            f"{r['rank']}{'*' if r['selected'] else ''}",
+            f"{r['rank']}{'*' if r.get('selected') else ''}",
             escape(r["morphology"]),
             str(r["dof"]),
             escape("\n".join(f"{name}={value:.3f}" for name, value in r["params"].items())),
             f"{r['score']:.4g}",
             f"{r['uncertainty']:.3g}",
             str(r["experience"]["episodes"]),
-            str(r["experience"]["designs"]),
+            "-" if nearest is None else f"{nearest['distance']:.2f}",
         )
     common.console.print(table)
+
+
+def calibration_line(calibration: dict[str, Any]) -> str:
+    """The footer of propose: how well o(ξ, G) orders the stored designs by their performance."""
+    def rho(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:+.2f}"
+
+    return (f"calibration: Spearman ρ(score, best return) {rho(calibration['spearman'])} overall, "
+            f"{rho(calibration['spearman_within_graph'])} within graphs; {calibration['note']}")
 
 
 def register(app: typer.Typer) -> None:
@@ -67,8 +81,11 @@ def register(app: typer.Typer) -> None:
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
         particles: int = typer.Option(80, "--particles", min=1, help="PSO particles per graph."),
         pso_iters: int = typer.Option(50, "--pso-iters", min=1, help="PSO iterations per graph."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="Start states per graph in the objective."),
-        seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, start-state subset and selection."),
+        start_states: int = typer.Option(32, "--start-states", min=1, help="States per graph in the objective."),
+        states: str = StatesOption,
+        min_episodes: int = typer.Option(3, "--min-episodes", min=1,
+                                         help="Episodes a stored design needs to count in the calibration."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
                                       "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
         threads: int = common.ThreadsOption,
@@ -82,6 +99,7 @@ def register(app: typer.Typer) -> None:
 
         common.check_choice(select, ("greedy", "rank"), "--select")
         common.check_choice(precision, PRECISIONS, "--precision")
+        common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
 
         try:
@@ -106,15 +124,56 @@ def register(app: typer.Typer) -> None:
                     seed=seed,
                     precision=precision,
                     progress=show,
+                    states=states,
+                    min_episodes=min_episodes,
                 )
 
         proposal = common.run(action)
-        rows = proposal.rows(top)
+        calibration = proposal.calibration.to_json()
+        rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
         if json_out:
             common.print_json(rows)
             return
-        print_proposal(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})")
+        print_designs(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})",
+                      "* selected to build next")
+        common.console.print(calibration_line(calibration), highlight=False)
         common.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
+
+    @app.command("score")
+    def score(
+        env: str = typer.Option(..., "--env", help="Family."),
+        morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) of the designs."),
+        design: list[str] = typer.Option(..., "--design", help="A design v1,v2,... (repeatable)."),
+        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
+        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        states: str = StatesOption,
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
+        threads: int = common.ThreadsOption,
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Score given designs with the generalist's objective, as propose would, without a search."""
+        from sgmorph.design.advisor import score_designs
+        from sgmorph.store import Store
+
+        common.check_choice(states, OBJECTIVE_STATES, "--states")
+        common.set_threads(threads)
+        designs = []
+        for text in design:
+            parsed = common.parse_design(text)
+            if parsed == "random":
+                common.usage_error("score --design wants the values of a design, not 'random'")
+            designs.append(parsed)
+
+        rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
+                                                designs, model, start_states, seed, states))
+        if json_out:
+            common.print_json(rows)
+            return
+        order = sorted(range(len(rows)), key=lambda k: -rows[k]["score"])
+        shown = [{**rows[k], "rank": rank, "experience": rows[k]["support"], "nearest_stored": rows[k]["support"]["nearest"]}
+                 for rank, k in enumerate(order, start=1)]
+        print_designs(shown, f"{env}/{morphology}: o(ξ, G) of the given designs (model {rows[0]['model']})", None)
 
     @app.command("landscape")
     def landscape(
@@ -124,7 +183,8 @@ def register(app: typer.Typer) -> None:
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
         particles: int = typer.Option(80, "--particles", min=1, help="PSO particles (their designs are mapped too)."),
         pso_iters: int = typer.Option(10, "--pso-iters", min=1, help="PSO iterations."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="Start states in the objective."),
+        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        states: str = StatesOption,
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
@@ -138,13 +198,14 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store import Store
 
         common.check_choice(precision, PRECISIONS, "--precision")
+        common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
 
         def action() -> Path:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
                     Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
-                    start_states, resolution, seed, precision, progress=show,
+                    start_states, resolution, seed, precision, progress=show, states=states,
                 )
 
         path = common.run(action)

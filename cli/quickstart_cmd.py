@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
         """Build a small store, train a generalist on it and propose the best designs."""
         from sgmorph.quickstart import QuickstartPlan, run_quickstart
         from sgmorph.store import Store
-        from sgmorph_cli.advisor_cmd import print_proposal
+        from sgmorph_cli.advisor_cmd import calibration_line, print_designs
 
         common.set_threads(threads)
         plan = QuickstartPlan(env, designs_per_graph, episodes, iterations, top, particles, pso_iters, seed)
@@ -54,4 +54,7 @@ def register(app: typer.Typer) -> None:
         if json_out:
             common.print_json(rows)
             return
-        print_proposal(rows, f"Which {env} to build next (generalist {proposal.model_id}, store {root})")
+        print_designs(rows, f"Which {env} to build next (generalist {proposal.model_id}, store {root})",
+                      "* selected to build next")
+        if proposal.calibration is not None:
+            common.console.print(calibration_line(proposal.calibration.to_json()), highlight=False)

@@ -14,13 +14,13 @@ from typer.testing import CliRunner
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
-from sgmorph.design.generalist import find_generalist, load_generalist
+from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import Objective
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
-from sgmorph.rl.models import save_model
+from sgmorph.rl.models import load_generalist, model_folder, save_model
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 
@@ -53,7 +53,7 @@ def invoke(*args: str) -> tuple[int, str, str]:
 def test_objective_on_a_real_checkpoint_matches_the_generalist(stores):
     store = Store(stores["full"])
     m = load_family("halfcheetah").morphology("hc3b")
-    gen = load_generalist(store, find_generalist(store, "halfcheetah", None), m)
+    gen, _ = load_generalist(model_folder(store, find_generalist(store, "halfcheetah", None)), morphology=m)
     s0_global, s0_nodes = store.start_states("halfcheetah", "hc3b")
     assert s0_global.shape == (3, 5)
     designs = m.design_space.sample(5, seed=0)
@@ -147,3 +147,56 @@ def test_propose_without_recording_writes_nothing(stores):
     proposal = propose(store, "halfcheetah", top=2, particles=4, pso_iters=2, start_states=4, record=False)
     assert proposal.proposal_set is None and [c.morphology.id for c in proposal.ranking] != []
     assert len(Store(stores["full"]).query("SELECT * FROM proposals")) == before
+
+
+def test_propose_reports_its_calibration_and_says_when_it_means_nothing(stores):
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--min-episodes", "2",
+                            "--store", str(stores["full"]), *TINY)
+    assert code == 0, err
+    (first, *_) = rows = json.loads(out)
+    calibration = first["calibration"]
+    assert all(r["calibration"] == calibration for r in rows)
+    # three stored designs of 3 episodes each: counted, but too few for a rank correlation
+    assert calibration["designs"] == 3 and calibration["min_episodes"] == 2
+    assert calibration["spearman"] is None and calibration["spearman_within_graph"] is None
+    assert "too few" in calibration["note"]
+    code, out, _ = invoke("propose", "--env", "halfcheetah", "--store", str(stores["full"]), *TINY)
+    assert code == 0 and "calibration: Spearman" in out and "too few" in out
+
+
+def test_all_pinned_propose_scores_the_pinned_design_like_score(stores):
+    pins = ["--fix", "bthigh.length=0.3", "--fix", "fthigh.length=0.5"]
+    code, out, err = invoke("propose", "--graphs", "hc2", "--json", *pins, "--store", str(stores["full"]), *TINY)
+    assert code == 0, err
+    (row,) = json.loads(out)
+    assert row["design"] == [0.3, 0.5]
+    code, out, err = invoke("score", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3,0.5",
+                            "--design", "0.5,0.3", "--json", "--start-states", "8", "--store", str(stores["full"]))
+    assert code == 0, err
+    scored = json.loads(out)
+    assert [r["design"] for r in scored] == [[0.3, 0.5], [0.5, 0.3]]
+    assert scored[0]["score"] == pytest.approx(row["score"], rel=1e-6)
+    assert scored[0]["score"] != pytest.approx(scored[1]["score"], abs=1e-6)  # the two thighs differ
+    support = scored[0]["support"]
+    assert support["designs"] == 2 and support["episodes"] == 6
+    assert support["nearest"]["distance"] == pytest.approx(0.0, abs=1e-9) and support["nearest"]["episodes"] == 3
+    assert scored[1]["support"]["nearest"]["distance"] > 0.1
+    code, out, _ = invoke("score", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3,0.5",
+                          "--store", str(stores["full"]))
+    assert code == 0 and "o(ξ, G)" in out and "bthigh.length=0.300" in out
+
+
+@pytest.mark.parametrize(
+    ("extra", "code", "message"),
+    [
+        (["--morphology", "hc2", "--design", "0.3"], 1, "design has 1 values"),
+        (["--morphology", "hc2", "--design", "0.3,0.9"], 1, "outside"),
+        (["--morphology", "hc4", "--design", "0.3,0.3,0.3,0.3"], 1, "no start states for halfcheetah/hc4"),
+        (["--morphology", "hc2", "--design", "random"], 2, "not 'random'"),
+        (["--morphology", "hc2", "--design", "0.3,x"], 2, "comma-separated numbers"),
+        (["--morphology", "hc2", "--design", "0.3,0.3", "--states", "middle"], 2, "--states"),
+    ],
+)
+def test_score_errors_are_one_line(stores, extra, code, message):
+    got, _, err = invoke("score", "--env", "halfcheetah", "--store", str(stores["full"]), *extra)
+    assert got == code and message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

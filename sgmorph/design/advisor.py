@@ -4,10 +4,13 @@
     proposal = propose(store, "halfcheetah", top=3)      # latest generalist of the family
     proposal.rows()                                      # JSON rows, best first (DESIGN.md)
 
-For each graph G of the pool: start states s0 from the stored episodes of G (a seeded
-random subset of at most `start_states`), PSO of o(ξ, G) (Eq. mopt) over the free design
-parameters, then the best design's score and twin disagreement. The triples (G, ξ, o) are
-ranked best first and one is selected, greedily or by rank.
+For each graph G of the pool: the states the objective averages over, from the stored
+episodes of G (a seeded random subset of at most `start_states`; `states` says which:
+step-0 states, states along stored trajectories, or both), PSO of o(ξ, G) (Eq. mopt) over
+the free design parameters, then the best design's score and twin disagreement. The
+triples (G, ξ, o) are ranked best first and one is selected, greedily or by rank. The
+ranking comes with its in-sample calibration (sgmorph.design.calibration). `score` scores
+given designs the same way, without a search.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES
+from sgmorph.design.calibration import DEFAULT_MIN_EPISODES, Calibration, calibrate
 from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import DEFAULT_CHUNK, GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
@@ -30,7 +35,7 @@ from sgmorph.morphology import Morphology, load_family
 from sgmorph.rl.models import load_generalist, model_folder
 
 DEFAULT_START_STATES = 32
-"""Start states per graph in the objective (a seeded random subset of the stored ones)."""
+"""States per graph in the objective (a seeded random subset of the stored ones)."""
 
 Progress = Callable[[str, int, int], None]
 """progress(morphology id, PSO iterations done, PSO iterations in all) after every iteration."""
@@ -44,8 +49,9 @@ class Candidate:
     design: np.ndarray
     score: float
     uncertainty: float
-    episodes: int
-    designs: int
+    """Twin gap: mean over the states of max_k Q_k - min_k Q_k."""
+    support: dict[str, Any]
+    """data_support() of the design."""
     search: PSOResult
 
     def row(self, rank: int) -> dict[str, Any]:
@@ -60,19 +66,22 @@ class Candidate:
             "params": m.design_space.as_dict(self.design),
             "score": float(self.score),
             "uncertainty": float(self.uncertainty),
-            "experience": {"episodes": self.episodes, "designs": self.designs},
+            "experience": {"episodes": self.support["episodes"], "designs": self.support["designs"]},
+            "nearest_stored": self.support["nearest"],
         }
 
 
 @dataclass(frozen=True)
 class Proposal:
-    """The ranked candidates (best first), the selected rank and the model that scored them."""
+    """The ranked candidates (best first), the selected rank, the model that scored them and
+    the objective's in-sample calibration."""
 
     family: str
     model_id: str | None
     ranking: list[Candidate]
     selected: int
     proposal_set: str | None = None
+    calibration: Calibration | None = None
 
     def rows(self, top: int | None = None) -> list[dict[str, Any]]:
         """JSON rows of the best `top` candidates (all by default), best first; the selected one
@@ -130,60 +139,117 @@ def pinned_spaces(pool: Sequence[Morphology], fixes: dict[str, float]) -> list[P
     ]
 
 
-def sample_start_states(store: Any, morphology: Morphology, limit: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """At most `limit` stored start states of the graph (seeded random subset)."""
-    try:
-        s0_global, s0_nodes = store.start_states(morphology.family, morphology.id)
-    except StoreError as exc:
-        raise AdvisorError(f"no start states for {morphology.family}/{morphology.id}: {exc}") from None
-    if s0_global.shape[0] > limit:
-        keep = torch.from_numpy(np.sort(np.random.default_rng(seed).choice(s0_global.shape[0], limit, replace=False)))
-        s0_global, s0_nodes = s0_global[keep], s0_nodes[keep]
-    return s0_global, s0_nodes
+def objective_states(
+    store: Any, morphology: Morphology, limit: int, seed: int, kind: str = DEFAULT_OBJECTIVE_STATES
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """At most `limit` stored states of the graph (a seeded random subset) to average o(ξ, G)
+    over: (obs_global [S, 5], obs_nodes [S, N, 2]); `kind` is one of OBJECTIVE_STATES."""
+    if kind not in OBJECTIVE_STATES:
+        raise AdvisorError(f"objective states must be one of {', '.join(OBJECTIVE_STATES)}, not {kind!r}")
+    rng = np.random.default_rng(seed)
+    parts = []
+    if kind in ("start", "both"):
+        try:
+            parts.append(store.start_states(morphology.family, morphology.id))
+        except StoreError as exc:
+            raise AdvisorError(f"no start states for {morphology.family}/{morphology.id}: {exc}") from None
+    if kind in ("trajectory", "both"):
+        t = store.load_transitions(morphology.family, morphology.id)
+        if len(t) == 0:
+            raise AdvisorError(f"no stored states of {morphology.family}/{morphology.id}")
+        parts.append((t.obs_global, t.obs_nodes))
+    quota = [limit // len(parts) + (k < limit % len(parts)) for k in range(len(parts))]
+    chosen = [_subset(g, n, q, rng) for (g, n), q in zip(parts, quota)]
+    return torch.cat([g for g, _ in chosen]), torch.cat([n for _, n in chosen])
 
 
-def optimise_pool(
+def _subset(obs_global: torch.Tensor, obs_nodes: torch.Tensor, limit: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """At most `limit` rows, a random subset in stored order."""
+    if obs_global.shape[0] <= limit:
+        return obs_global, obs_nodes
+    keep = torch.from_numpy(np.sort(rng.choice(obs_global.shape[0], limit, replace=False)))
+    return obs_global[keep], obs_nodes[keep]
+
+
+def graph_objective(
+    generalist: GeneralistNets,
+    store: Any,
+    morphology: Morphology,
+    start_states: int = DEFAULT_START_STATES,
+    seed: int = 0,
+    states: str = DEFAULT_OBJECTIVE_STATES,
+    precision: str = "float32",
+    chunk_transitions: int = DEFAULT_CHUNK,
+) -> Objective:
+    """o(ξ, G) of one graph under the generalist, over its stored states (objective_states)."""
+    s_global, s_nodes = objective_states(store, morphology, start_states, seed, states)
+    return Objective(generalist, morphology, s_global, s_nodes, chunk_transitions, precision)
+
+
+def pool_objectives(
     generalist: GeneralistNets,
     store: Any,
     pool: Sequence[Morphology],
+    start_states: int = DEFAULT_START_STATES,
+    seed: int = 0,
+    states: str = DEFAULT_OBJECTIVE_STATES,
+) -> list[Objective]:
+    """The float32 objective of every graph of the pool (graph k's states drawn with seed + k)."""
+    return [graph_objective(generalist, store, m, start_states, seed + k, states) for k, m in enumerate(pool)]
+
+
+def data_support(store: Any, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
+    """How much stored experience backs a design: episodes and designs of its graph, and the
+    nearest stored design of the graph (distance: RMS over parameters in [-1, 1] units)."""
+    stored = store.designs(morphology.family, morphology.id)
+    support: dict[str, Any] = {"episodes": sum(int(r["episodes"]) for r in stored), "designs": len(stored),
+                               "nearest": None}
+    if stored:
+        space = morphology.design_space
+        unit = space.normalise(np.array([r["design"] for r in stored], dtype=np.float64))
+        distance = np.sqrt(np.mean((unit - space.normalise(np.asarray(design, dtype=np.float64))) ** 2, axis=-1))
+        k = int(np.argmin(distance))
+        support["nearest"] = {"design_id": stored[k]["design_id"], "distance": float(distance[k]),
+                              "episodes": int(stored[k]["episodes"])}
+    return support
+
+
+def optimise_pool(
+    objectives: Sequence[Objective],
+    store: Any,
     fixes: dict[str, float] | None = None,
     particles: int = 80,
     pso_iters: int = 50,
-    start_states: int = DEFAULT_START_STATES,
     seed: int = 0,
-    chunk_transitions: int = DEFAULT_CHUNK,
     precision: str | None = None,
     progress: Progress | None = None,
 ) -> list[Candidate]:
-    """PSO per graph of the pool (objective in `precision`, default search_precision()); the
-    candidates, scored in float32, ranked best first."""
+    """PSO per graph of the objectives' graphs (search in `precision`, default search_precision());
+    the candidates, scored in float32, ranked best first."""
     precision = search_precision(precision)
-    experience = {r["morphology"]: r for r in store.morphologies(pool[0].family)} if pool else {}
+    pool = [o.morphology for o in objectives]
     candidates = []
-    for k, (morphology, pinned) in enumerate(zip(pool, pinned_spaces(pool, fixes or {}))):
-        s0_global, s0_nodes = sample_start_states(store, morphology, start_states, seed + k)
-        objective = Objective(generalist, morphology, s0_global, s0_nodes, chunk_transitions)
-        search_objective = Objective(generalist, morphology, s0_global, s0_nodes, chunk_transitions, precision)
+    for k, (objective, pinned) in enumerate(zip(objectives, pinned_spaces(pool, fixes or {}))):
+        morphology = objective.morphology
 
         def tick(i: int, best: float, mid: str = morphology.id) -> None:
             if progress is not None:
                 progress(mid, i + 1, pso_iters)
 
-        search = optimise_design(search_objective, pinned, particles, pso_iters, seed + k, tick)
+        search = optimise_design(objective.with_precision(precision), pinned, particles, pso_iters, seed + k, tick)
         values = objective.evaluate(search.design[None])
-        info = experience.get(morphology.id, {})
-        candidates.append(
-            Candidate(
-                morphology=morphology,
-                design=search.design,
-                score=float(values.score[0]),
-                uncertainty=float(values.uncertainty[0]),
-                episodes=int(info.get("episodes", 0)),
-                designs=int(info.get("designs", 0)),
-                search=search,
-            )
-        )
+        candidates.append(Candidate(morphology, search.design, float(values.score[0]), float(values.uncertainty[0]),
+                                    data_support(store, morphology, search.design), search))
     return [candidates[i] for i in rank_order([c.score for c in candidates])]
+
+
+def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs: Sequence[str] | None
+                    ) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
+    """The generalist's models row, the candidate pool and the loaded generalist."""
+    model = find_generalist(store, family, model_id)
+    pool = candidate_pool(store, family or str(model["family"]), graphs)
+    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
+    return model, pool, generalist
 
 
 def propose(
@@ -201,24 +267,28 @@ def propose(
     precision: str | None = None,
     record: bool = True,
     progress: Progress | None = None,
+    states: str = DEFAULT_OBJECTIVE_STATES,
+    min_episodes: int = DEFAULT_MIN_EPISODES,
 ) -> Proposal:
     """Rank the candidate graphs of a family by their PSO-optimised objective and select one.
 
     The generalist is the latest registered for the family (or `model_id`); with record=True
-    the rows of the best `top` candidates are appended to the store's `proposals`.
+    the rows of the best `top` candidates are appended to the store's `proposals`. The
+    proposal carries the objective's in-sample calibration over the stored designs of the
+    pool with at least `min_episodes` episodes.
     """
     if top < 1:
         raise AdvisorError("--top must be at least 1")
-    if particles < 1 or pso_iters < 1 or start_states < 1:
-        raise AdvisorError("--particles, --pso-iters and --start-states must be at least 1")
-    model = find_generalist(store, family, model_id)
-    family = family or str(model["family"])
-    pool = candidate_pool(store, family, graphs)
-    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
-    ranking = optimise_pool(generalist, store, pool, fixes, particles, pso_iters, start_states, seed,
-                            precision=precision, progress=progress)
+    if particles < 1 or pso_iters < 1 or start_states < 1 or min_episodes < 1:
+        raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
+    model, pool, generalist = _generalist_for(store, family, model_id, graphs)
+    family = pool[0].family
+    objectives = pool_objectives(generalist, store, pool, start_states, seed, states)
+    ranking = optimise_pool(objectives, store, fixes, particles, pso_iters, seed, precision, progress)
+    by_graph = {o.morphology.id: o for o in objectives}
+    calibration = calibrate(store, pool, lambda m, designs: by_graph[m.id](designs), min_episodes)
     selected = select_rank(len(ranking), select, np.random.default_rng(seed))
-    proposal = Proposal(family, str(model["model_id"]), ranking, selected)
+    proposal = Proposal(family, str(model["model_id"]), ranking, selected, calibration=calibration)
     if not record:
         return proposal
     snapshot = store.snapshot()
@@ -226,7 +296,35 @@ def propose(
     for row in proposal.rows(top):
         row["family"], row["model_id"] = row.pop("env"), row.pop("model")
         rows.append({**row, "snapshot": snapshot, "selection": select, "precision": search_precision(precision)})
-    return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows))
+    return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows), calibration)
+
+
+def score_designs(
+    store: Any,
+    family: str,
+    morphology_id: str,
+    designs: Sequence[np.ndarray],
+    model_id: str | None = None,
+    start_states: int = DEFAULT_START_STATES,
+    seed: int = 0,
+    states: str = DEFAULT_OBJECTIVE_STATES,
+) -> list[dict[str, Any]]:
+    """`score`: the objective, twin gap and data support of given designs of one graph, with the
+    objective propose ranks with (no search). Rows in the order of the designs."""
+    if not designs:
+        raise AdvisorError("give at least one design to score")
+    if start_states < 1:
+        raise AdvisorError("--start-states must be at least 1")
+    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id])
+    checked = np.array([morphology.validate_design(d) for d in designs])
+    (objective,) = pool_objectives(generalist, store, [morphology], start_states, seed, states)
+    values = objective.evaluate(checked)
+    return [
+        {"env": family, "morphology": morphology.id, "dof": morphology.dof, "design": [float(v) for v in d],
+         "params": morphology.design_space.as_dict(d), "score": float(score), "uncertainty": float(gap),
+         "support": data_support(store, morphology, d), "model": str(model["model_id"]), "states": states}
+        for d, score, gap in zip(checked, values.score, values.uncertainty)
+    ]
 
 
 def map_design_space(
@@ -242,6 +340,7 @@ def map_design_space(
     seed: int = 0,
     precision: str | None = None,
     progress: Progress | None = None,
+    states: str = DEFAULT_OBJECTIVE_STATES,
 ) -> Path:
     """`landscape`: the objective of one graph over the PCA plane of its stored designs and the
     particles of a PSO run, written as a PNG (paper, Appendix "Visualizing the Performance of
@@ -250,17 +349,12 @@ def map_design_space(
     from sgmorph.report.landscape import design_landscape, plot_landscape
 
     out = png_path(out)  # a bad file name fails before the search
-    model = find_generalist(store, family, model_id)
-    (morphology,) = candidate_pool(store, family, [morphology_id])
-    generalist, _ = load_generalist(model_folder(store, model), morphology=morphology)
-    (best,) = optimise_pool(
-        generalist, store, [morphology], None, particles, pso_iters, start_states, seed, precision=precision,
-        progress=progress,
-    )
+    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id])
+    objectives = pool_objectives(generalist, store, [morphology], start_states, seed, states)
+    (best,) = optimise_pool(objectives, store, None, particles, pso_iters, seed, precision, progress)
     stored = np.array([r["design"] for r in store.designs(family, morphology_id)], dtype=np.float64)
     land = design_landscape(
-        Objective(generalist, morphology, *sample_start_states(store, morphology, start_states, seed),
-                  precision=search_precision(precision)),
+        objectives[0].with_precision(search_precision(precision)),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,

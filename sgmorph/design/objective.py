@@ -114,6 +114,11 @@ class Objective:
         self.chunk_transitions = chunk_transitions
         self.precision = precision
 
+    def with_precision(self, precision: str) -> "Objective":
+        """The same objective (generalist, graph, states) with the hidden products in `precision`."""
+        return Objective(self.generalist, self.morphology, self.start_global, self.start_nodes,
+                         self.chunk_transitions, precision)
+
     @property
     def num_start_states(self) -> int:
         return int(self.start_global.shape[0])

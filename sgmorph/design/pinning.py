@@ -39,7 +39,9 @@ class PinnedSpace:
 
     def designs(self, unit: np.ndarray) -> np.ndarray:
         """Free parameters in [-1, 1], [P, free] -> full designs [P, dim] (pinned values inserted)."""
-        unit = np.clip(np.asarray(unit, dtype=np.float64).reshape(-1, self.num_free), -1.0, 1.0)
+        unit = np.asarray(unit, dtype=np.float64)
+        # with nothing free, reshape(-1, 0) is ambiguous: one row per given row
+        unit = np.clip(unit.reshape(-1, self.num_free) if self.num_free else unit.reshape(len(unit), 0), -1.0, 1.0)
         full_unit = np.zeros((unit.shape[0], self.space.dim))
         full_unit[:, self.free] = unit
         full = self.space.denormalise(full_unit)
