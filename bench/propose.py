@@ -6,7 +6,7 @@ episodes per graph and a freshly initialised generalist registered in it. The ti
 one `sgmorph propose --env halfcheetah --top 7 --json` process (start-up, loading, 7 PSO
 runs, recording the proposal).
 
-    .venv/bin/python bench/propose.py [--store /tmp/sgmorph-bench-propose] [--precision float32]
+    python -m bench.propose [--store /tmp/sgmorph-bench-propose] [--precision float32]
 """
 
 from __future__ import annotations
