@@ -9,6 +9,7 @@ from typing import Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
+from sgmorph.coadapt.scales import Scale
 from sgmorph.config import PRECISIONS
 from sgmorph_cli import common
 
@@ -29,26 +30,14 @@ def _print_run(result: dict[str, Any]) -> None:
 
 def register(app: typer.Typer) -> None:
     @app.command("coadapt")
+    @common.field_options(Scale, "scale_values", "--scale paper: {}.")
     def coadapt_cmd(
         env: str = typer.Option(..., "--env", help="Family (halfcheetah, crawler, multiped, multiped-stairs)."),
         method: str = typer.Option("sgmorph", "--method", help="sgmorph | random | predictor | gnn-only | no-transfer."),
-        cycles: int = typer.Option(None, "--cycles", help="Design cycles after the initial pool (paper: 50 = 25 + 25)."),
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Run seed: designs, resets and weights follow from it."),
         gnn_prior: float = typer.Option(0.0, "--gnn-prior", help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
-        initial_episodes: int = typer.Option(None, "--initial-episodes", help="Episodes per initial design (paper 50)."),
-        episodes_per_design: int = typer.Option(None, "--episodes-per-design", help="Episodes per later design (paper 100)."),
-        max_steps: int = typer.Option(None, "--max-steps", help="Steps per episode (paper 600)."),
-        mlp_iters: int = typer.Option(None, "--mlp-iters", help="Specialist updates per episode (paper 1000)."),
-        gnn_iters: int = typer.Option(None, "--gnn-iters", help="Generalist updates per episode (paper 100)."),
-        gnn_start_fraction: float = typer.Option(None, "--gnn-start-fraction", help="Share of the initial pool stored before the generalist trains (0.75)."),
-        distill_iters: int = typer.Option(None, "--distill-iters", help="Transfer updates per new design (paper 20000)."),
-        distill_states: int = typer.Option(None, "--distill-states", help="Imagined states of the transfer (paper 200000)."),
-        particles: int = typer.Option(None, "--particles", help="PSO particles (paper 80)."),
-        pso_iters: int = typer.Option(None, "--pso-iters", help="PSO iterations (paper 50)."),
-        start_states: int = typer.Option(None, "--start-states", help="Start states per graph in the objective (64)."),
-        checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="Checkpoint the networks every N episodes of a design."),
-        graphs: int = typer.Option(None, "--graphs", help="Use only the first N graphs of the family (0: all)."),
+        scale_values: dict[str, Any] | None = None,  # one option per field of Scale (--initial-episodes, ...)
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
@@ -64,13 +53,8 @@ def register(app: typer.Typer) -> None:
         common.check_choice(method, METHODS, "--method")
         common.check_choice(scale, tuple(SCALES), "--scale")
         common.check_choice(precision, PRECISIONS, "--precision")
-        values = dict(cycles=cycles, initial_episodes=initial_episodes, episodes_per_design=episodes_per_design,
-                      max_steps=max_steps, mlp_iters=mlp_iters, gnn_iters=gnn_iters,
-                      gnn_start_fraction=gnn_start_fraction, distill_iters=distill_iters,
-                      distill_states=distill_states, particles=particles, pso_iters=pso_iters,
-                      start_states=start_states, checkpoint_every=checkpoint_every, graphs=graphs)
         try:
-            chosen = make_scale(scale, **values)
+            chosen = make_scale(scale, **(scale_values or {}))
         except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
             common.usage_error(str(exc))
 

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import dataclasses
+import functools
+import inspect
 import json
 import os
 import sys
+import textwrap
+import typing
 from pathlib import Path
-from typing import Any, Callable, Iterator, NoReturn
+from typing import Any, Callable, Iterator, NoReturn, TypeVar
 
 import typer
 from rich.console import Console
@@ -26,6 +32,9 @@ DEBUG = {"on": False}
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
 ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torch's default, all cores).")
+
+
+Command = TypeVar("Command", bound=Callable[..., Any])
 
 
 def store_path(store: Path | None) -> Path:
@@ -150,3 +159,51 @@ def parse_ids(text: str, option: str) -> list[str]:
     if not all(ids):
         usage_error(f"{option} must be comma-separated ids without empty entries, got {text!r}")
     return ids
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstrings written below the fields of a dataclass, by field name, on one line each."""
+    (node,) = ast.parse(textwrap.dedent(inspect.getsource(cls))).body
+    docs = {}
+    for stmt, doc in zip(node.body, node.body[1:]):  # type: ignore[attr-defined]
+        if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name) and isinstance(doc, ast.Expr)
+                and isinstance(doc.value, ast.Constant) and isinstance(doc.value.value, str)):
+            docs[stmt.target.id] = " ".join(doc.value.value.split())
+    return docs
+
+
+def field_options(cls: type, into: str, default_help: str = "Default: {}.") -> Callable[[Command], Command]:
+    """Decorate a command with one option per field of the dataclass `cls`: `--field-name`
+    (underscores become dashes), of the field's type, None when not given, its help the field's
+    docstring and `default_help` filled with the field's default. The command gets the values as
+    one dict, the parameter `into`, whose place in the signature the options take; a field added
+    to `cls` becomes an option by itself."""
+    fields = dataclasses.fields(cls)
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+
+    def decorate(command: Command) -> Command:
+        signature = inspect.signature(command)
+        names = list(signature.parameters)
+        clash = sorted({f.name for f in fields} & set(names))
+        if clash:
+            raise TypeError(f"{command.__name__}: parameters {clash} are also fields of {cls.__name__}")
+        options = [
+            inspect.Parameter(f.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=hints[f.name], default=typer.Option(
+                None, "--" + f.name.replace("_", "-"), help=f"{docs.get(f.name, '')} {default_help.format(f.default)}".strip()))
+            for f in fields
+        ]
+        at = names.index(into)
+        params = list(signature.parameters.values())
+
+        @functools.wraps(command)
+        def with_fields(*args: Any, **kwargs: Any) -> Any:
+            values = {f.name: kwargs.pop(f.name) for f in fields}
+            return command(*args, **kwargs, **{into: values})
+
+        with_fields.__signature__ = signature.replace(  # type: ignore[attr-defined]
+            parameters=params[:at] + options + params[at + 1:])
+        with_fields.__annotations__ = {k: v for k, v in command.__annotations__.items() if k != into}
+        return typing.cast(Command, with_fields)
+
+    return decorate

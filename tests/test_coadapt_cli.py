@@ -3,12 +3,17 @@ user errors are one line and exit 1."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
+import typer
 from typer.testing import CliRunner
 
+from sgmorph.coadapt.scales import Scale
 from sgmorph_cli.app import app
+from sgmorph_cli.common import field_options
 
 MICRO_FLAGS = ["--graphs", "2", "--initial-episodes", "1", "--episodes-per-design", "1", "--max-steps", "10",
                "--mlp-iters", "1", "--gnn-iters", "1", "--distill-iters", "2", "--distill-states", "32",
@@ -46,3 +51,38 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
         assert result.exit_code == status, (extra, result.output)
         assert "error:" in result.output and "Traceback" not in result.output
     assert not any(tmp_path.iterdir())  # no run folder was made
+
+
+def test_every_field_of_scale_is_an_option() -> None:
+    command = typer.main.get_command(app).commands["coadapt"]  # type: ignore[attr-defined]
+    flags = {flag for p in command.params for flag in p.opts}
+    assert {"--" + f.name.replace("_", "-") for f in dataclasses.fields(Scale)} <= flags
+
+
+def test_field_options_follow_the_dataclass() -> None:
+    """A field added to the dataclass becomes an option, with its docstring as help; options not
+    given are None."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Counts:
+        mlp_iters: int = 1000
+        """Specialist updates."""
+        gnn_pretrain_iters: int = 0
+        """A newly added field."""
+        rate: float = 0.5
+
+    toy = typer.Typer()
+    seen: dict[str, Any] = {}
+
+    @toy.command()
+    @field_options(Counts, "counts", "Paper: {}.")
+    def run(name: str = typer.Option("x", "--name"), counts: dict[str, Any] | None = None,
+            last: int = typer.Option(0, "--last")) -> None:
+        seen.update(name=name, counts=counts, last=last)
+
+    result = CliRunner().invoke(toy, ["--gnn-pretrain-iters", "7", "--rate", "0.25", "--last", "3"])
+    assert result.exit_code == 0, result.output
+    assert seen == {"name": "x", "counts": {"mlp_iters": None, "gnn_pretrain_iters": 7, "rate": 0.25}, "last": 3}
+    help_text = CliRunner().invoke(toy, ["--help"], env={"COLUMNS": "200"}).output
+    assert "A newly added field. Paper: 0." in help_text and "Specialist updates. Paper: 1000." in help_text
+    assert help_text.index("--name") < help_text.index("--mlp-iters") < help_text.index("--last")
