@@ -18,8 +18,9 @@ ConfigOption = typer.Option(None, "--config", help="JSON or YAML file of hyperpa
 SetOption = typer.Option(None, "--set", help="Override one hyperparameter, e.g. --set graph_sac.alpha=0.02 (repeatable).")
 
 
-def _progress(json_out: bool, label: str) -> "contextlib.AbstractContextManager[Progress]":
-    columns = (TextColumn(label), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(), TextColumn("{task.fields[losses]}"))
+def _progress(json_out: bool) -> "contextlib.AbstractContextManager[Progress]":
+    columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
+               TextColumn("{task.fields[losses]}"))
     return common.progress(*columns, hidden=json_out)
 
 
@@ -27,12 +28,11 @@ def _losses(metrics: dict[str, float]) -> str:
     return "  ".join(f"{k} {v:.4g}" for k, v in metrics.items())
 
 
-def _config(config_file: Path | None, overrides: list[str] | None, base: LearningConfig | None = None) -> LearningConfig:
-    config = load_config(config_file, overrides or [], base)
-    if config.num_threads > 0:
-        import torch
+def _config(config_file: Path | None, overrides: list[str] | None) -> LearningConfig:
+    from sgmorph.rl.families import use_threads
 
-        torch.set_num_threads(config.num_threads)
+    config = load_config(config_file, overrides or [])
+    use_threads(config)
     return config
 
 
@@ -58,27 +58,20 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
-        from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
+        from sgmorph.rl.families import train_generalists
 
         def work() -> list[dict[str, Any]]:
-            config = _config(config_file, overrides)  # checked before the store is touched
+            load_config(config_file, overrides or [])  # checked before the store is touched
             st = Store(common.store_path(store), must_exist=True)
-            families = [env] if env else sorted({r["family"] for r in st.morphologies()})
-            if not families:
-                raise NoDataError(f"the store {st.root} holds no episodes; run `sgmorph collect` first")
-            results = []
-            for family in families:
-                if resume:  # the file and --set change the config of the generalist it continues
-                    config = _config(config_file, overrides, resumed_config(st, family))
-                total = iterations or config.graph_sac.iterations
-                with _progress(json_out, f"train-generalist {family}") as bar:
-                    task = bar.add_task("train", total=total, losses="")
+            with _progress(json_out) as bar:
+                tasks: dict[str, Any] = {}
 
-                    def show(it: int, metrics: dict[str, float]) -> None:
-                        bar.update(task, completed=it, losses=_losses(metrics))
+                def show(family: str, it: int, total: int, metrics: dict[str, float]) -> None:
+                    if family not in tasks:
+                        tasks[family] = bar.add_task(f"train-generalist {family}", total=total, losses="")
+                    bar.update(tasks[family], completed=it, losses=_losses(metrics))
 
-                    results.append(train_generalist(st, family, config, iterations, resume, morphology, seed, show))
-            return results
+                return train_generalists(st, env, config_file, overrides or [], iterations, resume, morphology, seed, show)
 
         results = common.run(work)
         if json_out:
@@ -113,8 +106,8 @@ def register(app: typer.Typer) -> None:
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
             st = Store(common.store_path(store), must_exist=True)
-            with _progress(json_out, f"distill {env}/{morphology}") as bar:
-                task = bar.add_task("distill", total=config.distill.iterations, losses="")
+            with _progress(json_out) as bar:
+                task = bar.add_task(f"distill {env}/{morphology}", total=config.distill.iterations, losses="")
 
                 def show(it: int, metrics: dict[str, float]) -> None:
                     bar.update(task, completed=it, losses=_losses(metrics))

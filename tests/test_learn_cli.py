@@ -10,7 +10,9 @@ from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.morphology import get_morphology
+from sgmorph.rl.families import train_generalists
 from sgmorph.rl.models import load_generalist, load_specialist, model_folder
+from sgmorph.rl.training import NoDataError
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 
@@ -107,3 +109,21 @@ def test_errors_users_can_cause_are_one_line(tmp_path: Path, store: Path) -> Non
     assert no_gen.exit_code == 1 and "train-generalist" in no_gen.output
     bad = runner.invoke(app, ["train-generalist", "--env", "crawler", "--store", str(store), "--set", "graph_sac.nope=1"])
     assert bad.exit_code == 1 and "unknown key" in bad.output
+
+
+def test_train_generalists_of_every_stored_family_then_resume_each(store: Path, tmp_path: Path) -> None:
+    hc2 = get_morphology("halfcheetah", "hc2")
+    collect(Store(store), hc2, "random", 1, RandomPolicy(hc2.dof, seed=5), seed=5, max_steps=30)
+    st, overrides = Store(store), SMALL[1::2]
+    calls: list[tuple[str, int, int]] = []
+    first = train_generalists(st, None, None, [*overrides, "graph_sac.alpha=0.02"], 2, seed=0,
+                              progress=lambda family, it, total, _: calls.append((family, it, total)))
+    assert [r["family"] for r in first] == ["crawler", "halfcheetah"] and all(r["parent"] is None for r in first)
+    assert calls == [("crawler", 1, 2), ("crawler", 2, 2), ("halfcheetah", 1, 2), ("halfcheetah", 2, 2)]
+    resumed = train_generalists(st, None, None, ["graph_sac.actor_lr=1e-4"], 1, resume=True)
+    assert [r["parent"] for r in resumed] == [r["model_id"] for r in first]
+    for r in resumed:  # each family continues with its parent's config, the overrides applied on top
+        recorded = load_generalist(model_folder(st, {"path": f"checkpoints/{r['model_id']}"}))[1]["config"]["graph_sac"]
+        assert (recorded["hidden_state"], recorded["alpha"], recorded["actor_lr"]) == (8, 0.02, 1e-4)
+    with pytest.raises(NoDataError, match="holds no episodes"):
+        train_generalists(Store(tmp_path / "empty"))
