@@ -24,6 +24,7 @@ from typing import Any, Callable, Iterable
 import yaml
 
 from sgmorph.errors import SgmorphError
+from sgmorph.userfiles import read_yaml
 
 
 PRECISIONS = ("auto", "float32", "bfloat16")
@@ -237,14 +238,7 @@ def load_config(
     config = base or LearningConfig()
     if path is not None:
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())  # YAML is a superset of JSON
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config file: {exc.strerror}") from None
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-            raise ConfigError(f"{path}: not valid JSON/YAML{where}: {getattr(exc, 'problem', None) or exc}") from None
+        data = read_yaml(path, "config file", ConfigError)
         try:
             config = _apply(config, data or {}, "")
         except ConfigError as exc:

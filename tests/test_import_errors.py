@@ -243,3 +243,11 @@ def test_dry_run_reports_and_writes_nothing(tmp_path: Path) -> None:
     assert report["duration_s"] == pytest.approx(160 * export.CONTROL_DT)
     assert set(report["fields"]["bthigh.action"]) == {"min", "max", "mean"}
     assert -1 <= report["fields"]["bthigh.action"]["min"] <= report["fields"]["bthigh.action"]["max"] <= 1
+
+
+def test_a_mapping_file_that_is_not_yaml_or_not_there(store: Path, tmp_path: Path) -> None:
+    mapping = edited_mapping(tmp_path, "csv.mapping.yaml", "fthigh: fthigh_joint}", "fthigh: fthigh_joint")
+    line = fails(store, DATASETS / "hc3b-run.csv", mapping)
+    assert line.startswith(f"error: {mapping}: not valid JSON/YAML at line ") and ", column " in line
+    missing = tmp_path / "none.yaml"
+    assert fails(store, DATASETS / "hc3b-run.csv", missing).startswith(f"error: {missing}: cannot read mapping file:")

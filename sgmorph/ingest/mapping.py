@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import jsonschema
-import yaml
 
 from sgmorph.errors import ImportDataError
+from sgmorph.userfiles import read_yaml
 
 GLOBAL_FIELDS = ("height", "x_velocity", "pitch", "pitch_velocity", "z_velocity")
 """The global state s^g, in the simulator's order."""
@@ -196,14 +196,7 @@ def parse_mapping(spec: dict[str, Any], path: Path, extra_bytes: bytes = b"") ->
 def load_mapping(path: str | Path) -> Mapping:
     """Read and validate a mapping file; raise ImportDataError naming the file and field."""
     path = Path(path)
-    try:
-        spec = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ImportDataError(f"{path}: cannot read mapping file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ImportDataError(f"{path}: {where}invalid YAML: {getattr(exc, 'problem', exc)}") from None
+    spec = read_yaml(path, "mapping file", ImportDataError)
     if not isinstance(spec, dict):
         raise ImportDataError(f"{path}: a mapping file must hold a YAML mapping (key: value)")
     extra = b""
