@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import pytest
@@ -29,6 +30,17 @@ RATE = 1.0 / export.CONTROL_DT
 def robot():  # type: ignore[no-untyped-def]
     morphology = get_morphology("halfcheetah", "hc3b")
     return morphology, simulate(morphology, DESIGN, episodes=2, steps=40, seed=3)
+
+
+def rewrite_bag(src: Path, dst: Path, change: Callable[[Any, int, bytes, Any], tuple[int, bytes]]) -> None:
+    """Copy the bag `src` to `dst`, each message as change(connection, time, raw, typestore) returns it."""
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
+    with Reader(src) as reader, Writer(dst, version=9) as out:
+        conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
+        for conn, t, raw in reader.messages():
+            t, raw = change(conn, t, raw, ts)
+            out.write(conns[conn.id], t, raw)
 
 
 def assert_same(got: list, want: list, atol: float = 1e-5) -> None:  # type: ignore[type-arg]
@@ -142,19 +154,18 @@ def test_joints_matched_by_name_when_message_order_changes(robot, tmp_path: Path
     """A driver that publishes joints in a different order per message (falls back to per-message decoding)."""
     morphology, episodes = robot
     src = export.write_rosbag(tmp_path / "src", morphology, episodes[:1], "sqlite3", joint_hz=2 * RATE, imu_hz=RATE)
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
     rng = np.random.default_rng(0)
-    with Reader(src) as reader, Writer(tmp_path / "shuffled", version=9) as out:
-        conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
-        for conn, t, raw in reader.messages():
-            if conn.topic == "/joint_states":
-                msg = ts.deserialize_cdr(raw, conn.msgtype)
-                order = rng.permutation(len(msg.name))
-                msg.name = [msg.name[i] for i in order]
-                msg.position, msg.velocity = msg.position[order], msg.velocity[order]
-                raw = bytes(ts.serialize_cdr(msg, conn.msgtype))
-            out.write(conns[conn.id], t, raw)
+
+    def shuffle(conn: Any, t: int, raw: bytes, ts: Any) -> tuple[int, bytes]:
+        if conn.topic == "/joint_states":
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            order = rng.permutation(len(msg.name))
+            msg.name = [msg.name[i] for i in order]
+            msg.position, msg.velocity = msg.position[order], msg.velocity[order]
+            raw = bytes(ts.serialize_cdr(msg, conn.msgtype))
+        return t, raw
+
+    rewrite_bag(src, tmp_path / "shuffled", shuffle)
     got, _ = read_episodes(tmp_path / "shuffled", "rosbag2", load_mapping(DATASETS / "rosbag.mapping.yaml"), morphology)
     assert_same(got, episodes[:1])
 
@@ -163,14 +174,12 @@ def test_header_stamps_instead_of_receive_times(robot, tmp_path: Path) -> None: 
     """Receive times lag the sensors by a random latency; time.source header undoes it."""
     morphology, episodes = robot
     src = export.write_rosbag(tmp_path / "src", morphology, episodes[:1], "sqlite3", joint_hz=4 * RATE, imu_hz=3 * RATE)
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    ts.register(get_types_from_msg(export.COMMAND_DEF, export.COMMAND_MSG))
     rng = np.random.default_rng(1)
-    with Reader(src) as reader, Writer(tmp_path / "late", version=9) as out:
-        conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=ts) for c in reader.connections}
-        for conn, t, raw in reader.messages():
-            late = int(rng.uniform(0.2e6, 1.5e6)) if conn.topic in ("/joint_states", "/imu", "/odom") else 0
-            out.write(conns[conn.id], t + late, raw)
+
+    def delay(conn: Any, t: int, raw: bytes, ts: Any) -> tuple[int, bytes]:
+        return t + (int(rng.uniform(0.2e6, 1.5e6)) if conn.topic in ("/joint_states", "/imu", "/odom") else 0), raw
+
+    rewrite_bag(src, tmp_path / "late", delay)
     text = (DATASETS / "rosbag.mapping.yaml").read_text()
     (tmp_path / "MotorCommand.msg").write_text(export.COMMAND_DEF)
     for source in ("header", "bag"):
