@@ -34,6 +34,7 @@ class GeneralistLearner:
         self.rng = random.Random(seed)
         self.generalist: Generalist | None = None
         self.updates = 0
+        self.pretrained = False
         self.buckets: dict[str, Bucket] = {}
 
     def restore(self) -> None:
@@ -42,7 +43,9 @@ class GeneralistLearner:
         if rows:
             folder = model_folder(self.store, rows[-1])
             self.generalist, _ = load_generalist(folder)
-            self.updates = int(load_meta(folder).get("coadapt_updates", 0))
+            meta = load_meta(folder)
+            self.updates = int(meta.get("coadapt_updates", 0))
+            self.pretrained = bool(meta.get("coadapt_pretrained", False))
         for row in self.store.morphologies(self.family):
             for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"])):
                 self.buckets[bucket.key] = bucket
@@ -74,11 +77,19 @@ class GeneralistLearner:
         self.updates += updates
         return metrics
 
+    def pretrain(self, updates: int, params_per_node: int) -> None:
+        """`updates` Graph-SAC updates on everything stored so far, once per run, before the
+        generalist first advises (Scale.gnn_pretrain_iters)."""
+        if not self.pretrained:
+            self.train(updates, None, params_per_node)
+            self.pretrained = True
+
     def save(self, cycle: int, metrics: dict[str, float] | None = None) -> str | None:
         """Checkpoint the generalist into the store (nothing before it exists); return its model id."""
         if self.generalist is None:
             return None
         meta = {"family": self.family, "morphologies": sorted({k.split("/")[0] for k in self.buckets}),
                 "coadapt_run": self.run_id, "coadapt_cycle": cycle, "coadapt_updates": self.updates,
+                "coadapt_pretrained": self.pretrained,
                 "iterations_total": self.updates}
         return save_model(self.store, "generalist", self.generalist, meta, self.config, metrics)

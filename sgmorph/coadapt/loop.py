@@ -77,7 +77,8 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     done = committed_episodes(store)
     if uses_generalist:
         learner.restore()  # "Initialize empty set of replay buffers", or what a killed run left
-        due = s.gnn_iters * sum(n for c, n in done.items() if c >= gnn_from) - learner.updates
+        due = (s.gnn_iters * sum(n for c, n in done.items() if c >= gnn_from)
+               + (s.gnn_pretrain_iters if learner.pretrained else 0) - learner.updates)
         if due > 0:
             learner.train(due, None, params_per_node)  # updates made after its last checkpoint
     total = num_cycles(spec)
@@ -89,6 +90,10 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
         # "Select new morphology": initial pool and exploration designs come from the plan;
         # exploitation asks the advisor once and records the choice before any episode.
         morphology, design = cycle.morphology, cycle.design
+        if uses_generalist and cycle.kind != "initial" and not learner.pretrained:
+            # trained on the initial pool before the generalist first advises or transfers
+            learner.pretrain(s.gnn_pretrain_iters, params_per_node)
+            learner.save(i)
         if cycle.kind == "exploit":
             morphology, design = exploit_design(store, spec, cycle, graphs)
         if progress is not None:

@@ -31,6 +31,9 @@ def run_results(root: str | Path) -> dict[str, Any]:
     store = Store(root)
     rows = store.query('SELECT seed, morphology, design_id, design, "return" FROM episodes '
                        "WHERE seed IS NOT NULL ORDER BY seed")
+    # the advisor's score of each exploitation design when it was chosen (prospective calibration)
+    chosen = {int(r["cycle"]): float(r["score"]) for r in store.query("SELECT * FROM proposals")
+              if r.get("selected") and r.get("cycle") is not None}
     per_cycle: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
         per_cycle.setdefault(cycle_of_seed(int(r["seed"])), []).append(r)
@@ -46,6 +49,7 @@ def run_results(root: str | Path) -> dict[str, Any]:
             "episodes": len(eps), "planned_episodes": cycle_at(spec, i).episodes,
             "best_return": performance(returns), "mean_return": sum(returns) / len(returns), "returns": returns,
             "episode_index": [int(e["seed"]) % EPISODE_STRIDE for e in eps],
+            "predicted_score": chosen.get(i),
         })
     built = [c for c in cycles if c["episodes"] >= c["planned_episodes"]]
     best = max(cycles, key=lambda c: c["best_return"]) if cycles else None

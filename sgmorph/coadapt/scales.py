@@ -37,6 +37,9 @@ class Scale:
     """Generalist (Graph-SAC) updates after each episode."""
     gnn_start_fraction: float = 0.75
     """The generalist starts training once this share of the initial pool's designs is stored."""
+    gnn_pretrain_iters: int = 0
+    """Generalist updates on the experience stored so far before it first advises (the first
+    cycle after the initial pool), so that it is trained before it ranks designs."""
     distill_iters: int = 20_000
     """GNN-to-MLP transfer updates for a new design."""
     distill_states: int = 200_000
@@ -55,7 +58,7 @@ class Scale:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            low = 0 if f.name in ("graphs", "cycles", "gnn_iters", "mlp_iters") else 1
+            low = 0 if f.name in ("graphs", "cycles", "gnn_iters", "mlp_iters", "gnn_pretrain_iters") else 1
             if f.name == "gnn_start_fraction":
                 if not 0.0 <= value <= 1.0:
                     raise ScaleError(f"--gnn-start-fraction must be in [0, 1], got {value}")
@@ -71,6 +74,9 @@ class Scale:
         return hashlib.sha1(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
 
 
+PRETRAIN_SMALL = 400
+"""The small scale's pretraining: docs/coadapt.md, "The generalist before it advises", says how it was chosen."""
+
 SCALES: dict[str, Scale] = {
     "paper": Scale(),
     "small": Scale(
@@ -80,6 +86,7 @@ SCALES: dict[str, Scale] = {
         max_steps=150,
         mlp_iters=32,
         gnn_iters=3,
+        gnn_pretrain_iters=PRETRAIN_SMALL,
         distill_iters=300,
         distill_states=5_000,
         particles=16,
@@ -95,6 +102,7 @@ SCALES: dict[str, Scale] = {
         max_steps=40,
         mlp_iters=8,
         gnn_iters=2,
+        gnn_pretrain_iters=4,
         distill_iters=20,
         distill_states=500,
         particles=6,

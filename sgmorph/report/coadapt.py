@@ -6,9 +6,11 @@ Files written: best_so_far_<env>.png (best design performance so far against des
 mean ± std over seeds per method), top3_<env>.png (mean performance of the top three
 designs per run, as Fig. 3), per_morphology_<env>.png (best so far within each graph),
 episodes_<env>_<method>.png (episodic returns with design switches marked, one panel per
-seed) and summary.md (tables, top-3 designs per method). A design's performance is its
-best episodic return; "method" is a curve of runs that differ only in their seed
-(summary.group_runs).
+seed), prospective_<env>_<method>.png (the advisor's score of each exploitation design when
+it was chosen against the performance that design then achieved) and summary.md (tables,
+prospective ρ, top-3 designs per method). A design's performance is its best episodic
+return (sgmorph.design.calibration.performance); "method" is a curve of runs that differ
+only in their seed (summary.group_runs).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from sgmorph.coadapt.plan import RUN_FILE
 from sgmorph.coadapt.results import run_results
 from sgmorph.errors import SgmorphError
 from sgmorph.outputs import output_folder, save_figure, write_text_atomic
-from sgmorph.report.summary import group_runs, summary_markdown
+from sgmorph.report.summary import group_runs, prospective_pairs, summary_markdown
 
 KIND_COLOURS = {"initial": "#dddddd", "exploit": "#cfe8cf", "explore": "#f6dcc4"}
 
@@ -156,6 +158,24 @@ def plot_episodes(env: str, label: str, runs: list[dict[str, Any]], out: Path) -
     return save_figure(fig, out / f"episodes_{env}_{label}.png", dpi=90)
 
 
+def plot_prospective(env: str, label: str, runs: list[dict[str, Any]], out: Path) -> Path | None:
+    """Scatter of predicted score at selection against achieved performance, one colour per
+    graph; None for a method without exploitation designs (random)."""
+    pairs = prospective_pairs(runs)
+    if not pairs:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.2, 4))
+    for graph in sorted({p["morphology"] for p in pairs}):
+        mine = [p for p in pairs if p["morphology"] == graph]
+        ax.scatter([p["score"] for p in mine], [p["performance"] for p in mine], label=graph, s=22)
+    ax.set(xlabel="score when chosen (advisor's prediction)", ylabel="performance achieved (best return)",
+           title=f"{env} / {label}: exploitation designs, all seeds")
+    ax.legend(fontsize=7, title="graph", title_fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, out / f"prospective_{env}_{label}.png", dpi=100)
+
+
 def write_report(runs: str | Path, out: str | Path) -> dict[str, Any]:
     """Read every run under `runs`, write the PNGs and summary.md to `out`; return the file list
     and the per-run results (without per-episode returns)."""
@@ -168,6 +188,7 @@ def write_report(runs: str | Path, out: str | Path) -> dict[str, Any]:
             continue
         files += [plot_best_so_far(env, groups, out), plot_top3(env, groups, out), plot_per_morphology(env, groups, out)]
         files += [plot_episodes(env, label, rs, out) for label, rs in sorted(groups.items())]
+        files += [f for label, rs in sorted(groups.items()) if (f := plot_prospective(env, label, rs, out))]
     files.append(write_text_atomic(out / "summary.md", summary_markdown(results)))
     brief = [{k: v for k, v in r.items() if k != "cycles"} for r in results]
     return {"files": [str(f) for f in files], "runs": brief}

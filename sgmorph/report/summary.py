@@ -8,6 +8,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from sgmorph.design.calibration import MIN_DESIGNS_PER_GRAPH, rank_agreement
+
 
 def _ms(values: Sequence[float]) -> str:
     """'mean ± std' of a list (or '–')."""
@@ -39,6 +41,17 @@ def group_runs(results: Sequence[dict[str, Any]], env: str) -> dict[str, list[di
     return groups
 
 
+def prospective_pairs(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """(morphology, score when chosen, performance achieved) of every exploitation design built."""
+    return [{"morphology": c["morphology"], "score": c["predicted_score"], "performance": c["best_return"]}
+            for r in runs for c in r["cycles"]
+            if c["kind"] == "exploit" and c.get("predicted_score") is not None and c["episodes"] >= c["planned_episodes"]]
+
+
+def _rho(value: float | None) -> str:
+    return "–" if value is None else f"{value:+.2f}"
+
+
 def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
     """summary.md: one section per family."""
     lines = ["# Co-adaptation report", "",
@@ -61,6 +74,21 @@ def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
                 f"| {label} | {len(rs)} ({seeds}) | {built} | {sum(r['episodes'] for r in rs)} | "
                 f"{_ms([r['best']['best_return'] for r in rs if r['best']])} | {_ms([_top3_of(r) for r in rs])} | "
                 f"{_ms(exploit)} | {_ms(explore)} | {_ms([gain_over_pool(r) for r in rs])} | {where} |")
+        lines += ["", "### Prospective calibration", "",
+                  "Spearman ρ between the advisor's score of each exploitation design when it was chosen and "
+                  "the performance the design then achieved, pooled over the seeds; within graphs: the mean "
+                  f"over graphs with {MIN_DESIGNS_PER_GRAPH}+ such designs.", "",
+                  "| method | exploitation designs | ρ overall | ρ within graphs (graphs) | choices per graph |",
+                  "|---|---|---|---|---|"]
+        for label, rs in sorted(groups.items()):
+            pairs = prospective_pairs(rs)
+            if not pairs:
+                continue
+            c = rank_agreement(pairs, min_episodes=1)
+            graphs = sorted({p["morphology"] for p in pairs})
+            counts = ", ".join(f"{g} {sum(p['morphology'] == g for p in pairs)}" for g in graphs)
+            lines.append(f"| {label} | {c.designs} | {_rho(c.spearman)} | {_rho(c.spearman_within_graph)} "
+                         f"({c.graphs_within}) | {counts} |")
         lines += ["", "### Top-3 designs per method (over all its seeds)", ""]
         for label, rs in sorted(groups.items()):
             designs = sorted(((c, r) for r in rs for c in r["cycles"]), key=lambda cr: -cr[0]["best_return"])[:3]
