@@ -67,7 +67,9 @@ def register(app: typer.Typer) -> None:
                 episodes = bar.add_task("episodes", total=None, info="")
 
                 def show(event: dict[str, Any]) -> None:
-                    if event["event"] == "cycle":
+                    if event["event"] == "pretrain":
+                        bar.update(designs, info=f"pretraining the generalist ({event['updates']} updates)")
+                    elif event["event"] == "cycle":
                         bar.update(designs, total=event["cycles"], completed=event["cycle"] - 1,
                                    info=f"{event['kind']} {event['morphology']}")
                         bar.update(episodes, total=event["episodes"], completed=event["done"], info="")

@@ -62,3 +62,40 @@ def test_runs_differing_only_in_seed_share_a_curve() -> None:
 def test_report_without_runs_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(ReportError, match="no co-adaptation runs"):
         write_report(tmp_path / "nothing", tmp_path / "out")
+
+
+def test_report_compares_each_choice_with_what_it_achieved(tmp_path: Path) -> None:
+    """Prospective calibration: the score recorded when an exploitation design was chosen sits
+    beside the performance that design then achieved, in the run results, a PNG and summary.md."""
+    runs = tmp_path / "runs"
+    for seed in (0, 1, 2):
+        coadapt(runs, micro("sgmorph", seed=seed, cycles=4), threads=1)
+    result = write_report(runs, tmp_path / "report")
+    from sgmorph.coadapt import run_results
+
+    cycles = [c for p in sorted(runs.iterdir()) for c in run_results(p)["cycles"]]
+    exploit = [c for c in cycles if c["kind"] == "exploit"]
+    assert len(exploit) == 6 and all(isinstance(c["predicted_score"], float) for c in exploit)
+    assert all(c["predicted_score"] is None for c in cycles if c["kind"] != "exploit")
+    png = tmp_path / "report" / "prospective_halfcheetah_sgmorph.png"
+    assert str(png) in result["files"] and png.read_bytes()[:4] == b"\x89PNG"
+    summary = (tmp_path / "report" / "summary.md").read_text()
+    assert "### Prospective calibration" in summary and "| sgmorph | 6 |" in summary
+
+
+def test_the_generalist_is_pretrained_before_it_first_advises(tmp_path: Path) -> None:
+    """With gnn_pretrain_iters the first exploitation choice comes from a generalist that has
+    had those updates on the initial pool, and the count survives in the checkpoints."""
+    from sgmorph.coadapt.plan import open_run, recorded_choice
+    from sgmorph.nn.checkpoint import load_meta
+    from sgmorph.rl.models import model_folder
+
+    spec = micro("sgmorph", gnn_pretrain_iters=7, gnn_start_fraction=1.0)
+    coadapt(tmp_path, spec, threads=1)
+    store = open_run(tmp_path, spec)
+    first_exploit = next(i for i in range(6) if recorded_choice(store, spec.run_id, i))
+    advisor = recorded_choice(store, spec.run_id, first_exploit)["model_id"]
+    (record,) = [r for r in store.models() if r["model_id"] == advisor]
+    meta = load_meta(model_folder(store, record))
+    # gnn_start_fraction 1: no update before the last initial design, one per episode of it
+    assert meta["coadapt_pretrained"] and meta["coadapt_updates"] == 7 + 1

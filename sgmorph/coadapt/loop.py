@@ -45,7 +45,8 @@ from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
-"""progress(event): {"event": "cycle", ...} when a cycle starts, {"event": "episode", ...} after each episode."""
+"""progress(event): {"event": "pretrain", "updates": n} before the generalist's pretraining,
+{"event": "cycle", ...} when a cycle starts, {"event": "episode", ...} after each episode."""
 
 
 def learning_config(scale: Scale, precision: str = "auto") -> LearningConfig:
@@ -92,6 +93,8 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
         morphology, design = cycle.morphology, cycle.design
         if uses_generalist and cycle.kind != "initial" and not learner.pretrained:
             # trained on the initial pool before the generalist first advises or transfers
+            if progress is not None:
+                progress({"event": "pretrain", "updates": s.gnn_pretrain_iters})
             learner.pretrain(s.gnn_pretrain_iters, params_per_node)
             learner.save(i)
         if cycle.kind == "exploit":

@@ -217,10 +217,16 @@ def committed_episodes(store: Store) -> dict[int, int]:
     return {int(r["cycle"]): int(r["n"]) for r in rows}
 
 
-def recorded_choice(store: Store, run_id: str, cycle: int) -> dict[str, Any] | None:
-    """The proposals row selected for an exploitation cycle of the run, if recorded."""
+def recorded_choices(store: Store, run_id: str) -> dict[int, dict[str, Any]]:
+    """The proposals rows selected for the run's exploitation cycles, by cycle (the first recorded wins)."""
+    chosen: dict[int, dict[str, Any]] = {}
     for row in store.query("SELECT * FROM proposals ORDER BY created_at"):
         extra = json.loads(row.get("extra") or "{}")
-        if extra.get("run") == run_id and extra.get("cycle") == cycle and extra.get("selected"):
-            return row
-    return None
+        if extra.get("run") == run_id and extra.get("cycle") is not None and extra.get("selected"):
+            chosen.setdefault(int(extra["cycle"]), row)
+    return chosen
+
+
+def recorded_choice(store: Store, run_id: str, cycle: int) -> dict[str, Any] | None:
+    """The proposals row selected for an exploitation cycle of the run, if recorded."""
+    return recorded_choices(store, run_id).get(cycle)

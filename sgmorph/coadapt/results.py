@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from sgmorph.coadapt.plan import (
-    EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
+    EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file, recorded_choices,
 )
 from sgmorph.design.calibration import performance
 from sgmorph.store import Store
@@ -32,8 +32,7 @@ def run_results(root: str | Path) -> dict[str, Any]:
     rows = store.query('SELECT seed, morphology, design_id, design, "return" FROM episodes '
                        "WHERE seed IS NOT NULL ORDER BY seed")
     # the advisor's score of each exploitation design when it was chosen (prospective calibration)
-    chosen = {int(r["cycle"]): float(r["score"]) for r in store.query("SELECT * FROM proposals")
-              if r.get("selected") and r.get("cycle") is not None}
+    chosen = {cycle: float(row["score"]) for cycle, row in recorded_choices(store, spec.run_id).items()}
     per_cycle: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
         per_cycle.setdefault(cycle_of_seed(int(r["seed"])), []).append(r)
