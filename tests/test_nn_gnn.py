@@ -14,19 +14,19 @@ import numpy as np
 from sgmorph.config import GraphSACConfig
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import TORSO, MorphGraph, load_family
-from sgmorph.nn.gnn import GraphPolicy, GraphQ
+from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
 from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
 from sgmorph.rl.graph_sac import Generalist
 
-SMALL = dict(hidden_state=16, message_size=16, rounds=4, output_hidden=(32, 32))
+SMALL = GNNShape(hidden_state=16, message_size=16, rounds=4, output_hidden=(32, 32))
 D = 2  # design params per node
 F_IN = 5 + 2 + D
 
 
 def nets(seed: int = 0) -> tuple[GraphPolicy, GraphQ]:
     torch.manual_seed(seed)
-    return GraphPolicy(F_IN, **SMALL).double(), GraphQ(F_IN, **SMALL).double()
+    return GraphPolicy(F_IN, SMALL).double(), GraphQ(F_IN, SMALL).double()
 
 
 def random_inputs(n: int, m: int, seed: int) -> tuple[torch.Tensor, ...]:
@@ -93,7 +93,7 @@ def test_batch_mixing_graphs_equals_each_graph_alone() -> None:
 def test_design_grid_orders_pairs_design_major() -> None:
     morph = load_family("halfcheetah").morphology("hc3b")
     torch.manual_seed(0)
-    policy = GraphPolicy(5 + 2 + 1, **SMALL).double()
+    policy = GraphPolicy(5 + 2 + 1, SMALL).double()
     g, nodes, _, _ = random_inputs(3, 4, seed=3)
     designs = morph.design_space.sample(2, seed=0)
     feats = design_features(morph.design_space, designs).double()

@@ -19,6 +19,7 @@ from typing import Any
 import jsonschema
 
 from sgmorph.errors import SpecError, UnknownMorphologyError
+from sgmorph.userfiles import read_json
 from sgmorph.morphology.graph import TORSO, DesignSpace, MorphGraph, Morphology, NodeSpec, Param
 
 BUILTIN_FAMILIES = ("halfcheetah", "crawler", "multiped", "multiped-stairs")
@@ -63,12 +64,7 @@ def _search_path(name: str) -> Path | None:
 
 
 def _read_spec(path: Path) -> dict[str, Any]:
-    try:
-        spec = json.loads(path.read_text())
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read family file: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise SpecError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from None
+    spec = read_json(path, "family file", SpecError)
     errors = sorted(jsonschema.Draft202012Validator(_schema()).iter_errors(spec), key=lambda e: list(e.path))
     if errors:
         err = errors[0]

@@ -25,6 +25,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from sgmorph.errors import SgmorphError
+from sgmorph.userfiles import read_json
 
 FORMAT = "sgmorph-checkpoint/1"
 WEIGHTS = "weights.safetensors"
@@ -59,12 +60,7 @@ def save_checkpoint(folder: str | Path, tensors: dict[str, torch.Tensor], meta: 
 def load_meta(folder: str | Path) -> dict[str, Any]:
     """The model.json of a checkpoint folder (format checked)."""
     path = Path(folder) / META
-    try:
-        meta = json.loads(path.read_text())
-    except OSError as exc:
-        raise CheckpointError(f"{path}: cannot read checkpoint description: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: not valid JSON: {exc.msg}") from None
+    meta = read_json(path, "checkpoint description", CheckpointError)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not an sgmorph checkpoint (expected format {FORMAT!r})")
     return meta

@@ -16,6 +16,8 @@ per forward pass; W_h h is computed per node before it is gathered onto the edge
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 
@@ -87,21 +89,31 @@ class MessagePassing(nn.Module):
         return h
 
 
+@dataclass(frozen=True)
+class GNNShape:
+    """Sizes of a message-passing network and its output net (paper, Appendix table (b))."""
+
+    hidden_state: int = 64
+    message_size: int = 64
+    rounds: int = 4
+    output_hidden: tuple[int, ...] = (256, 256)
+
+    def message_passing(self, in_features: int) -> MessagePassing:
+        return MessagePassing(in_features, self.hidden_state, self.message_size, self.rounds)
+
+    def output(self, out_features: int) -> MLP:
+        return MLP(self.hidden_state, self.output_hidden, out_features)
+
+
 class GraphPolicy(nn.Module):
     """Per-node tanh-Gaussian policy: one (mean, log-std) per node, i.e. per joint."""
 
     def __init__(
-        self,
-        in_features: int,
-        hidden_state: int = 64,
-        message_size: int = 64,
-        rounds: int = 4,
-        output_hidden: tuple[int, ...] = (256, 256),
-        log_std_bounds: tuple[float, float] = (-20.0, 2.0),
+        self, in_features: int, shape: GNNShape = GNNShape(), log_std_bounds: tuple[float, float] = (-20.0, 2.0)
     ) -> None:
         super().__init__()
-        self.gnn = MessagePassing(in_features, hidden_state, message_size, rounds)
-        self.output = MLP(hidden_state, output_hidden, 2)
+        self.gnn = shape.message_passing(in_features)
+        self.output = shape.output(2)
         self.log_std_bounds = log_std_bounds
 
     def forward(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
@@ -114,18 +126,10 @@ class GraphPolicy(nn.Module):
 class GraphQ(nn.Module):
     """Twin per-node Q networks (node input ++ the node's action); Q of a transition = node average."""
 
-    def __init__(
-        self,
-        in_features: int,
-        hidden_state: int = 64,
-        message_size: int = 64,
-        rounds: int = 4,
-        output_hidden: tuple[int, ...] = (256, 256),
-        k: int = 2,
-    ) -> None:
+    def __init__(self, in_features: int, shape: GNNShape = GNNShape(), k: int = 2) -> None:
         super().__init__()
-        self.gnns = nn.ModuleList(MessagePassing(in_features + 1, hidden_state, message_size, rounds) for _ in range(k))
-        self.outputs = nn.ModuleList(MLP(hidden_state, output_hidden, 1) for _ in range(k))
+        self.gnns = nn.ModuleList(shape.message_passing(in_features + 1) for _ in range(k))
+        self.outputs = nn.ModuleList(shape.output(1) for _ in range(k))
 
     def forward(self, batch: GraphBatch, action: Tensor) -> Tensor:
         """Node-level Q values [K, nodes] for per-node actions [nodes]."""

@@ -25,7 +25,7 @@ from torch import Tensor
 
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
-from sgmorph.nn.gnn import GraphPolicy, GraphQ
+from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import matmul_precision
@@ -92,10 +92,10 @@ class Generalist:
         self.config = c = config or GraphSACConfig()
         self.params_per_node = params_per_node
         in_features = GLOBAL_DIM + NODE_DIM + params_per_node
-        sizes = dict(hidden_state=c.hidden_state, message_size=c.message_size, rounds=c.rounds, output_hidden=c.output_hidden)
-        self.actor = GraphPolicy(in_features, log_std_bounds=(c.log_std_min, c.log_std_max), **sizes)
-        self.critic = GraphQ(in_features, **sizes)
-        self.critic_target = GraphQ(in_features, **sizes)
+        shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
+        self.actor = GraphPolicy(in_features, shape, log_std_bounds=(c.log_std_min, c.log_std_max))
+        self.critic = GraphQ(in_features, shape)
+        self.critic_target = GraphQ(in_features, shape)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.optimizer = make_adam([(self.actor.parameters(), c.actor_lr), (self.critic.parameters(), c.critic_lr)])
