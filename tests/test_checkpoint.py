@@ -114,3 +114,31 @@ def test_a_generalist_loaded_for_a_morphology_must_fit_its_design(tmp_path: Path
     assert meta["model_id"] == model_id and not gen.actor.training and not gen.critic.training
     with pytest.raises(CheckpointError, match=f"generalist {model_id} takes 1 design values per node, crawler has 2"):
         load_generalist(folder, morphology=get_morphology("crawler", "cr3"))
+
+
+def test_a_generalist_without_its_input_layout_is_refused_with_a_line_to_retrain(tmp_path: Path) -> None:
+    """A generalist saved before the body-layout inputs (no input_layout in model.json) cannot be
+    read as one that sees the body: propose says which model and to retrain it, exit 1."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from sgmorph.collect import RandomPolicy, collect
+    from sgmorph_cli.app import app
+
+    config = LearningConfig.from_dict(SMALL)
+    store = Store(tmp_path)
+    m = get_morphology("halfcheetah", "hc2")
+    collect(store, m, "random", episodes=1, policy=RandomPolicy(m.dof, seed=0), seed=0, max_steps=3)
+    model_id = save_model(store, "generalist", Generalist(1, config.graph_sac), {"family": "halfcheetah"}, config)
+    folder = model_folder(store, find_model(store, "generalist", "halfcheetah", model_id))
+    meta = json.loads((folder / "model.json").read_text())
+    assert meta["shapes"]["input_layout"]["body"] == ["mount", "lateral", "rest_angle", "depth"]
+    del meta["shapes"]["input_layout"]
+    (folder / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match=f"generalist {model_id} was saved without an input layout"):
+        load_generalist(folder)
+    result = CliRunner().invoke(app, ["propose", "--env", "halfcheetah", "--store", str(tmp_path),
+                                      "--particles", "2", "--pso-iters", "1"])
+    assert result.exit_code == 1 and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and model_id in result.stderr and "retrain" in result.stderr
