@@ -99,3 +99,21 @@ def test_the_generalist_is_pretrained_before_it_first_advises(tmp_path: Path) ->
     meta = load_meta(model_folder(store, record))
     # gnn_start_fraction 1: no update before the last initial design, one per episode of it
     assert meta["coadapt_pretrained"] and meta["coadapt_updates"] == 7 + 1
+
+
+def test_methods_are_paired_by_seed_with_random() -> None:
+    from sgmorph.report.summary import paired_with_random
+
+    def run(label: str, seed: int, best: float, exploit: float, explore: float) -> dict:
+        cycles = [{"kind": "initial", "best_return": 1.0}, {"kind": "exploit", "best_return": exploit},
+                  {"kind": "explore", "best_return": explore}]
+        return {"label": label, "seed": seed, "best": {"best_return": best}, "cycles": cycles}
+
+    groups = {"random": [run("random", 0, 2.0, 0.0, 1.0), run("random", 1, 4.0, 0.0, 3.0)],
+              "sgmorph": [run("sgmorph", 0, 3.0, 2.5, 1.0), run("sgmorph", 1, 3.5, 2.0, 1.0), run("sgmorph", 2, 9.0, 9.0, 1.0)]}
+    lines = paired_with_random(groups)
+    (row,) = [line for line in lines if line.startswith("| sgmorph")]
+    # seed 2 has no random run; means 3.25 against 3.0: +8.3 %, higher on seed 0 only
+    assert row == "| sgmorph | 2 | 3.250 | 3.000 | +8.3% | 1/2 | +0.250 | 1/2 |"
+    assert not [line for line in lines if line.startswith("| random")]
+    assert paired_with_random({"sgmorph": groups["sgmorph"]}) == []

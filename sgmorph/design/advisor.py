@@ -140,21 +140,23 @@ def pinned_spaces(pool: Sequence[Morphology], fixes: dict[str, float]) -> list[P
 
 
 def objective_states(
-    store: Any, morphology: Morphology, limit: int, seed: int, kind: str = DEFAULT_OBJECTIVE_STATES
+    store: Any, morphology: Morphology, limit: int, seed: int, kind: str = DEFAULT_OBJECTIVE_STATES,
+    design_ids: Sequence[str] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """At most `limit` stored states of the graph (a seeded random subset) to average o(ξ, G)
-    over: (obs_global [S, 5], obs_nodes [S, N, 2]); `kind` is one of OBJECTIVE_STATES."""
+    over: (obs_global [S, 5], obs_nodes [S, N, 2]); `kind` is one of OBJECTIVE_STATES. Only
+    episodes of the designs `design_ids` count, if given."""
     if kind not in OBJECTIVE_STATES:
         raise AdvisorError(f"objective states must be one of {', '.join(OBJECTIVE_STATES)}, not {kind!r}")
     rng = np.random.default_rng(seed)
     parts = []
     if kind in ("start", "both"):
         try:
-            parts.append(store.start_states(morphology.family, morphology.id))
+            parts.append(store.start_states(morphology.family, morphology.id, design_ids=design_ids))
         except StoreError as exc:
             raise AdvisorError(f"no start states for {morphology.family}/{morphology.id}: {exc}") from None
     if kind in ("trajectory", "both"):
-        t = store.load_transitions(morphology.family, morphology.id)
+        t = store.load_transitions(morphology.family, morphology.id, design_ids=design_ids)
         if len(t) == 0:
             raise AdvisorError(f"no stored states of {morphology.family}/{morphology.id}")
         parts.append((t.obs_global, t.obs_nodes))

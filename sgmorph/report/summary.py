@@ -48,6 +48,40 @@ def prospective_pairs(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             if c["kind"] == "exploit" and c.get("predicted_score") is not None and c["episodes"] >= c["planned_episodes"]]
 
 
+def paired_with_random(groups: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Markdown lines: each method against the random method of the same seeds (every method of
+    a seed starts from the same initial pool): best design, and the mean performance of its
+    exploitation designs against that of random's designs after the pool."""
+    random_runs = next((rs for label, rs in groups.items() if label.split("-")[0] == "random"), None)
+    if random_runs is None:
+        return []
+    by_seed = {r["seed"]: r for r in random_runs}
+
+    def after_pool(run: dict[str, Any], kind: str) -> float:
+        return float(np.mean([c["best_return"] for c in run["cycles"] if c["kind"] == kind] or [np.nan]))
+
+    lines = ["", "### Paired by seed with the random method", "",
+             "On the seeds both ran: the method's best design against random's (mean over the seeds, the "
+             "relative difference of the means, seeds where the method is higher), and the mean performance "
+             "of the method's exploitation designs − that of random's designs after the pool.", "",
+             "| method | seeds | best design | random's best | difference | higher | exploitation − random designs | higher |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label, rs in sorted(groups.items()):
+        pairs = [(r, by_seed[r["seed"]]) for r in rs if r["seed"] in by_seed and r is not by_seed[r["seed"]]]
+        pairs = [(r, q) for r, q in pairs if r["best"] and q["best"]]
+        if not pairs:
+            continue
+        best = np.array([r["best"]["best_return"] for r, _ in pairs])
+        base = np.array([q["best"]["best_return"] for _, q in pairs])
+        relative = f"{best.mean() / base.mean() - 1:+.1%}" if base.mean() > 0 else "–"
+        gain = [after_pool(r, "exploit") - after_pool(q, "explore") for r, q in pairs]
+        finite = [g for g in gain if np.isfinite(g)]
+        lines.append(f"| {label} | {len(pairs)} | {best.mean():.3f} | {base.mean():.3f} | {relative} | "
+                     f"{int((best > base).sum())}/{len(pairs)} | "
+                     + (f"{np.mean(finite):+.3f} | {sum(g > 0 for g in finite)}/{len(finite)} |" if finite else "– | – |"))
+    return lines
+
+
 def _rho(value: float | None) -> str:
     return "–" if value is None else f"{value:+.2f}"
 
@@ -74,6 +108,7 @@ def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
                 f"| {label} | {len(rs)} ({seeds}) | {built} | {sum(r['episodes'] for r in rs)} | "
                 f"{_ms([r['best']['best_return'] for r in rs if r['best']])} | {_ms([_top3_of(r) for r in rs])} | "
                 f"{_ms(exploit)} | {_ms(explore)} | {_ms([gain_over_pool(r) for r in rs])} | {where} |")
+        lines += paired_with_random(groups)
         lines += ["", "### Prospective calibration", "",
                   "Spearman ρ between the advisor's score of each exploitation design when it was chosen and "
                   "the performance the design then achieved, pooled over the seeds; within graphs: the mean "
