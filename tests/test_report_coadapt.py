@@ -117,3 +117,16 @@ def test_methods_are_paired_by_seed_with_random() -> None:
     assert row == "| sgmorph | 2 | 3.250 | 3.000 | +8.3% | 1/2 | +0.250 | 1/2 |"
     assert not [line for line in lines if line.startswith("| random")]
     assert paired_with_random({"sgmorph": groups["sgmorph"]}) == []
+
+
+def test_prospective_rho_compares_each_advisor_on_its_own_scale() -> None:
+    """Two runs whose advisors order their choices perfectly but on scales 100x apart: per run
+    and pooled after standardising, ρ = 1; the raw pooled ρ is fooled by the scales."""
+    from sgmorph.report.summary import prospective_rho
+
+    pairs = [{"run": "a", "morphology": "hc2", "score": s, "performance": p} for s, p in ((1.0, 5.0), (2.0, 6.0), (3.0, 7.0))]
+    pairs += [{"run": "b", "morphology": "hc4", "score": s, "performance": p} for s, p in ((100.0, 1.0), (200.0, 2.0), (300.0, 3.0))]
+    rho = prospective_rho(pairs)
+    assert rho["per_run"] == pytest.approx(1.0) and rho["runs"] == 2
+    assert rho["pooled"] == pytest.approx(1.0) and rho["within_graph"] == pytest.approx(1.0) and rho["graphs_within"] == 2
+    assert rho["pooled_raw"] < 0.9

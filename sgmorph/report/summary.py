@@ -8,7 +8,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sgmorph.design.calibration import MIN_DESIGNS_PER_GRAPH, rank_agreement
+from sgmorph.design.calibration import MIN_DESIGNS_PER_GRAPH, rank_agreement, spearman
 
 
 def _ms(values: Sequence[float]) -> str:
@@ -42,10 +42,42 @@ def group_runs(results: Sequence[dict[str, Any]], env: str) -> dict[str, list[di
 
 
 def prospective_pairs(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """(morphology, score when chosen, performance achieved) of every exploitation design built."""
-    return [{"morphology": c["morphology"], "score": c["predicted_score"], "performance": c["best_return"]}
+    """(run, morphology, score when chosen, performance achieved) of every exploitation design built."""
+    return [{"run": r["run_id"], "morphology": c["morphology"], "score": c["predicted_score"],
+             "performance": c["best_return"]}
             for r in runs for c in r["cycles"]
             if c["kind"] == "exploit" and c.get("predicted_score") is not None and c["episodes"] >= c["planned_episodes"]]
+
+
+def standardised_per_run(pairs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The pairs with score and performance standardised within each run (z-scores): every run
+    has its own advisor, whose scores are on its own scale, and its own seed, whose designs do
+    better or worse as a whole; only the order within a run says whether the advisor chose well."""
+    def z(values: list[float]) -> np.ndarray:
+        v = np.asarray(values, dtype=np.float64)
+        # rounded, so that equal standings in two runs tie exactly
+        return np.round((v - v.mean()) / v.std(), 9) if v.std() > 0 else np.zeros_like(v)
+
+    out = []
+    for run in sorted({p["run"] for p in pairs}):
+        mine = [p for p in pairs if p["run"] == run]
+        scores, perf = z([p["score"] for p in mine]), z([p["performance"] for p in mine])
+        out += [{**p, "score": float(a), "performance": float(b)} for p, a, b in zip(mine, scores, perf)]
+    return out
+
+
+def prospective_rho(pairs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Prospective ρ of a method's pairs: the mean over runs of each run's own ρ, ρ of the pairs
+    pooled with scores standardised per run (overall and within graphs), and ρ of the raw
+    scores pooled."""
+    runs = sorted({p["run"] for p in pairs})
+    per_run = [spearman([p["score"] for p in pairs if p["run"] == r], [p["performance"] for p in pairs if p["run"] == r])
+               for r in runs]
+    known = [v for v in per_run if v is not None]
+    standard = rank_agreement(standardised_per_run(pairs), min_episodes=1)
+    return {"designs": len(pairs), "per_run": float(np.mean(known)) if known else None, "runs": len(known),
+            "pooled": standard.spearman, "within_graph": standard.spearman_within_graph,
+            "graphs_within": standard.graphs_within, "pooled_raw": rank_agreement(pairs, min_episodes=1).spearman}
 
 
 def paired_with_random(groups: dict[str, list[dict[str, Any]]]) -> list[str]:
@@ -111,19 +143,24 @@ def summary_markdown(results: Sequence[dict[str, Any]]) -> str:
         lines += paired_with_random(groups)
         lines += ["", "### Prospective calibration", "",
                   "Spearman ρ between the advisor's score of each exploitation design when it was chosen and "
-                  "the performance the design then achieved, pooled over the seeds; within graphs: the mean "
-                  f"over graphs with {MIN_DESIGNS_PER_GRAPH}+ such designs.", "",
-                  "| method | exploitation designs | ρ overall | ρ within graphs (graphs) | choices per graph |",
-                  "|---|---|---|---|---|"]
+                  "the performance the design then achieved. Each run has its own advisor, whose scores are on "
+                  "its own scale, and each seed does better or worse as a whole: *per run* is the mean over runs of "
+                  "each run's ρ; *pooled* ranks all the method's designs with score and performance standardised "
+                  "within each run, overall and within graphs "
+                  f"(the mean over graphs with {MIN_DESIGNS_PER_GRAPH}+ such designs); *raw* pools the scores as "
+                  "recorded.", "",
+                  "| method | exploitation designs | ρ per run (runs) | ρ pooled | ρ within graphs (graphs) | ρ raw | "
+                  "choices per graph |",
+                  "|---|---|---|---|---|---|---|"]
         for label, rs in sorted(groups.items()):
             pairs = prospective_pairs(rs)
             if not pairs:
                 continue
-            c = rank_agreement(pairs, min_episodes=1)
+            rho = prospective_rho(pairs)
             graphs = sorted({p["morphology"] for p in pairs})
             counts = ", ".join(f"{g} {sum(p['morphology'] == g for p in pairs)}" for g in graphs)
-            lines.append(f"| {label} | {c.designs} | {_rho(c.spearman)} | {_rho(c.spearman_within_graph)} "
-                         f"({c.graphs_within}) | {counts} |")
+            lines.append(f"| {label} | {rho['designs']} | {_rho(rho['per_run'])} ({rho['runs']}) | {_rho(rho['pooled'])} | "
+                         f"{_rho(rho['within_graph'])} ({rho['graphs_within']}) | {_rho(rho['pooled_raw'])} | {counts} |")
         lines += ["", "### Top-3 designs per method (over all its seeds)", ""]
         for label, rs in sorted(groups.items()):
             designs = sorted(((c, r) for r in rs for c in r["cycles"]), key=lambda cr: -cr[0]["best_return"])[:3]
