@@ -169,7 +169,7 @@ def plot_prospective(env: str, label: str, runs: list[dict[str, Any]], out: Path
     for graph in sorted({p["morphology"] for p in pairs}):
         mine = [p for p in pairs if p["morphology"] == graph]
         ax.scatter([p["score"] for p in mine], [p["performance"] for p in mine], label=graph, s=22)
-    ax.set(xlabel="score when chosen (advisor's prediction)", ylabel="performance achieved (best return)",
+    ax.set(xlabel="score when chosen (each run's advisor on its own scale)", ylabel="performance achieved (best return)",
            title=f"{env} / {label}: exploitation designs, all seeds")
     ax.legend(fontsize=7, title="graph", title_fontsize=7)
     fig.tight_layout()
