@@ -93,9 +93,9 @@ class GraphSACConfig:
     """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
     compile: str = "auto"
     """torch.compile the networks in `train-generalist`: always, never, or auto = when the run
-    makes at least COMPILE_MIN_UPDATES bfloat16 updates (compiling costs ~30 s once per process
-    and gave ~1.4x the bfloat16 updates/s, but no gain in float32; results differ from
-    uncompiled ones in the last bits)."""
+    makes at least COMPILE_MIN_UPDATES bfloat16 updates (compiling costs ~30 s once per process;
+    it gave ~1.4x the bfloat16 updates/s with the earlier stacked critic pass and ×1.0 with the
+    current update, docs/benchmarks.md; results differ from uncompiled ones in the last bits)."""
 
 
 @dataclass

@@ -72,8 +72,8 @@ def should_compile(setting: str, updates: int, precision: str) -> bool:
     bfloat16 updates on a machine with a C++ compiler (torch.compile's CPU backend builds C++).
 
     Only bfloat16 (`precision` as resolved by sgmorph.nn.precision): compiling gave 1.2-1.5x
-    the bfloat16 updates/s on the host with native bfloat16, but 0.6-1.0x the float32 ones on
-    a host without it (docs/benchmarks.md)."""
+    the bfloat16 updates/s with the earlier stacked critic pass, ×1.0 with the current update,
+    and 0.6-1.0x the float32 ones on a host without native bfloat16 (docs/benchmarks.md)."""
     if setting == "auto":
         compiler = os.environ.get("CXX") or "g++"
         return (
