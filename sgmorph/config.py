@@ -28,13 +28,13 @@ from sgmorph.userfiles import read_yaml
 
 
 PRECISIONS = ("auto", "float32", "bfloat16")
+"""Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
 OBJECTIVE_STATES = ("start", "trajectory", "both")
 """What the design objective o(ξ, G) averages over: step-0 states of stored episodes (the
 paper's s0), states along stored trajectories (any step, any design of the graph: the
 paper's "states reused from previously seen morphologies"), or half of each
 (sgmorph.design.advisor.objective_states; docs/advisor.md says why the default is what it is)."""
 DEFAULT_OBJECTIVE_STATES = "both"
-"""Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
 COMPILE_CHOICES = ("auto", "always", "never")
 """Values of `graph_sac.compile`."""
 GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")

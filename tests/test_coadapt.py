@@ -12,7 +12,7 @@ from sgmorph.coadapt import METHODS, RunError, RunSpec, coadapt, load_spec, make
 from sgmorph.coadapt.loop import learning_config
 from sgmorph.coadapt.plan import EPISODE_STRIDE, committed_episodes, cycle_at, generalist_start_cycle, num_cycles, open_run
 from sgmorph.coadapt.policies import prior_update
-from sgmorph.coadapt.predictor import fit_predictor, predictor_ranking
+from sgmorph.coadapt.predictor import best_returns, fit_predictor, rank_by_predictor
 from sgmorph.morphology import get_morphology
 from sgmorph.rl.replay import Batch
 from sgmorph.rl.sac import Specialist
@@ -125,15 +125,24 @@ def test_predictor_finds_the_design_with_the_best_return(tmp_path) -> None:
     model, mean, std = fit_predictor(data, seed=0)
     assert std > 0 and model is not None
 
-    class Store:  # the two reads predictor_ranking makes
-        def morphologies(self, family):
-            return [{"morphology": "hc2"}]
-
-        def designs(self, family, morphology_id):
-            return [{"design": x.tolist(), "best_return": r} for _, x, r in data]
-
-    ranked, selected = predictor_ranking(Store(), [hc2], particles=16, pso_iters=15, seed=0)
+    ranked, selected = rank_by_predictor(data, [hc2], particles=16, pso_iters=15, seed=0)
     assert selected == 1 and ranked[0]["design"][0] > 0.5 and ranked[0]["design"][1] < 0.3
+
+
+def test_the_predictors_dataset_is_each_stored_designs_performance(tmp_path) -> None:
+    """best_returns reads a real store: one row per stored design, its best episodic return."""
+    from sgmorph.collect import RandomPolicy, collect
+    from sgmorph.store import Store
+
+    store = Store(tmp_path / "store")
+    hc2 = get_morphology("halfcheetah", "hc2")
+    for k, design in enumerate(hc2.design_space.sample(2, seed=1)):
+        collect(store, hc2, design, episodes=2, policy=RandomPolicy(2, seed=k), seed=k, max_steps=5)
+    rows = best_returns(store, [hc2, get_morphology("halfcheetah", "hc4")])  # hc4: nothing stored
+    stored = {r["design_id"]: r for r in store.designs("halfcheetah", "hc2")}
+    assert len(rows) == 2 == len(stored) and all(m.id == "hc2" for m, _, _ in rows)
+    best = sorted(r["best_return"] for r in stored.values())
+    assert sorted(p for _, _, p in rows) == pytest.approx(best)
 
 
 def test_committed_episodes_count_by_cycle(tmp_path) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from sgmorph.design.calibration import stored_performance
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import optimise_design
 from sgmorph.design.selection import rank_order, select_rank
@@ -74,17 +75,22 @@ def fit_predictor(data: Sequence[tuple[Morphology, np.ndarray, float]], seed: in
 
 
 def best_returns(store: Store, graphs: Sequence[Morphology]) -> list[tuple[Morphology, np.ndarray, float]]:
-    """The predictor's dataset: one (G, ξ, best episodic return) per stored design."""
-    stored = {r["morphology"] for r in store.morphologies(graphs[0].family)}
-    return [(m, np.asarray(r["design"], dtype=np.float64), float(r["best_return"]))
-            for m in graphs if m.id in stored for r in store.designs(m.family, m.id)]
+    """The predictor's dataset: one (G, ξ, performance) per stored design (design.calibration.performance)."""
+    return [(m, np.asarray(r["design"], dtype=np.float64), r["performance"])
+            for m in graphs for r in stored_performance(store, m, min_episodes=1)]
 
 
 def predictor_ranking(store: Store, graphs: Sequence[Morphology], particles: int, pso_iters: int,
                       seed: int) -> tuple[list[dict[str, Any]], int]:
-    """PSO of the fitted predictor per graph: rows (morphology, design, score) best first and
-    the selected rank (rank selection, as for SG-MOrph)."""
-    model, mean, std = fit_predictor(best_returns(store, graphs), seed)
+    """rank_by_predictor on the store's designs (best_returns)."""
+    return rank_by_predictor(best_returns(store, graphs), graphs, particles, pso_iters, seed)
+
+
+def rank_by_predictor(data: Sequence[tuple[Morphology, np.ndarray, float]], graphs: Sequence[Morphology],
+                      particles: int, pso_iters: int, seed: int) -> tuple[list[dict[str, Any]], int]:
+    """PSO per graph of a predictor fitted to (G, ξ, performance) rows: rows (morphology, design,
+    score) best first and the selected rank (rank selection, as for SG-MOrph)."""
+    model, mean, std = fit_predictor(data, seed)
     model.eval()
     rows = []
     for k, morphology in enumerate(graphs):

@@ -76,15 +76,16 @@ class MorphGraph:
     def num_nodes(self) -> int:
         return len(self.nodes)
 
-    def root(self, i: int) -> int:
-        """The limb on the torso that node i's leg starts from."""
-        while self.parents[i] != TORSO:
-            i = self.parents[i]
-        return i
+    def chain(self, i: int) -> list[int]:
+        """Node i and its ancestors, up to the limb on the torso that its leg starts from."""
+        nodes = [i]
+        while self.parents[nodes[-1]] != TORSO:
+            nodes.append(self.parents[nodes[-1]])
+        return nodes
 
     def leg_mount(self, i: int) -> float:
         """Where node i's leg is mounted along the torso: the mount of its root limb."""
-        return self.mount[self.root(i)]
+        return self.mount[self.chain(i)[-1]]
 
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Return (edge_index [2, E] of (source, target) int64, features [E, len(EDGE_FEATURES)] float32)."""
@@ -117,11 +118,7 @@ class MorphGraph:
 
     def depth(self, i: int) -> int:
         """Number of limbs between node i and the torso (root limbs have depth 0)."""
-        d = 0
-        while self.parents[i] != TORSO:
-            i = self.parents[i]
-            d += 1
-        return d
+        return len(self.chain(i)) - 1
 
     def permuted(self, order: list[int]) -> "MorphGraph":
         """The same graph with node k of the result being node order[k] of this one."""
