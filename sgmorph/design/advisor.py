@@ -26,7 +26,7 @@ import torch
 from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES
 from sgmorph.design.calibration import DEFAULT_MIN_EPISODES, Calibration, calibrate
 from sgmorph.design.generalist import find_generalist
-from sgmorph.design.objective import DEFAULT_CHUNK, GeneralistNets, Objective, search_precision
+from sgmorph.design.objective import GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
@@ -173,21 +173,6 @@ def _subset(obs_global: torch.Tensor, obs_nodes: torch.Tensor, limit: int, rng: 
     return obs_global[keep], obs_nodes[keep]
 
 
-def graph_objective(
-    generalist: GeneralistNets,
-    store: Any,
-    morphology: Morphology,
-    start_states: int = DEFAULT_START_STATES,
-    seed: int = 0,
-    states: str = DEFAULT_OBJECTIVE_STATES,
-    precision: str = "float32",
-    chunk_transitions: int = DEFAULT_CHUNK,
-) -> Objective:
-    """o(ξ, G) of one graph under the generalist, over its stored states (objective_states)."""
-    s_global, s_nodes = objective_states(store, morphology, start_states, seed, states)
-    return Objective(generalist, morphology, s_global, s_nodes, chunk_transitions, precision)
-
-
 def pool_objectives(
     generalist: GeneralistNets,
     store: Any,
@@ -196,8 +181,10 @@ def pool_objectives(
     seed: int = 0,
     states: str = DEFAULT_OBJECTIVE_STATES,
 ) -> list[Objective]:
-    """The float32 objective of every graph of the pool (graph k's states drawn with seed + k)."""
-    return [graph_objective(generalist, store, m, start_states, seed + k, states) for k, m in enumerate(pool)]
+    """The float32 objective o(ξ, G) of every graph of the pool, over its stored states
+    (objective_states; graph k's drawn with seed + k)."""
+    return [Objective(generalist, m, *objective_states(store, m, start_states, seed + k, states))
+            for k, m in enumerate(pool)]
 
 
 def data_support(store: Any, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
