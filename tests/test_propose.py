@@ -195,6 +195,7 @@ def test_all_pinned_propose_scores_the_pinned_design_like_score(stores):
         (["--morphology", "hc2", "--design", "random"], 2, "not 'random'"),
         (["--morphology", "hc2", "--design", "0.3,x"], 2, "comma-separated numbers"),
         (["--morphology", "hc2", "--design", "0.3,0.3", "--states", "middle"], 2, "--states"),
+        (["--morphology", "hc2", "--design", "0.3,0.3", "--env", "nope"], 1, "unknown family 'nope'"),
     ],
 )
 def test_score_errors_are_one_line(stores, extra, code, message):

@@ -235,6 +235,8 @@ def optimise_pool(
 def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs: Sequence[str] | None
                     ) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
     """The generalist's models row, the candidate pool and the loaded generalist."""
+    if family is not None:
+        load_family(family)  # an unknown family is named as such, not as one without a generalist
     model = find_generalist(store, family, model_id)
     pool = candidate_pool(store, family or str(model["family"]), graphs)
     generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
