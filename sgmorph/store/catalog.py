@@ -5,22 +5,33 @@ Two locks guard `store query`: only SELECT/EXPLAIN statements pass the statement
 and the connection is switched to `enable_external_access = false` (with the store root
 as its only allowed directory) after the views are created, so even a SELECT cannot read
 or write files outside the store, ATTACH, COPY or load extensions.
+
+DuckDB does not verify Parquet page checksums, so before a query runs, every file of each
+view the query names is read once with pyarrow, which does (`verify_views`).
 """
 
 from __future__ import annotations
 
+import csv
+import json
+import re
+import threading
 from pathlib import Path
-from typing import Any
+from typing import Callable, TypeVar
 
 import duckdb
-import pyarrow.parquet as pq
+import pyarrow as pa
 
 from sgmorph.errors import StoreError
-from sgmorph.store.files import DamagedFileError, first_line, reading
+from sgmorph.outputs import write_atomic
+from sgmorph.store.files import HINT, DamagedFileError, first_line, open_parquet, verify_file
 from sgmorph.store.listing import Listing
 from sgmorph.store.schema import TABLES, table_schema
 
 READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
+VIEW_RE = re.compile(r"\b(" + "|".join(TABLES) + r")\b", re.IGNORECASE)
+BATCH_ROWS = 64 * 1024
+T = TypeVar("T")
 
 
 def sql_str(text: str) -> str:
@@ -41,6 +52,9 @@ def _view_sql(table: str, files: list[Path]) -> str:
 
 def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB connection with the five views, locked to reading the store."""
+    for path in (p for t in TABLES for p in listing.files(t)):
+        if path.is_dir():  # DuckDB would say only "No files found"
+            open_parquet(path)
     con = duckdb.connect(":memory:")
     try:
         for table in TABLES:  # binding a view reads the footer of each of its files
@@ -78,19 +92,71 @@ def check_read_only(sql: str) -> None:
         raise StoreError(f"store query is read-only: {name} statements are refused (use SELECT)")
 
 
-def run_query(con: duckdb.DuckDBPyConnection, listing: Listing, sql: str) -> list[dict[str, Any]]:
-    """Rows of a read-only query over the views of `listing` as dicts; our errors for refused or
-    failing SQL and for damaged files."""
+def verify_views(listing: Listing, sql: str) -> None:
+    """Check the page checksums of every file of the views `sql` names (DamagedFileError), each
+    file once per listing. A name in a string or comment only costs a needless check."""
+    for table in sorted({name.lower() for name in VIEW_RE.findall(sql)}):
+        for path in listing.files(table):
+            if path not in listing.verified:
+                verify_file(path)
+                listing.verified.add(path)
+
+
+def run_query(con: duckdb.DuckDBPyConnection, listing: Listing, sql: str,
+              consume: Callable[[pa.RecordBatchReader], T], timeout: float | None = None) -> T:
+    """consume(the result's record batches) of a read-only query over the views of `listing`,
+    interrupted after `timeout` seconds; our errors for refused, failing or timed-out SQL
+    and for damaged files."""
     check_read_only(sql)
+    verify_views(listing, sql)
+    timer = threading.Timer(timeout, con.interrupt) if timeout is not None else None
     try:
+        if timer is not None:
+            timer.start()
         result = con.sql(sql)
-        return [] if result is None else result.to_arrow_table().to_pylist()
+        reader = result.to_arrow_reader(BATCH_ROWS) if result is not None else pa.RecordBatchReader.from_batches(pa.schema([]), [])
+        return consume(reader)
+    except duckdb.InterruptException:
+        raise StoreError(f"store query stopped: it ran longer than its timeout of {timeout:g} s") from None
     except duckdb.IOException:
         raise  # a file of the listing went away (compaction): the Store retries on a fresh listing
     except duckdb.PermissionException as exc:
         raise StoreError(f"store query may only read the store's tables: {first_line(exc)}") from None
     except duckdb.Error as exc:
         raise query_error(exc, listing) from None
+    finally:
+        if timer is not None:
+            timer.cancel()
+
+
+def write_csv(reader: pa.RecordBatchReader, path: Path) -> int:
+    """Every row of `reader` as a CSV file at `path` (written atomically); return the row count.
+    Lists and structs are written as JSON, times in ISO 8601, nulls as empty cells."""
+    rows = 0
+
+    def write(tmp: Path) -> None:
+        nonlocal rows
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            out = csv.writer(f)
+            out.writerow(reader.schema.names)
+            for batch in reader:
+                out.writerows([_csv_cell(v) for v in row.values()] for row in batch.to_pylist())
+                rows += batch.num_rows
+
+    write_atomic(path, write)
+    return rows
+
+
+def _csv_cell(value: object) -> object:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, dict)):
+        return json.dumps(value, default=str)
+    if hasattr(value, "isoformat"):
+        return value.isoformat()  # type: ignore[attr-defined]
+    return value
 
 
 def query_error(exc: duckdb.Error, listing: Listing) -> StoreError:
@@ -101,8 +167,7 @@ def query_error(exc: duckdb.Error, listing: Listing) -> StoreError:
     if path:
         return DamagedFileError(path, line)
     if type(exc) is duckdb.Error:  # none of DuckDB's SQL errors: its Parquet reader's libraries failed
-        return StoreError(f"store query failed: {line} (a store file may be damaged; "
-                          "check the store with `sgmorph store validate`)")
+        return StoreError(f"store query failed: {line} (a store file may be damaged; {HINT})")
     return StoreError(f"store query failed: {line}")
 
 
@@ -117,8 +182,7 @@ def _unreadable_footer(listing: Listing) -> Path | None:
     """The first file of the listing whose footer pyarrow cannot read (only asked after a failure)."""
     for path in (p for t in TABLES for p in listing.files(t)):
         try:
-            with reading(path):
-                pq.read_metadata(path)
+            open_parquet(path).close()
         except DamagedFileError:
             return path
     return None

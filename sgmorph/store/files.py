@@ -32,6 +32,9 @@ from sgmorph.errors import StoreError
 COMPRESSION = "lz4"
 ROW_GROUP_SIZE = 256 * 1024
 META_SUPERSEDES = b"sgmorph.supersedes"
+META_CHECKSUMS = b"sgmorph.page_checksums"
+"""Footer key of files written with a CRC-32 on every page (files of older sgmorph versions have none)."""
+HINT = "check the store with `sgmorph store validate`"
 TMP_PREFIX = ".tmp-"
 TMP_SUFFIX = ".partial"
 LOCK_NAME = ".writers.lock"
@@ -81,8 +84,8 @@ def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes
     Refuses to replace an existing file (files are immutable).
     """
     path.parent.mkdir(parents=True, exist_ok=True)
-    if extra_metadata:
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra_metadata})
+    extra = {META_CHECKSUMS: b"crc32", **(extra_metadata or {})}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra})
     tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
     try:
         with open(tmp, "wb") as sink:
@@ -93,6 +96,7 @@ def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes
                 row_group_size=ROW_GROUP_SIZE,
                 use_dictionary=[f.name for f in table.schema if pa.types.is_string(f.type)],
                 write_statistics=True,
+                write_page_checksum=True,  # every read verifies them (open_parquet)
             )
             sink.flush()
             os.fsync(sink.fileno())
@@ -133,16 +137,17 @@ def compact_lock(root: Path) -> Iterator[None]:
 
 
 class DamagedFileError(StoreError):
-    """A committed file that cannot be read as Parquet. Readers stop rather than serve a store
-    with data missing; `store validate` lists it as a problem (`problem`) and leaves it in place."""
+    """A committed file that cannot be read as Parquet, or whose pages fail their checksums.
+    Readers stop rather than serve a store with data missing or changed; `store validate`
+    lists it as a problem (`problem`) and `validate --fix` moves its batch aside."""
 
-    def __init__(self, path: Path, reason: str) -> None:
-        self.path, self.reason = path, reason
-        super().__init__(f"{path}: not a readable Parquet file; check the store with `sgmorph store validate`")
+    def __init__(self, path: Path, reason: str, what: str = "not a readable Parquet file") -> None:
+        self.path, self.reason, self.what = path, reason, what
+        super().__init__(f"{path}: {what}; {HINT}")
 
     @property
     def problem(self) -> str:
-        return f"{self.path}: not a readable Parquet file ({self.reason})"
+        return f"{self.path}: {self.what}" + (f" ({self.reason})" if self.reason else "")
 
 
 @contextlib.contextmanager
@@ -156,7 +161,38 @@ def reading(path: Path) -> Iterator[None]:
     except (OSError, pa.ArrowException) as exc:
         # "Could not open Parquet input source '<path>': Parquet magic bytes not found in footer. Either ..."
         reason = first_line(exc).split("': ", 1)[-1].split(". ")[0].rstrip(".")
+        if "checksum" in reason.lower():
+            raise DamagedFileError(path, reason, "damaged: a page checksum does not match its data") from None
         raise DamagedFileError(path, reason) from None
+
+
+def open_parquet(path: Path) -> pq.ParquetFile:
+    """`path` opened for reading with page checksum verification (close it after use).
+
+    DamagedFileError for a folder in a file's place or a footer that cannot be read."""
+    if path.is_dir():  # pyarrow would read a folder as an (empty) dataset
+        raise DamagedFileError(path, "", "a folder, not a Parquet file")
+    with reading(path):
+        return pq.ParquetFile(path, page_checksum_verification=True)
+
+
+def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """`columns` (default: all) of a store file, every page read checked against its checksum."""
+    with open_parquet(path) as pf, reading(path):
+        return pf.read(columns=columns)
+
+
+def verify_file(path: Path) -> None:
+    """Read every page of `path`, one row group at a time, checking its checksum (DamagedFileError)."""
+    with open_parquet(path) as pf, reading(path):
+        for i in range(pf.num_row_groups):
+            pf.read_row_group(i)
+
+
+def has_checksums(path: Path) -> bool:
+    """Whether `path` was written with page checksums (its footer says so)."""
+    with open_parquet(path) as pf:
+        return (pf.schema_arrow.metadata or {}).get(META_CHECKSUMS) == b"crc32"
 
 
 def first_line(exc: Exception) -> str:
@@ -167,6 +203,6 @@ def first_line(exc: Exception) -> str:
 
 def supersedes(path: Path) -> list[str]:
     """Batches a compacted file replaces (read from its footer)."""
-    with reading(path):
-        meta = pq.read_schema(path).metadata or {}
+    with open_parquet(path) as pf:
+        meta = pf.schema_arrow.metadata or {}
     return json.loads(meta.get(META_SUPERSEDES, b"[]"))

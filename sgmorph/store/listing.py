@@ -44,6 +44,8 @@ class Listing:
     superseded: list[Path]
     unknown: list[Path]
     missing_steps: list[Path]
+    verified: set[Path] = field(default_factory=set)
+    """Files whose page checksums a query has checked (catalog.verify_views)."""
 
     def files(self, table: str) -> list[Path]:
         """All committed files of a table, in a stable order."""

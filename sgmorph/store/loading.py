@@ -16,12 +16,11 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 import torch
 
 from sgmorph.errors import StoreError
 from sgmorph.store.episode import GLOBAL_DIM, NODE_DIM
-from sgmorph.store.files import reading
+from sgmorph.store.files import open_parquet, reading
 from sgmorph.store.listing import Partition
 from sgmorph.store.schema import check_version
 
@@ -88,14 +87,13 @@ FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "creat
 
 
 def _read(path: Path, table: str, columns: list[str]) -> pa.Table:
-    with reading(path):
-        pf = pq.ParquetFile(path)
-    check_version(table, pf.schema_arrow.metadata, str(path))
-    missing = [c for c in columns if c not in pf.schema_arrow.names]
-    if missing:  # pyarrow would raise ArrowInvalid, which is not damage to the file
-        raise StoreError(f"{path}: column {missing[0]!r} is missing; check the store with `sgmorph store validate`")
-    with reading(path):
-        return pf.read(columns=columns)
+    with open_parquet(path) as pf:  # page checksums verified
+        check_version(table, pf.schema_arrow.metadata, str(path))
+        missing = [c for c in columns if c not in pf.schema_arrow.names]
+        if missing:  # pyarrow would raise ArrowInvalid, which is not damage to the file
+            raise StoreError(f"{path}: column {missing[0]!r} is missing; check the store with `sgmorph store validate`")
+        with reading(path):
+            return pf.read(columns=columns)
 
 
 def _keep(table: pa.Table, filters: dict[str, Any]) -> np.ndarray | None:

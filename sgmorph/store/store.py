@@ -13,21 +13,22 @@ import json
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeVar
 
 import duckdb
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
-from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str
+from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str, write_csv
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
-from sgmorph.store.files import file_name, new_batch_id, partition_dir, reading, write_parquet_atomic, writers_lock
+from sgmorph.store.files import file_name, new_batch_id, partition_dir, read_parquet, write_parquet_atomic, writers_lock
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import table_schema
+
+T = TypeVar("T")
 
 if TYPE_CHECKING:  # torch is imported only when training data is loaded (fast CLI start)
     from sgmorph.store.loading import Transitions
@@ -92,8 +93,7 @@ class Store:
             raise StoreError(f"the store {self.root} holds no episodes of {family}/{morphology_id}")
         if not part.morphology_files:
             raise StoreError(f"{self.root}: {family}/{morphology_id} has episodes but no morphologies file")
-        with reading(part.morphology_files[0]):  # one row: read whole, a missing column is not damage
-            table = pq.read_table(part.morphology_files[0])
+        table = read_parquet(part.morphology_files[0])  # one row: read whole, a missing column is not damage
         return part, int(table["dof"][0].as_py())
 
     # -- writing ---------------------------------------------------------------------------
@@ -187,14 +187,34 @@ class Store:
 
     # -- reading ---------------------------------------------------------------------------
 
-    def query(self, sql: str) -> list[dict[str, Any]]:
-        """Rows of one read-only SQL statement over the five views (StoreError otherwise)."""
+    def query(self, sql: str, timeout: float | None = None) -> list[dict[str, Any]]:
+        """Rows of one read-only SQL statement over the five views (StoreError otherwise),
+        stopped with StoreError after `timeout` seconds."""
+        return self._run(sql, lambda reader: reader.read_all().to_pylist(), timeout)
+
+    def query_head(self, sql: str, limit: int, timeout: float | None = None) -> tuple[list[dict[str, Any]], int]:
+        """(the first `limit` rows, the number of all rows) of a query: the rest are counted, not kept."""
+        def head(reader: pa.RecordBatchReader) -> tuple[list[dict[str, Any]], int]:
+            rows: list[dict[str, Any]] = []
+            total = 0
+            for batch in reader:
+                rows += batch.slice(0, max(0, limit - len(rows))).to_pylist()
+                total += batch.num_rows
+            return rows, total
+
+        return self._run(sql, head, timeout)
+
+    def query_csv(self, sql: str, path: str | Path, timeout: float | None = None) -> int:
+        """Write every row of a query to the CSV file `path` (atomically); return the row count."""
+        return self._run(sql, lambda reader: write_csv(reader, Path(path)), timeout)
+
+    def _run(self, sql: str, consume: Callable[[pa.RecordBatchReader], T], timeout: float | None) -> T:
         check_read_only(sql)
         for attempt in range(3):
             try:
                 if self._con is None:
                     self._con = open_catalog(self.listing)
-                return run_query(self._con, self.listing, sql)
+                return run_query(self._con, self.listing, sql, consume, timeout)
             except duckdb.IOException as exc:
                 if attempt == 2:  # not a compaction then: a file that cannot be read, or bad SQL
                     raise query_error(exc, self.listing) from None
