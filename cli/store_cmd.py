@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import decimal
+import math
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +59,10 @@ def _print_report(report: Any, json_out: bool, verb: str) -> None:
             common.console.print(f"merged {line}")
         for path in report.removed:
             common.console.print(f"removed {path}")
+        for move in report.quarantined:
+            common.console.print(f"[yellow]quarantined[/] {move}", highlight=False, soft_wrap=True)
+        for note in report.notes:
+            common.console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in report.leftovers:
             common.console.print(f"[yellow]leftover[/] {path} (ignored by readers; remove with --fix)")
         for problem in report.problems:
@@ -93,23 +98,39 @@ def register(app: typer.Typer) -> None:
     def query(
         sql: str = typer.Argument(..., help="One read-only SQL statement over episodes, steps, morphologies, models, proposals."),
         store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        json_out: bool = typer.Option(False, "--json", help="Print every row as JSON instead of a table."),
+        csv: Path = typer.Option(None, "--csv", help="Write every row to this CSV file (atomically) instead of printing."),
+        limit: int = typer.Option(1000, "--limit", min=1, help="Rows shown in the table (--json and --csv have them all)."),
+        timeout: float = typer.Option(None, "--timeout", help="Stop the query after this many seconds (exit 1)."),
     ) -> None:
         """Run a read-only SQL query (DuckDB) over the store's views."""
-        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).query(sql))
-        if json_out:
-            common.print_json(jsonable(rows))
+        if json_out and csv is not None:
+            common.usage_error("--json and --csv are alternatives: give one")
+        if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+            raise typer.BadParameter(f"must be a positive number of seconds, not {timeout}", param_hint="--timeout")
+        def opened() -> Store:
+            return Store(common.store_path(store), must_exist=True)
+
+        if csv is not None:
+            n = common.run(lambda: opened().query_csv(sql, csv, timeout=timeout))
+            common.console.print(f"wrote {n} row{'s' if n != 1 else ''} to {escape(str(csv))}", highlight=False)
+        elif json_out:
+            common.print_json(jsonable(common.run(lambda: opened().query(sql, timeout=timeout))))
         else:
+            rows, total = common.run(lambda: opened().query_head(sql, limit, timeout=timeout))
             _print_rows(rows)
+            if total > len(rows):
+                common.console.print(f"{total - len(rows)} more rows not shown ({total} in all; raise --limit, "
+                                     "or use --json or --csv PATH for every row)", highlight=False)
 
     @store_app.command("validate")
     def validate_cmd(
         store: Path = common.StoreOption,
-        fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes."),
+        fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes; move damaged batches to <store>/quarantine/."),
         strict: bool = typer.Option(False, "--strict", help="Count leftovers as problems."),
         json_out: bool = common.JsonOption,
     ) -> None:
-        """Check every file against its schema and the episodes metadata; exit 1 on problems."""
+        """Check every file (schema, page checksums, episodes metadata) and every registered checkpoint; exit 1 on problems."""
         report = common.run(lambda: validate(Store(common.store_path(store), must_exist=True), fix=fix, strict=strict))
         _print_report(report, json_out, "validate")
 

@@ -88,16 +88,21 @@ def test_readers_name_the_damaged_file(root: Path, table: str, how: str) -> None
     assert _tree(root) == before
 
 
-def test_validate_fix_reports_a_damaged_file_and_leaves_it(root: Path) -> None:
-    """--fix removes only leftovers: a damaged committed file holds episodes, so it stays."""
+def test_validate_fix_moves_a_damaged_batch_aside(root: Path) -> None:
+    """--fix removes leftovers and moves a damaged committed batch (both its files) to
+    quarantine/, never deleting it: the store is consistent after it."""
     path = _files(root, "steps")[0]
+    episodes = root / "episodes" / path.relative_to(root / "steps")
     _damage(path, "truncated")
     leftover = path.parent / f".tmp-0123-{path.name}.partial"
     leftover.write_bytes(b"PAR1 half a file")
+    assert validate(Store(root)).problems == [f"{path}: not a readable Parquet file (Parquet magic bytes not found in footer)"]
     report = validate(Store(root), fix=True)
-    assert report.problems == [f"{path}: not a readable Parquet file (Parquet magic bytes not found in footer)"]
-    assert report.removed == [str(leftover)] and not leftover.exists()
-    assert len(path.read_bytes()) == 100
+    moved = [root / "quarantine" / p.relative_to(root) for p in (episodes, path)]
+    assert report.ok and report.quarantined == [f"{p} -> {m}" for p, m in zip((episodes, path), moved)]
+    assert report.removed == [str(leftover)] and not leftover.exists() and not path.exists()
+    assert len(moved[1].read_bytes()) == 100 and moved[0].is_file()
+    assert validate(Store(root), strict=True).ok
 
 
 def test_a_damaged_compacted_file_stops_the_listing(root: Path) -> None:
@@ -161,7 +166,7 @@ def test_cli_damaged_file(root: Path, runner: CliRunner, args: list[str]) -> Non
     assert _tree(root) == before
 
 
-@pytest.mark.parametrize("flags", [[], ["--fix"], ["--strict"]])
+@pytest.mark.parametrize("flags", [[], ["--strict"]])  # --fix: test_validate_fix_moves_a_damaged_batch_aside
 def test_cli_validate_damaged_file(root: Path, runner: CliRunner, flags: list[str]) -> None:
     path = _files(root, "steps")[1]
     _damage(path, "empty")

@@ -1,9 +1,12 @@
-"""`store validate` and `store compact`: check every file against its schema and the episodes
-metadata; merge small batch files atomically; remove leftovers of interrupted writes."""
+"""`store validate` and `store compact`: check every file against its schema, its page
+checksums and the episodes metadata, and every registered checkpoint against its recorded
+hash; move damaged committed batches aside (quarantine); merge small batch files atomically;
+remove leftovers of interrupted writes."""
 
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,17 +14,20 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
 from sgmorph.errors import StoreError
+from sgmorph.store.checkpoints import check_checkpoint
 from sgmorph.store.files import (
     FILE_RE,
+    META_CHECKSUMS,
     META_SUPERSEDES,
     DamagedFileError,
     compact_lock,
     file_name,
+    fsync_dir,
     new_batch_id,
-    reading,
+    open_parquet,
+    read_parquet,
     supersedes,
     write_parquet_atomic,
     writers_lock,
@@ -32,6 +38,8 @@ from sgmorph.store.store import Store
 
 COMPACT_TARGET_ROWS = 2_000_000
 """compact merges consecutive batches of a morphology until a file holds about this many steps."""
+QUARANTINE = "quarantine"
+"""`validate --fix` moves a damaged committed batch to <root>/quarantine/<its path in the store>."""
 
 
 @dataclass
@@ -42,6 +50,12 @@ class Report:
     leftovers: list[str] = field(default_factory=list)
     removed: list[str] = field(default_factory=list)
     merged: list[str] = field(default_factory=list)
+    quarantined: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    damaged: list[list[str]] = field(default_factory=list)
+    """Committed batches with a damaged file: [episodes file, steps file] or [models/proposals file]."""
+    unchecked: int = 0
+    """Files written without page checksums (older sgmorph): damage inside them goes unseen."""
     files: int = 0
     episodes: int = 0
     steps: int = 0
@@ -54,18 +68,22 @@ class Report:
         return {"ok": self.ok, **self.__dict__}
 
 
-def _read(path: Path) -> pa.Table:
-    with reading(path):
-        return pq.read_table(path)
+_read = read_parquet
 
 
-def _read_reporting(path: Path, report: Report) -> pa.Table | None:
-    """The table, or None with the damage listed as a problem (validate goes on)."""
+def _read_reporting(path: Path, report: Report, batch: list[Path] | None) -> pa.Table | None:
+    """The table, or None with the damage listed as a problem (validate goes on) and the files
+    of its `batch` recorded for `--fix` to move aside (None: a morphologies file, which stays)."""
     try:
-        return _read(path)
+        table = _read(path)
     except DamagedFileError as exc:
         report.problems.append(exc.problem)
+        if batch is not None and [str(p) for p in batch] not in report.damaged:
+            report.damaged.append([str(p) for p in batch])
         return None
+    if (table.schema.metadata or {}).get(META_CHECKSUMS) is None:
+        report.unchecked += 1
+    return table
 
 
 def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> None:
@@ -76,7 +94,7 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
     if not part.morphology_files:
         return
     mpath = part.morphology_files[0]
-    mtable = _read_reporting(mpath, report)
+    mtable = _read_reporting(mpath, report, None)
     report.files += 1
     if mtable is None:
         return
@@ -84,7 +102,7 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
     dof, dim = int(mtable["dof"][0].as_py()), len(mtable["design_names"][0].as_py())
     for batch, epath, spath in zip(part.batches, part.episodes, part.steps):
         report.files += 2
-        meta, steps = _read_reporting(epath, report), _read_reporting(spath, report)
+        meta, steps = _read_reporting(epath, report, [epath, spath]), _read_reporting(spath, report, [epath, spath])
         if meta is None or steps is None:
             continue
         bad = check_table("episodes", meta.schema, str(epath)) + check_table("steps", steps.schema, str(spath), dof)
@@ -133,21 +151,14 @@ def _remove_leftovers(store: Store, report: Report) -> None:
     store.refresh()
 
 
-def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
-    """Check every committed file against its schema and the episodes metadata.
-
-    Leftovers of interrupted writes (temporary files, steps of uncommitted batches, files a
-    compaction superseded) are ignored by readers and listed, not counted as problems unless
-    `strict` (then they are listed as problems only); `fix` removes them. Damaged committed
-    files are problems that `fix` leaves in place: they hold episodes. StoreError if there is
-    no store at the root.
-    """
-    store.check_exists()
+def _check(store: Store) -> Report:
+    """What validate finds, changing nothing."""
     report = Report()
     try:
         listing = list_store(store.root)
     except DamagedFileError as exc:  # a compacted episodes file whose footer cannot be read
         report.problems.append(exc.problem)
+        report.damaged.append([str(exc.path), str(store.root / "steps" / exc.path.relative_to(store.root / "episodes"))])
         return report
     except StoreError as exc:
         report.problems.append(str(exc))
@@ -160,10 +171,65 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
     for table in FLAT_TABLES:
         for path in listing.files(table):
             report.files += 1
-            t = _read_reporting(path, report)
-            if t is not None:
-                report.problems += check_table(table, t.schema, str(path))
+            t = _read_reporting(path, report, [path])
+            if t is None:
+                continue
+            bad = check_table(table, t.schema, str(path))
+            report.problems += bad
+            if table == "models" and not bad:
+                for row in t.select(["model_id", "path", "extra"]).to_pylist():
+                    problems, notes = check_checkpoint(store.root, row)
+                    report.problems += problems
+                    report.notes += notes
+    if report.unchecked:
+        report.notes.append(f"{report.unchecked} files were written without page checksums (by an older sgmorph): "
+                            "damage inside them cannot be detected")
     report.leftovers = [str(p) for p in listing.leftovers + listing.superseded]
+    return report
+
+
+def _quarantine(store: Store, report: Report) -> None:
+    """Move the files of each damaged committed batch to <root>/quarantine/<same path>, the
+    episodes file first (so the batch is uncommitted before its steps file goes)."""
+    with writers_lock(store.root, exclusive=True):
+        for batch in report.damaged:
+            for name in batch:
+                path = Path(name)
+                if not os.path.lexists(path):
+                    continue
+                dest = store.root / QUARANTINE / path.relative_to(store.root)
+                if os.path.lexists(dest):
+                    raise StoreError(f"{dest}: exists already; cannot move {path} into quarantine")
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.rename(path, dest)
+                fsync_dir(dest.parent)
+                fsync_dir(path.parent)
+                report.quarantined.append(f"{path} -> {dest}")
+    store.refresh()
+
+
+def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
+    """Check every committed file against its schema, its page checksums and the episodes
+    metadata, and every registered checkpoint against the hash recorded at registration.
+
+    Leftovers of interrupted writes (temporary files, steps of uncommitted batches, files a
+    compaction superseded) are ignored by readers and listed, not counted as problems unless
+    `strict` (then they are listed as problems only); `fix` removes them. `fix` also moves
+    each damaged committed batch (its episodes and steps files, or a models/proposals file)
+    to <root>/quarantine/, keeping its path, and checks the store again. StoreError if there
+    is no store at the root.
+    """
+    store.check_exists()
+    report = _check(store)
+    if fix and report.damaged:
+        moved = Report()
+        for _ in range(10):  # a quarantined compacted file can reveal the batches it superseded
+            _quarantine(store, report)
+            moved.quarantined += report.quarantined
+            report = _check(store)
+            if not report.damaged:
+                break
+        report.quarantined = moved.quarantined
     if fix and report.leftovers:
         _remove_leftovers(store, report)
         report.leftovers = []
@@ -195,8 +261,8 @@ def _merge(part: Partition, group: list[int], dof: int) -> str:
 
 def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
     """Merge consecutive small batch files of each morphology into files of about `target_rows`
-    steps (each merge commits like a write), then remove leftovers. A damaged file stops it
-    (DamagedFileError) before its group is written; merges committed before stay. StoreError if
+    steps (each merge commits like a write), then remove leftovers. A damaged file (one whose
+    page checksums fail, say) stops it (DamagedFileError) before its group is written; merges committed before stay. StoreError if
     there is no store at the root."""
     store.check_exists()  # before the locks, which would create the folder
     report = Report()
@@ -209,8 +275,8 @@ def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
             dof = int(_read(part.morphology_files[0])["dof"][0].as_py())
             rows = []
             for path in part.steps:
-                with reading(path):
-                    rows.append(pq.read_metadata(path).num_rows)
+                with open_parquet(path) as pf:
+                    rows.append(pf.metadata.num_rows)
             groups: list[list[int]] = [[]]
             total = 0
             for i, n in enumerate(rows):

@@ -23,6 +23,7 @@ import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str, write_csv
+from sgmorph.store.checkpoints import HASH_KEY, checkpoint_sha256
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
 from sgmorph.store.files import file_name, new_batch_id, partition_dir, read_parquet, write_parquet_atomic, writers_lock
 from sgmorph.store.listing import Listing, Partition, list_store
@@ -162,8 +163,13 @@ class Store:
         self.refresh()
 
     def register_model(self, record: dict[str, Any]) -> str:
-        """Append a checkpoint record (kind and path required; model_id made if absent); return its id."""
+        """Append a checkpoint record (kind and path required; model_id made if absent); return its id.
+
+        The sha256 of the checkpoint's files is recorded with it (`store validate` checks them)."""
         record = {"model_id": f"m{new_batch_id()}", **record}
+        checkpoint = self.root / str(record.get("path"))
+        if HASH_KEY not in record and record.get("path") and checkpoint.exists():
+            record[HASH_KEY] = checkpoint_sha256(checkpoint)
         self._append("models", [record])
         return str(record["model_id"])
 
