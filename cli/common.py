@@ -8,6 +8,7 @@ import dataclasses
 import functools
 import inspect
 import json
+import math
 import os
 import sys
 import textwrap
@@ -91,8 +92,23 @@ def usage_error(message: str) -> NoReturn:
 
 
 def print_json(data: Any) -> None:
-    """JSON to stdout, nothing else on the line (for scripts)."""
-    sys.stdout.write(json.dumps(data, indent=2, default=_json_default) + "\n")
+    """JSON to stdout, nothing else on the line (for scripts). NaN and infinities, which standard
+    JSON has no words for, are written as null."""
+    sys.stdout.write(json.dumps(_finite(data), indent=2, default=_json_default, allow_nan=False) + "\n")
+
+
+def _finite(value: Any) -> Any:
+    """`value` with every non-finite float (numpy's too) replaced by None."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        value = value.tolist()  # numpy arrays and scalars
+        return _finite(value) if isinstance(value, (list, tuple, float)) else value
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _json_default(value: Any) -> Any:
