@@ -113,7 +113,7 @@ def register(app: typer.Typer) -> None:
 
         if csv is not None:
             n = common.run(lambda: opened().query_csv(sql, csv, timeout=timeout))
-            common.console.print(f"wrote {n} row{'s' if n != 1 else ''} to {escape(str(csv))}", highlight=False)
+            common.console.print(f"wrote {n} row{'s' if n != 1 else ''} to {escape(str(csv))}", highlight=False, soft_wrap=True)
         elif json_out:
             common.print_json(jsonable(common.run(lambda: opened().query(sql, timeout=timeout))))
         else:
@@ -121,7 +121,7 @@ def register(app: typer.Typer) -> None:
             _print_rows(rows)
             if total > len(rows):
                 common.console.print(f"{total - len(rows)} more rows not shown ({total} in all; raise --limit, "
-                                     "or use --json or --csv PATH for every row)", highlight=False)
+                                     "or use --json or --csv PATH for every row)", highlight=False, soft_wrap=True)
 
     @store_app.command("validate")
     def validate_cmd(
