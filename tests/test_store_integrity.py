@@ -11,6 +11,8 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner, Result
 
@@ -25,6 +27,7 @@ from sgmorph_cli.app import app
 CR3 = get_morphology("crawler", "cr3")
 HINT = "check the store with `sgmorph store validate`"
 CRC = "damaged: a page checksum does not match its data"
+SHA = "damaged: its sha256 differs from the one its episodes file recorded"
 
 
 def _episode(t: int, rng: np.random.Generator) -> Episode:
@@ -85,6 +88,17 @@ def test_a_byte_flip_is_seen_by_validate_reads_and_compact(root: Path, runner: C
     for args in (["store", "query", "SELECT sum(reward) FROM steps"], ["store", "compact"]):
         _one_line(runner.invoke(app, [*args, "--store", str(root)]), f"error: {path}: {CRC}; {HINT}")
     assert _tree(root) == before  # compact merged nothing
+
+
+def test_a_steps_file_rewritten_whole_is_seen_by_its_hash(root: Path, runner: CliRunner) -> None:
+    """Valid Parquet with valid page checksums, other values: only the recorded sha256 tells."""
+    path = _steps(root)[1]
+    table = pq.read_table(path)
+    pq.write_table(table.set_column(table.schema.get_field_index("reward"), "reward", pc.negate(table["reward"])), path,
+                   write_page_checksum=True)
+    assert validate(Store(root)).problems == [f"{path}: {SHA}"]
+    _one_line(runner.invoke(app, ["store", "query", "SELECT max(reward) FROM steps", "--store", str(root)]),
+              f"error: {path}: {SHA}; {HINT}")
 
 
 def test_fix_quarantines_the_damaged_batch_and_the_store_is_consistent(root: Path, runner: CliRunner) -> None:

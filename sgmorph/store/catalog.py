@@ -7,7 +7,9 @@ as its only allowed directory) after the views are created, so even a SELECT can
 or write files outside the store, ATTACH, COPY or load extensions.
 
 DuckDB does not verify Parquet page checksums, so before a query runs, every file of each
-view the query names is read once with pyarrow, which does (`verify_views`).
+view the query names is checked once (`verify_views`): a steps file against the sha256 its
+episodes file recorded, the other (small) files by reading them with pyarrow, which checks
+page checksums.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import pyarrow as pa
 
 from sgmorph.errors import StoreError
 from sgmorph.outputs import write_atomic
-from sgmorph.store.files import HINT, DamagedFileError, first_line, open_parquet, verify_file
+from sgmorph.store.files import HINT, DamagedFileError, first_line, open_parquet, verify_file, verify_steps
 from sgmorph.store.listing import Listing
 from sgmorph.store.schema import TABLES, table_schema
 
@@ -93,13 +95,21 @@ def check_read_only(sql: str) -> None:
 
 
 def verify_views(listing: Listing, sql: str) -> None:
-    """Check the page checksums of every file of the views `sql` names (DamagedFileError), each
-    file once per listing. A name in a string or comment only costs a needless check."""
+    """Check every file of the views `sql` names (DamagedFileError), each once per listing:
+    steps files against the sha256 their episodes files recorded, the others by their page
+    checksums. A name in a string or comment only costs a needless check."""
     for table in sorted({name.lower() for name in VIEW_RE.findall(sql)}):
-        for path in listing.files(table):
-            if path not in listing.verified:
+        pairs: list[tuple[Path, Path | None]] = (
+            [(s, e) for part in listing.partitions.values() for e, s in zip(part.episodes, part.steps)]
+            if table == "steps" else [(f, None) for f in listing.files(table)])
+        for path, episodes in pairs:
+            if path in listing.verified:
+                continue
+            if episodes is None:
                 verify_file(path)
-                listing.verified.add(path)
+            else:
+                verify_steps(episodes, path)
+            listing.verified.add(path)
 
 
 def run_query(con: duckdb.DuckDBPyConnection, listing: Listing, sql: str,

@@ -9,23 +9,16 @@ Only hashlib and safetensors' header parser are used here: the store never impor
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
 
 from safetensors import SafetensorError, safe_open
 
+
+from sgmorph.store.files import file_sha256
+
 HASH_KEY = "checkpoint_sha256"
-CHUNK = 1 << 20
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(CHUNK):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def checkpoint_sha256(path: Path) -> dict[str, str]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -34,6 +35,8 @@ ROW_GROUP_SIZE = 256 * 1024
 META_SUPERSEDES = b"sgmorph.supersedes"
 META_CHECKSUMS = b"sgmorph.page_checksums"
 """Footer key of files written with a CRC-32 on every page (files of older sgmorph versions have none)."""
+META_STEPS_SHA256 = b"sgmorph.steps_sha256"
+"""Footer key of an episodes file: the sha256 of its batch's steps file (written just before it)."""
 HINT = "check the store with `sgmorph store validate`"
 TMP_PREFIX = ".tmp-"
 TMP_SUFFIX = ".partial"
@@ -189,10 +192,35 @@ def verify_file(path: Path) -> None:
             pf.read_row_group(i)
 
 
-def has_checksums(path: Path) -> bool:
-    """Whether `path` was written with page checksums (its footer says so)."""
-    with open_parquet(path) as pf:
-        return (pf.schema_arrow.metadata or {}).get(META_CHECKSUMS) == b"crc32"
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def recorded_steps_sha256(episodes: Path) -> str | None:
+    """The sha256 of its steps file that an episodes file records (None: written before hashes)."""
+    with open_parquet(episodes) as pf:
+        value = (pf.schema_arrow.metadata or {}).get(META_STEPS_SHA256)
+    return value.decode() if value else None
+
+
+def steps_hash_error(steps: Path) -> DamagedFileError:
+    return DamagedFileError(steps, "", "damaged: its sha256 differs from the one its episodes file recorded")
+
+
+def verify_steps(episodes: Path, steps: Path) -> None:
+    """Check a committed steps file, footer included, against the sha256 its episodes file
+    recorded (a whole-file hash is ~5x cheaper than reading every page); a batch written
+    before hashes by its page checksums. DamagedFileError otherwise, with pyarrow's words where
+    pyarrow sees the damage."""
+    recorded = recorded_steps_sha256(episodes)
+    if recorded is None or steps.is_dir() or file_sha256(steps) != recorded:
+        verify_file(steps)
+        if recorded is not None:
+            raise steps_hash_error(steps)
 
 
 def first_line(exc: Exception) -> str:

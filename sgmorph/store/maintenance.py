@@ -20,14 +20,17 @@ from sgmorph.store.checkpoints import check_checkpoint
 from sgmorph.store.files import (
     FILE_RE,
     META_CHECKSUMS,
+    META_STEPS_SHA256,
     META_SUPERSEDES,
     DamagedFileError,
     compact_lock,
     file_name,
+    file_sha256,
     fsync_dir,
     new_batch_id,
     open_parquet,
     read_parquet,
+    steps_hash_error,
     supersedes,
     write_parquet_atomic,
     writers_lock,
@@ -102,12 +105,20 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
     dof, dim = int(mtable["dof"][0].as_py()), len(mtable["design_names"][0].as_py())
     for batch, epath, spath in zip(part.batches, part.episodes, part.steps):
         report.files += 2
-        meta, steps = _read_reporting(epath, report, [epath, spath]), _read_reporting(spath, report, [epath, spath])
-        if meta is None or steps is None:
+        meta = _read_reporting(epath, report, [epath, spath])
+        if meta is None:
+            continue
+        steps = _read_reporting(spath, report, [epath, spath])
+        if steps is None:
             continue
         bad = check_table("episodes", meta.schema, str(epath)) + check_table("steps", steps.schema, str(spath), dof)
         report.problems += bad
         if bad:
+            continue
+        recorded = (meta.schema.metadata or {}).get(META_STEPS_SHA256)
+        if recorded and file_sha256(spath) != recorded.decode():  # readable, but not as written
+            report.problems.append(steps_hash_error(spath).problem)
+            report.damaged.append([str(epath), str(spath)])
             continue
         ids = meta["episode_id"].to_pylist()
         dupes = seen_ids.intersection(ids) | {i for i, n in Counter(ids).items() if n > 1}
@@ -251,8 +262,10 @@ def _merge(part: Partition, group: list[int], dof: int) -> str:
             gone.update(supersedes(part.episodes[i]))
     batch = new_batch_id()
     name = file_name(batch, table_schema("steps").major, compacted=True)
-    write_parquet_atomic(part.steps[0].parent / name, steps)
-    write_parquet_atomic(part.episodes[0].parent / name, meta, {META_SUPERSEDES: json.dumps(sorted(gone)).encode()})
+    steps_path = part.steps[0].parent / name
+    write_parquet_atomic(steps_path, steps)
+    write_parquet_atomic(part.episodes[0].parent / name, meta, {META_SUPERSEDES: json.dumps(sorted(gone)).encode(),
+                                                                META_STEPS_SHA256: file_sha256(steps_path).encode()})
     for i in group:  # superseded now; readers already ignore them
         part.episodes[i].unlink(missing_ok=True)
         part.steps[i].unlink(missing_ok=True)

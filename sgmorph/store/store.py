@@ -25,7 +25,16 @@ from sgmorph.morphology import Morphology, design_id
 from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str, write_csv
 from sgmorph.store.checkpoints import HASH_KEY, checkpoint_sha256
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
-from sgmorph.store.files import file_name, new_batch_id, partition_dir, read_parquet, write_parquet_atomic, writers_lock
+from sgmorph.store.files import (
+    META_STEPS_SHA256,
+    file_name,
+    file_sha256,
+    new_batch_id,
+    partition_dir,
+    read_parquet,
+    write_parquet_atomic,
+    writers_lock,
+)
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import table_schema
 
@@ -132,8 +141,10 @@ class Store:
         name = file_name(batch, table_schema("steps").major)
         with writers_lock(self.root, exclusive=False):
             self._ensure_morphology(morphology)
-            write_parquet_atomic(partition_dir(self.root, "steps", morphology.family, morphology.id) / name, steps)
-            write_parquet_atomic(partition_dir(self.root, "episodes", morphology.family, morphology.id) / name, meta)
+            steps_path = partition_dir(self.root, "steps", morphology.family, morphology.id) / name
+            write_parquet_atomic(steps_path, steps)
+            write_parquet_atomic(partition_dir(self.root, "episodes", morphology.family, morphology.id) / name, meta,
+                                 {META_STEPS_SHA256: file_sha256(steps_path).encode()})
         self.refresh()
         return ids
 
@@ -221,7 +232,9 @@ class Store:
                 if self._con is None:
                     self._con = open_catalog(self.listing)
                 return run_query(self._con, self.listing, sql, consume, timeout)
-            except duckdb.IOException as exc:
+            except (duckdb.IOException, FileNotFoundError) as exc:
+                if attempt == 2 and isinstance(exc, FileNotFoundError):
+                    raise StoreError(f"{exc.filename}: removed while the query read the store; run it again") from None
                 if attempt == 2:  # not a compaction then: a file that cannot be read, or bad SQL
                     raise query_error(exc, self.listing) from None
                 self.refresh()  # a compaction removed files of our listing
