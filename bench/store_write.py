@@ -5,8 +5,9 @@
 Times Store.write_episodes (shape checks, Arrow tables, Parquet with lz4, fsync, rename,
 fsync of the folder; steps then episodes file) on pre-generated episodes, for batches of
 the given sizes. Reference in the same run: pyarrow.parquet.write_table of the same steps
-tables with the same Parquet settings, but no checks, episodes file, fsync or rename (the
-floor of any Parquet writer; the difference is the price of validation and durability).
+tables with the same Parquet settings (page checksums too), but no checks, episodes file,
+sha256 of the steps file, fsync or rename (the floor of any Parquet writer; the difference
+is the price of validation and durability).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def main() -> None:
         def plain_run() -> None:
             for k, t in enumerate(tables):
                 pq.write_table(t, tmp / f"plain-{k}.parquet", compression=COMPRESSION, row_group_size=ROW_GROUP_SIZE,
-                               use_dictionary=["episode_id"])
+                               use_dictionary=["episode_id"], write_page_checksum=True)
 
         ours, times = median_time(store_run, args.repeats)
         ref, _ = median_time(plain_run, args.repeats)

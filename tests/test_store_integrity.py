@@ -96,9 +96,11 @@ def test_a_steps_file_rewritten_whole_is_seen_by_its_hash(root: Path, runner: Cl
     table = pq.read_table(path)
     pq.write_table(table.set_column(table.schema.get_field_index("reward"), "reward", pc.negate(table["reward"])), path,
                    write_page_checksum=True)
+    before = _tree(root)
     assert validate(Store(root)).problems == [f"{path}: {SHA}"]
-    _one_line(runner.invoke(app, ["store", "query", "SELECT max(reward) FROM steps", "--store", str(root)]),
-              f"error: {path}: {SHA}; {HINT}")
+    for args in (["store", "query", "SELECT max(reward) FROM steps"], ["store", "compact"]):
+        _one_line(runner.invoke(app, [*args, "--store", str(root)]), f"error: {path}: {SHA}; {HINT}")
+    assert _tree(root) == before
 
 
 def test_fix_quarantines_the_damaged_batch_and_the_store_is_consistent(root: Path, runner: CliRunner) -> None:

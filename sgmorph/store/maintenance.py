@@ -32,6 +32,7 @@ from sgmorph.store.files import (
     read_parquet,
     steps_hash_error,
     supersedes,
+    verify_steps,
     write_parquet_atomic,
     writers_lock,
 )
@@ -71,14 +72,11 @@ class Report:
         return {"ok": self.ok, **self.__dict__}
 
 
-_read = read_parquet
-
-
 def _read_reporting(path: Path, report: Report, batch: list[Path] | None) -> pa.Table | None:
     """The table, or None with the damage listed as a problem (validate goes on) and the files
     of its `batch` recorded for `--fix` to move aside (None: a morphologies file, which stays)."""
     try:
-        table = _read(path)
+        table = read_parquet(path)
     except DamagedFileError as exc:
         report.problems.append(exc.problem)
         if batch is not None and [str(p) for p in batch] not in report.damaged:
@@ -253,8 +251,10 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
 def _merge(part: Partition, group: list[int], dof: int) -> str:
     """Write the batches at positions `group` as one compacted pair of files; return its batch."""
     e_schema, s_schema = table_schema("episodes").arrow_schema(), table_schema("steps").arrow_schema(dof)
-    meta = pa.concat_tables([_read(part.episodes[i]).cast(e_schema) for i in group])
-    steps = pa.concat_tables([_read(part.steps[i]).cast(s_schema) for i in group])
+    for i in group:  # as written (sha256), before anything of the merge is written
+        verify_steps(part.episodes[i], part.steps[i])
+    meta = pa.concat_tables([read_parquet(part.episodes[i]).cast(e_schema) for i in group])
+    steps = pa.concat_tables([read_parquet(part.steps[i]).cast(s_schema) for i in group])
     gone = set()
     for i in group:
         gone.add(part.batches[i])
@@ -285,7 +285,7 @@ def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
             part = listing.partitions[key]
             if len(part.batches) < 2:
                 continue
-            dof = int(_read(part.morphology_files[0])["dof"][0].as_py())
+            dof = int(read_parquet(part.morphology_files[0])["dof"][0].as_py())
             rows = []
             for path in part.steps:
                 with open_parquet(path) as pf:
