@@ -156,7 +156,7 @@ def write_csv(path: str | Path, morphology: Morphology, episodes: Sequence[Episo
 
 def write_parquet(path: str | Path, morphology: Morphology, episodes: Sequence[Episode]) -> Path:
     """The table of `table()` as Parquet, without a time column (rows are control steps)."""
-    pq.write_table(table(morphology, episodes, with_time=False), str(path))
+    pq.write_table(table(morphology, episodes, with_time=False), str(path), write_page_checksum=True)
     return Path(path)
 
 
