@@ -108,6 +108,7 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--json and --csv are alternatives: give one")
         if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
             raise typer.BadParameter(f"must be a positive number of seconds, not {timeout}", param_hint="--timeout")
+
         def opened() -> Store:
             return Store(common.store_path(store), must_exist=True)
 
