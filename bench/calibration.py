@@ -103,7 +103,7 @@ def main() -> None:
     coadapt(args.runs, spec)  # reuses a finished run
     root = Path(args.runs) / spec.run_id
     store = Store(root)
-    pool = pool_graphs("halfcheetah", scale)
+    pool = pool_graphs(spec.family, scale)
     result: dict[str, Any] = {"run": str(root), "collect_s": time.perf_counter() - t0,
                               "dof_reference": calibrate(store, pool, lambda m, x: np.full(len(x), float(m.dof))).to_json(),
                               "in_sample": {}, "held_out": {}}

@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
     @app.command("coadapt")
     @common.field_options(Scale, "scale_values", "--scale paper: {}.")
     def coadapt_cmd(
-        env: str = typer.Option(..., "--env", help="Family (halfcheetah, crawler, multiped, multiped-stairs)."),
+        env: str = typer.Option(..., "--env", help="Family (halfcheetah, crawler, multiped, multiped-stairs, one the store holds, or the path of a family .json)."),
         method: str = typer.Option("sgmorph", "--method", help="sgmorph | random | predictor | gnn-only | no-transfer."),
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Run seed: designs, resets and weights follow from it."),
@@ -43,12 +43,15 @@ def register(app: typer.Typer) -> None:
                                       "gets its own run id."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
         runs: Path = RunsOption,
+        store: Path = typer.Option(None, "--store", help="Store whose families --env may name (default: $SGMORPH_STORE or ./sgmorph-store); the run itself has its own store."),
         json_out: bool = common.JsonOption,
     ) -> None:
         """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
         from sgmorph.coadapt import RunSpec, coadapt, make_scale
         from sgmorph.coadapt.plan import METHODS
         from sgmorph.coadapt.scales import SCALES, ScaleError
+        from sgmorph.morphology import find_family
+        from sgmorph.store import Store
 
         common.check_choice(method, METHODS, "--method")
         common.check_choice(scale, tuple(SCALES), "--scale")
@@ -59,7 +62,8 @@ def register(app: typer.Typer) -> None:
             common.usage_error(str(exc))
 
         def work() -> dict[str, Any]:
-            spec = RunSpec(env, method, scale, chosen, seed, gnn_prior, precision)
+            family = find_family(env, Store(common.store_path(store)))
+            spec = RunSpec(family.name, method, scale, chosen, seed, gnn_prior, precision, family)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
             with common.progress(*columns, hidden=json_out) as bar:

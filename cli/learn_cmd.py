@@ -95,19 +95,19 @@ def register(app: typer.Typer) -> None:
         json_out: bool = common.JsonOption,
     ) -> None:
         """Pre-train a specialist (MLP SAC) for a new (G, ξ) from the generalist (GNN-to-MLP transfer)."""
-        from sgmorph.morphology import get_morphology
+        from sgmorph.morphology import find_family
         from sgmorph.rl.training import distill_specialist
 
         def work() -> dict[str, Any]:
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
             config = _config(config_file, (overrides or []) + extra)
-            morph = get_morphology(env, morphology)
+            st = Store(common.store_path(store), must_exist=True)
+            morph = find_family(env, st).morphology(morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
-            st = Store(common.store_path(store), must_exist=True)
             with _progress(json_out) as bar:
-                task = bar.add_task(f"distill {env}/{morphology}", total=config.distill.iterations, losses="")
+                task = bar.add_task(f"distill {morph.family}/{morphology}", total=config.distill.iterations, losses="")
 
                 def show(it: int, metrics: dict[str, float]) -> None:
                     bar.update(task, completed=it, losses=_losses(metrics))

@@ -8,8 +8,9 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from sgmorph.morphology import Morphology, family_names, get_morphology, load_family
+from sgmorph.morphology import Family, Morphology, family_names, find_family, get_morphology
 from sgmorph.sim.render import render_design
+from sgmorph.store import Store
 from sgmorph_cli import common
 
 
@@ -21,17 +22,17 @@ def resolve_design(morphology: Morphology, text: str, seed: int | None) -> list[
     return morphology.validate_design(parsed).tolist()
 
 
-def envs_json(families: list[str]) -> list[dict]:
-    """The `envs --json` shape of DESIGN.md."""
+def envs_json(families: list[Family]) -> list[dict]:
+    """The `envs --json` shape of DESIGN.md, with each node's joint (`joints`, Morphology.joints)."""
     out = []
-    for name in families:
-        fam = load_family(name)
+    for fam in families:
         out.append(
             {
                 "name": fam.name,
                 "description": fam.description,
                 "morphologies": [
-                    {k: m.to_json()[k] for k in ("id", "description", "dof", "nodes", "parents", "params")}
+                    {**{k: m.to_json()[k] for k in ("id", "description", "dof", "nodes", "parents", "params")},
+                     "joints": m.joints()}
                     for m in fam.morphologies
                 ],
             }
@@ -39,14 +40,37 @@ def envs_json(families: list[str]) -> list[dict]:
     return out
 
 
+def listed_families(env: str | None, store: Store) -> list[Family]:
+    """--env's family, else every family: built-in, on $SGMORPH_FAMILY_PATH, then those the store holds."""
+    if env:
+        return [find_family(env, store)]
+    names = family_names()
+    names += sorted({r["family"] for r in store.morphology_rows()} - set(names))
+    return [find_family(name, store) for name in names]
+
+
+def _joint_table(m: dict[str, Any]) -> Table:
+    table = Table(title=f"{m['id']}: joints (rad, N·m)", title_justify="left")
+    for col in ("node", "parent", "rest\nangle", "range\n(rest)", "range\n(straight)", "max\ntorque", "spring", "damping"):
+        table.add_column(col, justify="left" if col in ("node", "parent") else "right")
+    for j in m["joints"]:
+        lo, hi = j["range_from_straight"]
+        table.add_row(j["name"], j["parent"], f"{j['rest_angle']:g}", f"±{j['range'][1]:g}", f"[{lo:.3g}, {hi:.3g}]",
+                      f"{j['max_torque']:g}", f"{j['stiffness']:g}", f"{j['damping']:g}")
+    return table
+
+
 def register(app: typer.Typer) -> None:
     @app.command("envs")
     def envs(
         env: str = typer.Option(None, "--env", help="Only this family (name or path of a family .json)."),
+        detail: bool = typer.Option(False, "--detail", help="Also list each node's rest angle, motor range, torque limit, spring and damping."),
+        store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
-        """List robot families, their morphologies (graphs) and design parameters."""
-        data = common.run(lambda: envs_json([env] if env else family_names()))
+        """List robot families (built-in, on $SGMORPH_FAMILY_PATH, and those the store holds), their
+        morphologies (graphs) and design parameters."""
+        data = common.run(lambda: envs_json(listed_families(env, Store(common.store_path(store)))))
         if json_out:
             common.print_json(data)
             return
@@ -66,6 +90,9 @@ def register(app: typer.Typer) -> None:
                 )
                 table.add_row(m["id"], str(m["dof"]), nodes, f"{len(m['params'])} values: {bounds}")
             common.console.print(table)
+            if detail:
+                for m in fam["morphologies"]:
+                    common.console.print(_joint_table(m))
 
     @app.command("render")
     def render(

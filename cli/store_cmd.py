@@ -137,7 +137,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run a policy on a PyBullet robot (G, ξ) and commit its episodes to the store."""
         from sgmorph.collect import RandomPolicy, collect
-        from sgmorph.morphology import get_morphology
+        from sgmorph.morphology import find_family
 
         common.check_choice(policy, ("random", "sac"), "--policy")
         if policy != "sac" and (from_generalist or train_iters is not None):
@@ -146,7 +146,7 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--distill-iters needs --from-generalist")
 
         def work() -> dict[str, Any]:
-            morph = get_morphology(env, morphology)
+            morph = find_family(env, Store(common.store_path(store))).morphology(morphology)
             chosen = common.parse_design(design)
             if chosen != "random":
                 chosen = morph.validate_design(chosen).tolist()

@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from sgmorph.config import LearningConfig
-from sgmorph.morphology import Morphology, design_id, get_morphology
+from sgmorph.morphology import Morphology, design_id, find_family
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist, model_folder, save_model
@@ -46,8 +46,10 @@ class GeneralistLearner:
             meta = load_meta(folder)
             self.updates = int(meta.get("coadapt_updates", 0))
             self.pretrained = bool(meta.get("coadapt_pretrained", False))
-        for row in self.store.morphologies(self.family):
-            for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"])):
+        stored = self.store.morphologies(self.family)
+        family = find_family(self.family, self.store) if stored else None  # a new run's store knows no family yet
+        for row in stored:
+            for bucket in buckets_of(self.store, family.morphology(row["morphology"])):  # type: ignore[union-attr]
                 self.buckets[bucket.key] = bucket
 
     def refresh(self, morphology: Morphology, design: Any) -> str:

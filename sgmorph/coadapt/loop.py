@@ -41,7 +41,7 @@ from sgmorph.coadapt.specialists import cycle_specialist, save_specialist, speci
 from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
-from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.morphology import Morphology
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
@@ -67,10 +67,10 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     """
     if threads > 0:
         torch.set_num_threads(threads)
-    store = open_run(runs, spec)
     s, method = spec.scale, spec.method
     config = learning_config(s, spec.precision)
-    graphs = pool_graphs(spec.env, s)
+    graphs = pool_graphs(spec.family, s)  # type: ignore[arg-type]  # set by RunSpec
+    store = open_run(runs, spec)  # after every check that needs no store: a refused run leaves no folder
     params_per_node = graphs[0].design_space.params_per_node
     uses_generalist = method != "random"
     learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed)
@@ -170,4 +170,4 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
             r["params"] = json.loads(json.dumps(r["params"]))
         store.append_proposals(rows)
         row = recorded_choice(store, spec.run_id, cycle.index)
-    return get_morphology(spec.env, row["morphology"]), np.asarray(row["design"], dtype=np.float64)
+    return spec.family.morphology(row["morphology"]), np.asarray(row["design"], dtype=np.float64)  # type: ignore[union-attr]

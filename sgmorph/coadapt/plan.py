@@ -14,7 +14,7 @@ cycle's range says how many of its episodes are committed.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -23,7 +23,7 @@ import numpy as np
 from sgmorph.coadapt.scales import Scale
 from sgmorph.config import PRECISIONS
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology import Morphology, load_family
+from sgmorph.morphology import Family, Morphology, load_family
 from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 
@@ -57,8 +57,18 @@ class RunSpec:
     precision: str = "auto"
     """Matrix-product precision of every update and objective (sgmorph.nn.precision); a run with
     an explicit float32 or bfloat16 gets its own run id."""
+    family: Family | None = field(default=None, compare=False, repr=False)
+    """The family `env` names, as sgmorph.morphology.find_family found it (None: a built-in family
+    or one on $SGMORPH_FAMILY_PATH, loaded here); not a setting of the run, its name `env` is."""
 
     def __post_init__(self) -> None:
+        if self.family is None:
+            try:
+                object.__setattr__(self, "family", load_family(self.env))
+            except SgmorphError as exc:
+                raise RunError(str(exc)) from None
+        elif self.family.name != self.env:
+            raise RunError(f"the run's env {self.env!r} is not the name of its family {self.family.name!r}")
         if self.method not in METHODS:
             raise RunError(f"unknown method {self.method!r} (known: {', '.join(METHODS)})")
         if self.precision not in PRECISIONS:
@@ -97,10 +107,10 @@ class RunSpec:
                 "gnn_prior": self.gnn_prior} | ({} if self.precision == "auto" else {"precision": self.precision})
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "RunSpec":
-        """Inverse of to_dict (what coadapt.json holds)."""
+    def from_dict(cls, data: dict[str, Any], family: Family | None = None) -> "RunSpec":
+        """Inverse of to_dict (what coadapt.json holds), with the family its env names."""
         return cls(data["env"], data["method"], data["scale_name"], Scale(**data["scale"]), data["seed"],
-                   data["gnn_prior"], data.get("precision", "auto"))
+                   data["gnn_prior"], data.get("precision", "auto"), family)
 
 
 @dataclass(frozen=True)
@@ -116,14 +126,11 @@ class Cycle:
     design: np.ndarray | None = None
 
 
-def pool_graphs(env: str, scale: Scale) -> list[Morphology]:
+def pool_graphs(family: Family, scale: Scale) -> list[Morphology]:
     """The candidate graphs P_G: the family's graphs (only the first `scale.graphs` if set)."""
-    try:
-        graphs = list(load_family(env).morphologies)
-    except SgmorphError as exc:
-        raise RunError(str(exc)) from None
+    graphs = list(family.morphologies)
     if scale.graphs > len(graphs):  # else --graphs 99 and --graphs 0 would be one plan under two run ids
-        raise RunError(f"--graphs {scale.graphs}: family {env!r} has {len(graphs)} graphs (0 uses all)")
+        raise RunError(f"--graphs {scale.graphs}: family {family.name!r} has {len(graphs)} graphs (0 uses all)")
     return graphs[: scale.graphs] if scale.graphs else graphs
 
 
@@ -139,13 +146,13 @@ def cycle_of_seed(seed: int) -> int:
 
 def num_cycles(spec: RunSpec) -> int:
     """Initial pool plus the design cycles."""
-    return 2 * len(pool_graphs(spec.env, spec.scale)) + spec.scale.cycles
+    return 2 * len(pool_graphs(spec.family, spec.scale)) + spec.scale.cycles  # type: ignore[arg-type]  # set by RunSpec
 
 
 def cycle_at(spec: RunSpec, index: int) -> Cycle:
     """Cycle `index` of the run: initial pool first, then exploitation and exploration alternating
     (exploitation first; every cycle is exploration for the random method)."""
-    graphs = pool_graphs(spec.env, spec.scale)
+    graphs = pool_graphs(spec.family, spec.scale)  # type: ignore[arg-type]  # set by RunSpec
     pool = 2 * len(graphs)
     if index >= pool + spec.scale.cycles:
         raise IndexError(index)
@@ -165,7 +172,7 @@ def cycle_at(spec: RunSpec, index: int) -> Cycle:
 def generalist_start_cycle(spec: RunSpec) -> int:
     """First cycle whose episodes train the generalist: the one that brings the stored designs
     of the initial pool to `gnn_start_fraction` of the pool."""
-    pool = 2 * len(pool_graphs(spec.env, spec.scale))
+    pool = 2 * len(pool_graphs(spec.family, spec.scale))  # type: ignore[arg-type]  # set by RunSpec
     return max(0, int(np.ceil(spec.scale.gnn_start_fraction * pool)) - 1)
 
 

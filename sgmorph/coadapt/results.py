@@ -11,6 +11,7 @@ from sgmorph.coadapt.plan import (
     EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file, recorded_choices,
 )
 from sgmorph.design.calibration import performance
+from sgmorph.morphology import find_family
 from sgmorph.store import Store
 
 
@@ -19,7 +20,7 @@ def load_spec(root: str | Path) -> RunSpec:
     path = Path(root) / RUN_FILE
     data = read_run_file(path)
     try:
-        return RunSpec.from_dict(data)
+        return RunSpec.from_dict(data, find_family(data["env"], Store(root)))
     except (KeyError, TypeError, ValueError) as exc:
         raise RunError(f"{path}: not the settings of a co-adaptation run ({type(exc).__name__}: {exc})") from None
 

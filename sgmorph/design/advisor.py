@@ -31,7 +31,7 @@ from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.errors import AdvisorError, StoreError
-from sgmorph.morphology import Morphology, load_family
+from sgmorph.morphology import Morphology, find_family
 from sgmorph.rl.models import load_generalist, model_folder
 
 DEFAULT_START_STATES = 32
@@ -112,7 +112,8 @@ def parse_fixes(items: Sequence[str]) -> dict[str, float]:
 def candidate_pool(store: Any, family: str, graphs: Sequence[str] | None) -> list[Morphology]:
     """The graphs to rank: those named (each must have stored episodes), else every graph of
     the family with stored episodes."""
-    fam = load_family(family)
+    fam = find_family(family, store)
+    family = fam.name
     stored = {r["morphology"] for r in store.morphologies(family)}
     if graphs:
         pool = [fam.morphology(g) for g in graphs]
@@ -236,7 +237,7 @@ def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs
                     ) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
     """The generalist's models row, the candidate pool and the loaded generalist."""
     if family is not None:
-        load_family(family)  # an unknown family is named as such, not as one without a generalist
+        family = find_family(family, store).name  # an unknown family is named as such, not as one without a generalist
     model = find_generalist(store, family, model_id)
     pool = candidate_pool(store, family or str(model["family"]), graphs)
     generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
@@ -311,7 +312,7 @@ def score_designs(
     (objective,) = pool_objectives(generalist, store, [morphology], start_states, seed, states)
     values = objective.evaluate(checked)
     return [
-        {"env": family, "morphology": morphology.id, "dof": morphology.dof, "design": [float(v) for v in d],
+        {"env": morphology.family, "morphology": morphology.id, "dof": morphology.dof, "design": [float(v) for v in d],
          "params": morphology.design_space.as_dict(d), "score": float(score), "uncertainty": float(gap),
          "support": data_support(store, morphology, d), "model": str(model["model_id"]), "states": states}
         for d, score, gap in zip(checked, values.score, values.uncertainty)
@@ -343,13 +344,13 @@ def map_design_space(
     model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id])
     objectives = pool_objectives(generalist, store, [morphology], start_states, seed, states)
     (best,) = optimise_pool(objectives, store, None, particles, pso_iters, seed, precision, progress)
-    stored = np.array([r["design"] for r in store.designs(family, morphology_id)], dtype=np.float64)
+    stored = np.array([r["design"] for r in store.designs(morphology.family, morphology_id)], dtype=np.float64)
     land = design_landscape(
         objectives[0].with_precision(search_precision(precision)),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,
-        f"{family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {model['model_id']}",
+        f"{morphology.family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {model['model_id']}",
         resolution,
     )
     return plot_landscape(land, out)

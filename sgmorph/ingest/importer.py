@@ -21,7 +21,7 @@ from sgmorph.ingest.recording import Segment, needs
 from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_csv, read_parquet
 from sgmorph.ingest.validate import check_nodes, check_segment
-from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store
 
@@ -121,14 +121,15 @@ def content_hash(path: Path) -> str:
 
 
 def resolve_robot(mapping: Mapping, env: str | None, morphology_id: str | None,
-                  design: Sequence[float] | str | None) -> tuple[Morphology, np.ndarray]:
-    """--env/--morphology/--design, else the mapping's `robot` defaults; a design is required."""
+                  design: Sequence[float] | str | None, store: Store | None = None) -> tuple[Morphology, np.ndarray]:
+    """--env/--morphology/--design, else the mapping's `robot` defaults; a design is required.
+    The family is found as every command finds it (find_family, with the store's families)."""
     env = env or mapping.robot.get("env")
     morphology_id = morphology_id or mapping.robot.get("morphology")
     design = design if design is not None else mapping.robot.get("design")
     if not env or not morphology_id:
         raise ImportDataError(f"{mapping.path}: give --env and --morphology (or robot.env and robot.morphology in the mapping)")
-    morphology = get_morphology(env, morphology_id)
+    morphology = find_family(env, store).morphology(morphology_id)
     if design is None or isinstance(design, str):
         raise ImportDataError("give the recorded robot's --design (a lab robot has one design; 'random' is not allowed)")
     return morphology, morphology.validate_design(design)
@@ -198,7 +199,7 @@ def import_recording(path: str | Path, mapping_path: str | Path, store: Store | 
     fmt = detect_format(path) if fmt == "auto" else fmt
     if fmt not in READERS:
         raise ImportDataError(f"unknown format {fmt!r} (known: auto, {', '.join(FORMATS)})")
-    morphology, x = resolve_robot(mapping, env, morphology_id, design)
+    morphology, x = resolve_robot(mapping, env, morphology_id, design, store)
     episodes, skipped = read_episodes(path, fmt, mapping, morphology)  # first, so a real mismatch is not hidden
     digest = content_hash(path)
     if store is not None and not force and not dry_run:

@@ -11,6 +11,7 @@ from sgmorph.morphology.graph import (
     Param,
     design_id,
 )
+from sgmorph.morphology.resolve import find_family
 from sgmorph.morphology.spec import Family, family_names, get_morphology, load_family, load_family_file
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "Param",
     "design_id",
     "family_names",
+    "find_family",
     "get_morphology",
     "load_family",
     "load_family_file",

@@ -251,6 +251,9 @@ class Morphology:
     motor: dict[str, float]
     terrain: dict[str, Any]
     termination: dict[str, float] = field(default_factory=dict)
+    family_spec: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """The whole family's spec as loaded (its `extends` applied), kept with every stored morphology
+    so that a store can rebuild the family by name (sgmorph.morphology.resolve)."""
 
     @property
     def dof(self) -> int:
@@ -260,7 +263,8 @@ class Morphology:
         return self.design_space.validate(design)
 
     def to_json(self) -> dict[str, Any]:
-        """Graph and design space as plain JSON (used by `envs --json` and the store)."""
+        """Graph and design space as plain JSON (used by `envs --json` and the store), with the
+        family's spec (`family_spec`) from which the store rebuilds the family."""
         return {
             "family": self.family,
             "id": self.id,
@@ -277,7 +281,22 @@ class Morphology:
             ],
             "motor": dict(self.motor),
             "terrain": dict(self.terrain),
+            "family_spec": self.family_spec,
         }
+
+    def joints(self) -> list[dict[str, Any]]:
+        """Each node's joint as a mapping for lab recordings needs it: its rest angle (rad, from a
+        straight limb), its motor range (rad, from the rest pose; the simulator's joint limits),
+        the same range from a straight limb, and the motor's torque limit (N·m), spring stiffness
+        (N·m/rad, towards the rest pose) and damping (N·m·s/rad)."""
+        r = float(self.motor["range"])
+        return [
+            {"name": n.name, "parent": n.parent, "mount": n.mount, "lateral": n.lateral, "rest_angle": n.rest_angle,
+             "range": [-r, r], "range_from_straight": [n.rest_angle - r, n.rest_angle + r],
+             "max_torque": float(self.motor["max_torque"]), "stiffness": float(self.motor["stiffness"]),
+             "damping": float(self.motor["damping"])}
+            for n in self.node_specs
+        ]
 
     def to_dgl(self) -> Any:
         """Export the graph to a DGL graph: edge features in edata['direction'] and edata['mount_offset'],

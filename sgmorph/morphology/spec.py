@@ -55,7 +55,8 @@ def _builtin_path(name: str) -> Path | None:
     return path if path.is_file() else None
 
 
-def _search_path(name: str) -> Path | None:
+def search_path(name: str) -> Path | None:
+    """The file of the family `name` on $SGMORPH_FAMILY_PATH, else of the built-in one (None: neither)."""
     for folder in filter(None, os.environ.get("SGMORPH_FAMILY_PATH", "").split(os.pathsep)):
         path = Path(folder) / f"{name}.json"
         if path.is_file():
@@ -65,12 +66,16 @@ def _search_path(name: str) -> Path | None:
 
 def _read_spec(path: Path) -> dict[str, Any]:
     spec = read_json(path, "family file", SpecError)
+    _check_schema(spec, str(path))
+    return spec
+
+
+def _check_schema(spec: Any, where: str) -> None:
     errors = sorted(jsonschema.Draft202012Validator(_schema()).iter_errors(spec), key=lambda e: list(e.path))
     if errors:
         err = errors[0]
-        where = "/".join(str(p) for p in err.path) or "(top level)"
-        raise SpecError(f"{path}: {where}: {err.message}")
-    return spec
+        field = "/".join(str(p) for p in err.path) or "(top level)"
+        raise SpecError(f"{where}: {field}: {err.message}")
 
 
 def _resolve(spec: dict[str, Any], path: Path, chain: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -83,7 +88,7 @@ def _resolve(spec: dict[str, Any], path: Path, chain: tuple[str, ...] = ()) -> d
     parent_name = spec["extends"]
     if parent_name in chain + (spec["name"],):
         raise SpecError(f"{path}: 'extends' forms a cycle through {parent_name!r}")
-    parent_path = _search_path(parent_name)
+    parent_path = search_path(parent_name)
     if parent_path is None:
         raise SpecError(f"{path}: extends unknown family {parent_name!r}")
     base = copy.deepcopy(_resolve(_read_spec(parent_path), parent_path, chain + (spec["name"],)))
@@ -146,13 +151,11 @@ def _build_morphology(spec: dict[str, Any], entry: dict[str, Any], path: Path) -
         motor=dict(spec["motor"]),
         terrain=dict(spec.get("terrain", {"type": "flat"})),
         termination={"max_abs_pitch": 1.25, **spec.get("termination", {})},
+        family_spec=spec,
     )
 
 
-def load_family_file(path: str | Path) -> Family:
-    """Load and validate one family file; raise SpecError naming the file and field."""
-    path = Path(path)
-    spec = _resolve(_read_spec(path), path)
+def _build_family(spec: dict[str, Any], path: Path) -> Family:
     ids = [m["id"] for m in spec["morphologies"]]
     if len(set(ids)) != len(ids):
         raise SpecError(f"{path}: morphologies: ids must be unique")
@@ -160,11 +163,29 @@ def load_family_file(path: str | Path) -> Family:
     return Family(spec["name"], spec.get("description", ""), str(path), morphs)
 
 
+def load_family_file(path: str | Path) -> Family:
+    """Load and validate one family file; raise SpecError naming the file and field."""
+    path = Path(path)
+    return _build_family(_resolve(_read_spec(path), path), path)
+
+
+def family_from_spec(spec: Any, source: str) -> Family:
+    """A family from a spec already loaded (Morphology.family_spec, as a store keeps it);
+    `source` says where it came from in errors."""
+    _check_schema(spec, source)
+    return _build_family(_resolve(spec, Path(source)), Path(source))
+
+
+def is_family_path(name_or_path: str) -> bool:
+    """Whether --env names a family file rather than a family."""
+    return name_or_path.endswith(".json") or os.sep in name_or_path
+
+
 def load_family(name_or_path: str) -> Family:
     """A family by name (built-in or on $SGMORPH_FAMILY_PATH) or by the path of its JSON file."""
-    if name_or_path.endswith(".json") or os.sep in name_or_path:
+    if is_family_path(name_or_path):
         return load_family_file(name_or_path)
-    path = _search_path(name_or_path)
+    path = search_path(name_or_path)
     if path is None:
         raise UnknownMorphologyError(
             f"unknown family {name_or_path!r} (known: {', '.join(family_names())}; "

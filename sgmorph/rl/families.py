@@ -9,6 +9,7 @@ from typing import Any, Callable, Iterable, Sequence
 import torch
 
 from sgmorph.config import LearningConfig, load_config
+from sgmorph.morphology import find_family
 from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
 from sgmorph.store import Store
 
@@ -44,7 +45,7 @@ def train_generalists(
 ) -> list[dict[str, Any]]:
     """train_generalist for `family`, else for every family in the store (in name order), each
     with its run_config; one result dict per family. NoDataError if the store holds no episodes."""
-    families = [family] if family else sorted({r["family"] for r in store.morphologies()})
+    families = [find_family(family, store).name] if family else sorted({r["family"] for r in store.morphologies()})
     if not families:
         raise NoDataError(f"the store {store.root} holds no episodes; run `sgmorph collect` first")
     results = []

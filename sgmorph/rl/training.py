@@ -13,7 +13,7 @@ import torch
 
 from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
+from sgmorph.morphology import Morphology, design_id, find_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
@@ -55,9 +55,11 @@ def buckets_of(store: Store, morphology: Morphology) -> list[Bucket]:
 
 def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None) -> tuple[GraphReplay, list[str]]:
     """The generalist's replay over every stored morphology of `family` (or only those listed)."""
+    fam = find_family(family, store)
+    family = fam.name
     stored = [r["morphology"] for r in store.morphologies(family)]
     chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
-    buckets = [b for m in chosen for b in buckets_of(store, get_morphology(family, m))]
+    buckets = [b for m in chosen for b in buckets_of(store, fam.morphology(m))]
     if not buckets:
         raise NoDataError(
             f"the store {store.root} holds no transitions of family {family!r}"
@@ -114,13 +116,14 @@ def train_generalist(
     the architecture cannot change. Returns {"model_id", "family", "iterations", "morphologies",
     "metrics", "parent", "iterations_total"}.
     """
-    load_family(family)  # an unknown family is named as such, not as one without data
+    fam = find_family(family, store)  # an unknown family is named as such, not as one without data
+    family = fam.name
     config = config or (resumed_config(store, family) if resume else LearningConfig())
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
     replay, morphologies = family_replay(store, family, morphology_ids)
-    params_per_node = get_morphology(family, morphologies[0]).design_space.params_per_node
+    params_per_node = fam.morphology(morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
     if resume:
         record = find_model(store, "generalist", family)

@@ -230,6 +230,12 @@ class Store:
             f"LEFT JOIN morphologies m USING (family, morphology) {where} GROUP BY ALL ORDER BY ALL"
         )
 
+    def morphology_rows(self, family: str | None = None) -> list[dict[str, Any]]:
+        """Rows of the morphologies table (of one family), newest first: the graphs and the
+        family specs from which sgmorph.morphology.find_family knows a family by name."""
+        where = "" if family is None else f"WHERE family = {sql_str(family)}"
+        return self.query(f"SELECT * FROM morphologies {where} ORDER BY created_at DESC, morphology")
+
     def designs(self, family: str, morphology_id: str) -> list[dict[str, Any]]:
         """One dict per stored design of a morphology: design_id, design, episodes, steps,
         mean_return, best_return, sources — best mean return first."""

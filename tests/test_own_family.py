@@ -1,0 +1,149 @@
+"""A family that does not ship with sgmorph (issue 17, item 1): once collected from its JSON
+file, every command on the store knows it by name, from the spec the store keeps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from sgmorph.collect import RandomPolicy, collect
+from sgmorph.errors import SpecError, UnknownMorphologyError
+from sgmorph.morphology import find_family, load_family_file
+from sgmorph.store import Store
+from sgmorph_cli.app import app
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+CRAWLER = Path(__file__).parent.parent / "sgmorph" / "morphology" / "families" / "crawler.json"
+
+SMALL = [
+    "--set", "graph_sac.hidden_state=8", "--set", "graph_sac.message_size=8", "--set", "graph_sac.rounds=2",
+    "--set", "graph_sac.output_hidden=[16]", "--set", "graph_sac.batch_per_graph=16", "--set", "sac.hidden=[16]",
+]
+MICRO = ["--scale", "tiny", "--graphs", "2", "--initial-episodes", "1", "--episodes-per-design", "1", "--cycles", "1",
+         "--max-steps", "12", "--mlp-iters", "1", "--gnn-iters", "1", "--gnn-pretrain-iters", "2", "--distill-iters", "2",
+         "--distill-states", "32", "--particles", "3", "--pso-iters", "1", "--start-states", "2", "--checkpoint-every", "1"]
+
+
+def lab_family(folder: Path, extra_graph: bool = False) -> Path:
+    """A family derived from the shipped crawler: another name, other motors, its own limbs."""
+    spec = json.loads(CRAWLER.read_text())
+    spec.update(name="labcrawler", description="our lab's crawler")
+    spec["motor"] = {**spec["motor"], "max_torque": 12.0, "range": 0.4}
+    spec["morphologies"] = [
+        {"id": "lc2", "nodes": [{"name": "hip", "parent": "torso", "mount": 0.9, "rest_angle": 0.3},
+                                {"name": "knee", "parent": "hip", "rest_angle": -0.6}]},
+        {"id": "lc3", "nodes": [{"name": "hip", "parent": "torso", "mount": 0.9},
+                                {"name": "knee", "parent": "hip"}, {"name": "ankle", "parent": "knee"}]},
+    ]
+    if extra_graph:
+        spec["morphologies"].append({"id": "lc1", "nodes": [{"name": "hip", "parent": "torso", "mount": 1.0}]})
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "labcrawler.json"
+    path.write_text(json.dumps(spec))
+    return path
+
+
+def cli(*args: str, code: int = 0) -> object:
+    result = CliRunner().invoke(app, list(args))
+    assert result.exit_code == code, result.output
+    return json.loads(result.stdout) if code == 0 and "--json" in args else result.output
+
+
+@pytest.fixture
+def lab(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The test's folder as the working directory, with lab/labcrawler.json and no family path."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("SGMORPH_FAMILY_PATH", raising=False)
+    lab_family(tmp_path / "lab")
+    return tmp_path
+
+
+def test_the_whole_chain_knows_the_family_by_name_after_a_collect_by_path(lab: Path) -> None:
+    st = ["--store", "st"]
+    out = cli("collect", "--env", "lab/labcrawler.json", "--morphology", "lc2", "--episodes", "2", "--max-steps", "20",
+              "--seed", "0", *st, "--json")
+    assert out["family"] == "labcrawler"  # type: ignore[index]
+    cli("collect", "--env", "labcrawler", "--morphology", "lc3", "--episodes", "2", "--max-steps", "20", "--seed", "1",
+        *st, "--json")
+    assert {(r["family"], r["morphology"]) for r in Store("st").morphologies()} == {("labcrawler", "lc2"), ("labcrawler", "lc3")}
+
+    (listed,) = cli("envs", "--env", "labcrawler", *st, "--json")  # type: ignore[misc]
+    lc2 = listed["morphologies"][0]
+    assert [j["rest_angle"] for j in lc2["joints"]] == [0.3, -0.6]
+    assert lc2["joints"][0]["range"] == [-0.4, 0.4] and lc2["joints"][0]["max_torque"] == 12.0
+    assert "labcrawler" in {f["name"] for f in cli("envs", *st, "--json")}  # type: ignore[union-attr]
+
+    (gen,) = cli("train-generalist", "--env", "labcrawler", "--iterations", "3", "--seed", "0", *st, "--json", *SMALL)  # type: ignore[misc]
+    assert gen["family"] == "labcrawler" and gen["morphologies"] == ["lc2", "lc3"]
+    rows = cli("propose", "--env", "labcrawler", "--top", "2", "--particles", "3", "--pso-iters", "1", "--start-states", "2",
+               *st, "--json")
+    assert [r["env"] for r in rows] == ["labcrawler"] * 2 and {r["morphology"] for r in rows} == {"lc2", "lc3"}  # type: ignore[union-attr]
+    (scored,) = cli("score", "--env", "labcrawler", "--morphology", "lc2", "--design", "0.3,0.1,0.4,-0.2",
+                    "--start-states", "2", *st, "--json")  # type: ignore[misc]
+    assert scored["env"] == "labcrawler" and scored["model"] == gen["model_id"]
+    land = cli("landscape", "--env", "labcrawler", "--morphology", "lc3", "--particles", "3", "--pso-iters", "1",
+               "--resolution", "4", "--start-states", "2", "-o", "map.png", *st, "--json")
+    assert land["family"] == "labcrawler" and Path("map.png").stat().st_size > 0  # type: ignore[index]
+    distilled = cli("distill", "--env", "labcrawler", "--morphology", "lc2", "--design", "0.3,0.1,0.4,-0.2",
+                    "--iterations", "2", "--dataset-size", "16", "--seed", "0", *st, "--json", *SMALL)
+    assert distilled["family"] == "labcrawler" and distilled["generalist"] == gen["model_id"]  # type: ignore[index]
+
+    run = cli("coadapt", "--env", "labcrawler", "--method", "sgmorph", *MICRO, "--runs", "runs", *st, "--json")
+    assert run["env"] == "labcrawler" and run["designs_built"] == 5  # type: ignore[index]
+    assert [p.name for p in Path("runs").iterdir()] == [run["run_id"]]  # type: ignore[index]
+    assert run["run_id"].startswith("labcrawler-sgmorph-")  # type: ignore[index]
+    report = cli("report", "--runs", "runs", "--out", "rep", "--json")  # reads the run's family from its store
+    assert report["files"]  # type: ignore[index]
+
+    # the path still works, and means the same family in the store
+    (again,) = cli("train-generalist", "--env", "lab/labcrawler.json", "--iterations", "2", *st, "--json", *SMALL)  # type: ignore[misc]
+    assert again["family"] == "labcrawler"
+
+
+def test_a_coadapt_that_is_refused_leaves_no_run_folder(lab: Path) -> None:
+    out = cli("coadapt", "--env", "lab/missing.json", *MICRO, "--runs", "runs", code=1)
+    assert "lab/missing.json" in str(out) and not Path("runs").exists()
+    out = cli("coadapt", "--env", "lab/labcrawler.json", *MICRO[:-4], "--graphs", "5", "--runs", "runs", code=1)
+    assert "has 2 graphs" in str(out) and not Path("runs").exists()
+
+
+def test_a_name_nothing_knows_lists_the_stored_families(lab: Path) -> None:
+    store = Store("st")
+    family = load_family_file("lab/labcrawler.json")
+    collect(store, family.morphology("lc2"), "random", 1, RandomPolicy(2, seed=0), seed=0, max_steps=5)
+    with pytest.raises(UnknownMorphologyError, match=r"unknown family 'labdog' \(known: halfcheetah.*labcrawler"):
+        find_family("labdog", Store("st"))
+    with pytest.raises(UnknownMorphologyError, match="unknown family 'labcrawler'"):
+        find_family("labcrawler", Store("elsewhere"))
+    assert "unknown family 'labdog'" in str(cli("propose", "--env", "labdog", "--store", "st", code=1))
+
+
+def test_a_changed_graph_under_the_same_name_and_id_is_refused(lab: Path) -> None:
+    store = Store("st")
+    collect(store, load_family_file("lab/labcrawler.json").morphology("lc2"), "random", 1, RandomPolicy(2, seed=0),
+            seed=0, max_steps=5)
+    changed = json.loads(Path("lab/labcrawler.json").read_text())
+    changed["morphologies"][0]["nodes"].append({"name": "toe", "parent": "knee"})
+    Path("other").mkdir()
+    Path("other/labcrawler.json").write_text(json.dumps(changed))
+    with pytest.raises(SpecError, match="morphology 'lc2' differs from the labcrawler/lc2 the store st holds"):
+        find_family("other/labcrawler.json", Store("st"))
+    out = cli("collect", "--env", "other/labcrawler.json", "--morphology", "lc3", "--episodes", "1", "--store", "st", code=1)
+    assert "differs" in str(out) and len(store.morphologies()) == 1
+
+
+def test_a_graph_missing_from_the_newest_stored_spec_is_kept(lab: Path, tmp_path: Path) -> None:
+    store = Store("st")
+    grown = load_family_file(lab_family(tmp_path / "v2", extra_graph=True))
+    collect(store, grown.morphology("lc1"), "random", 1, RandomPolicy(1, seed=0), seed=0, max_steps=5)
+    old = load_family_file("lab/labcrawler.json")  # the newest spec stored lacks lc1
+    collect(store, old.morphology("lc2"), "random", 1, RandomPolicy(2, seed=0), seed=0, max_steps=5)
+    stored = find_family("labcrawler", Store("st"))
+    assert [m.id for m in stored.morphologies] == ["lc2", "lc3", "lc1"]
+    assert stored.morphology("lc2").graph == old.morphology("lc2").graph
+    assert stored.morphology("lc2").node_specs == old.morphology("lc2").node_specs
+    assert stored.morphology("lc2").motor == {**old.morphology("lc2").motor}
