@@ -102,10 +102,11 @@ def register(app: typer.Typer) -> None:
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
             config = _config(config_file, (overrides or []) + extra)
-            st = Store(common.store_path(store), must_exist=True)
+            st = Store(common.store_path(store))
             morph = find_family(env, st).morphology(morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
+            st.check_exists()
             with _progress(json_out) as bar:
                 task = bar.add_task(f"distill {morph.family}/{morphology}", total=config.distill.iterations, losses="")
 

@@ -11,7 +11,7 @@ import numpy as np
 from sgmorph.errors import ImportDataError
 from sgmorph.ingest.mapping import Mapping, Signal
 from sgmorph.ingest.recording import TABLE, Segment, Stream, lookup, times
-from sgmorph.ingest.validate import Place, check_finite, check_range, check_times
+from sgmorph.ingest.validate import Place, check_finite, check_range, check_times, time_source
 from sgmorph.morphology import Morphology
 from sgmorph.morphology.task import (
     FALL_REWARD,
@@ -24,12 +24,32 @@ from sgmorph.morphology.task import (
 from sgmorph.store import Episode
 
 
+RANGE_SLACK = 0.05
+"""Joint angles may leave the motor range by this fraction of it before an import is refused:
+PyBullet's joint limits are soft, and the simulator's own episodes reach 1.01 of the range."""
+
+
 @dataclass(frozen=True)
 class Series:
-    """One signal of one episode at its own sample times (ns), in SI or observation units."""
+    """One signal of one episode at its own sample times (ns), in SI or observation units;
+    `row0` is the row (message) of the recording its first sample is."""
 
     t: np.ndarray
     v: np.ndarray
+    row0: int = 0
+
+
+def pd_torque(target: np.ndarray, q: np.ndarray, qd: np.ndarray, kp: float, kd: float) -> np.ndarray:
+    """The torque (N·m) a PD position controller applies: τ = kp (q* − q) − kd q̇, with the
+    position target q* and the joint position q in rad (one zero for both), q̇ in rad/s."""
+    return kp * (target - q) - kd * qd
+
+
+def position_action(target: np.ndarray, q: np.ndarray, qd: np.ndarray, kp: float, kd: float,
+                    max_torque: float) -> np.ndarray:
+    """action.kind position: the PD torque normalised as a torque command, a = clip(τ / max_torque,
+    −1, 1); the clip is the motor saturating at its torque limit (docs/importing.md)."""
+    return np.clip(pd_torque(target, q, qd, kp, kd) / max_torque, -1.0, 1.0)
 
 
 def quaternion_pitch(q: np.ndarray, order: str) -> np.ndarray:
@@ -104,7 +124,7 @@ class EpisodeBuilder:
         place = Place(segment, name, sig.field or ",".join(sig.fields or ()), sig, episode, t0)
         if len(t) == 0:
             raise ImportDataError(f"{segment.where}: episode {episode}: {place.field} ({sig.where}) has no samples")
-        check_times(place, t, first)
+        check_times(place, t, first, time_source(self.mapping, name))
         check_finite(place, t, values, first)
         if sig.derive == "quaternion_pitch":
             values = quaternion_pitch(values, sig.order)
@@ -112,7 +132,7 @@ class EpisodeBuilder:
             values = self.diff(t, values)
         values = sig.convert(values)
         check_range(place, t, values, first, sig.range)
-        return Series(t, values)
+        return Series(t, values, first)
 
     @staticmethod
     def diff(t: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -148,6 +168,8 @@ class EpisodeBuilder:
         reward = self.series(segment, m.reward, rows, episode, t0) if m.reward else None
         flag = self.series(segment, m.terminated, rows, episode, t0) if m.terminated else None
         steps = cmd + [s for s in (reward, flag) if s is not None]
+        if not m.allow_out_of_range:
+            self._check_joint_range(segment, episode, q, t0)
         grid = self.grid(list(g.values()) + q + qd, steps)
         if len(grid) < m.min_steps + 1:
             return None, f"{segment.where}: episode {episode}: {max(len(grid) - 1, 0)} steps at {self.rate_hz:g} Hz, fewer than min_steps {m.min_steps}; skipped"
@@ -159,6 +181,8 @@ class EpisodeBuilder:
         action = np.stack([self.hold(s, grid[:-1]) for s in cmd], axis=1)
         if m.action_kind == "torque":
             action = action / float(morph.motor["max_torque"])
+        elif m.action_kind == "position":
+            action = position_action(action, qv[:-1], qdv[:-1], m.action_kp, m.action_kd, float(morph.motor["max_torque"]))
         self._check_action(segment, episode, action, grid, t0)
         if m.values == "physical":
             if m.joint_zero == "straight":
@@ -192,6 +216,32 @@ class EpisodeBuilder:
             source="lab",
             policy="recorded",
         ), None
+
+    def _check_joint_range(self, segment: Segment, episode: int, q: list[Series], t0: int) -> None:
+        """Joint angles (per node, as recorded) inside the motor range, up to RANGE_SLACK: else
+        one error with how many rows are outside and the worst value."""
+        morph, m = self.morphology, self.mapping
+        r = float(morph.motor["range"])
+        counts: dict[str, str] = {}
+        worst = (0.0, "", 0, 0, 0.0)
+        for spec, s in zip(morph.node_specs, q):
+            angle = s.v - spec.rest_angle if m.joint_zero == "straight" else s.v
+            fraction = angle if m.values == "observation" else angle / r
+            outside = np.abs(fraction) > 1.0 + RANGE_SLACK
+            if outside.any():
+                counts[spec.name] = f"{spec.name} in {int(outside.sum())} of {len(outside)} rows"
+                i = int(np.argmax(np.abs(fraction)))
+                if abs(fraction[i]) > abs(worst[0]):
+                    worst = (float(fraction[i]), spec.name, s.row0 + i, int(s.t[i]), float(angle[i]))
+        if counts:
+            fraction, node, row, t, angle = worst
+            value = f"{fraction:.3g} of the range" if m.values == "observation" else f"{angle:.4g} rad ({fraction:.2f} of the range)"
+            raise ImportDataError(
+                f"{segment.where}: episode {episode}: joint angles outside the motor range (±{r:g} rad from the rest pose): "
+                f"{', '.join(counts.values())}; worst: {node} at row "
+                f"{row} (t={(t - t0) / 1e9:.3f} s), {value}; check joints.unit, zero and scale (sgmorph envs --detail), "
+                "or set joints.allow_out_of_range: true"
+            )
 
     def _check_action(self, segment: Segment, episode: int, action: np.ndarray, grid: np.ndarray, t0: int) -> None:
         bad = np.abs(action) > 1.0 + 1e-6

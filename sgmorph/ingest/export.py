@@ -58,10 +58,12 @@ def _upsample(t_steps: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndar
 
 
 def write_rosbag(path: str | Path, morphology: Morphology, episodes: Sequence[Episode], storage: str = "sqlite3",
-                 joint_hz: float = 500.0, imu_hz: float = 200.0, odom_hz: float | None = None) -> Path:
+                 joint_hz: float = 500.0, imu_hz: float = 200.0, odom_hz: float | None = None,
+                 command_topic: bool = True) -> Path:
     """A ROS 2 bag: /joint_states (JointState), /imu (Imu), /odom (Odometry) sampled at their
     own rates, /motor_command (custom MotorCommand) and /reward (Float64) once per step;
-    episodes one after another with a 1 s gap."""
+    episodes one after another with a 1 s gap. Without `command_topic`, as drivers that publish
+    no commands record them, the torque of each step's command (N·m) is JointState's effort."""
     ts = get_typestore(Stores.ROS2_HUMBLE)
     ts.register(get_types_from_msg(COMMAND_DEF, COMMAND_MSG))
     T = ts.types
@@ -81,9 +83,10 @@ def write_rosbag(path: str | Path, morphology: Morphology, episodes: Sequence[Ep
             "/joint_states": bag.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts),
             "/imu": bag.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts),
             "/odom": bag.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts),
-            "/motor_command": bag.add_connection("/motor_command", COMMAND_MSG, typestore=ts),
             "/reward": bag.add_connection("/reward", "std_msgs/msg/Float64", typestore=ts),
         }
+        if command_topic:
+            conns["/motor_command"] = bag.add_connection("/motor_command", COMMAND_MSG, typestore=ts)
         V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
         zeros9, cov36 = np.zeros(9), np.zeros(36)
         start = BAG_START_NS
@@ -94,9 +97,12 @@ def write_rosbag(path: str | Path, morphology: Morphology, episodes: Sequence[Ep
             messages: list[tuple[int, str, object]] = []
             tj = clock(start, end, joint_hz)
             q, qd = _upsample(t_steps, phys["q"], tj), _upsample(t_steps, phys["qd"], tj)
+            step = np.clip(np.searchsorted(t_steps, tj, side="right") - 1, 0, len(ep) - 1)  # the command held at tj
+            effort = ep.action[step].astype(np.float64) * float(morphology.motor["max_torque"])
             for k, t in enumerate(tj.tolist()):
                 messages.append((t, "/joint_states", T["sensor_msgs/msg/JointState"](
-                    header=header(t), name=names, position=q[k], velocity=qd[k], effort=np.zeros(0))))
+                    header=header(t), name=names, position=q[k], velocity=qd[k],
+                    effort=np.zeros(0) if command_topic else effort[k])))
             ti = clock(start, end, imu_hz)
             pitch, rate = _upsample(t_steps, phys["pitch"], ti), _upsample(t_steps, phys["pitch_velocity"], ti)
             for k, t in enumerate(ti.tolist()):
@@ -117,7 +123,8 @@ def write_rosbag(path: str | Path, morphology: Morphology, episodes: Sequence[Ep
                     twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov36))))
             for k, t in enumerate(t_steps[:-1].tolist()):
                 stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
-                messages.append((t, "/motor_command", T[COMMAND_MSG](stamp=stamp, name=names, command=ep.action[k].astype(np.float64))))
+                if command_topic:
+                    messages.append((t, "/motor_command", T[COMMAND_MSG](stamp=stamp, name=names, command=ep.action[k].astype(np.float64))))
                 messages.append((t, "/reward", T["std_msgs/msg/Float64"](data=float(ep.reward[k]))))
             messages.sort(key=lambda m: m[0])
             for t, topic, msg in messages:

@@ -4,6 +4,7 @@ its episodes to the store in one atomic batch (or, with dry_run, only report the
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -108,16 +109,32 @@ def check_content(path: Path, fmt: str) -> None:
             raise ImportDataError(f"{file}: not {NAMES[fmt]} file {what}; check --format")
 
 
-def content_hash(path: Path) -> str:
-    """sha256 over the bytes of a file, or of every file of a folder (with their relative names)."""
+def data_files(path: Path, fmt: str) -> list[Path]:
+    """The files that hold a recording's data: a bag folder's storage files (not its
+    metadata.yaml, which names them), else the files source_files reads."""
+    if path.is_dir() and fmt in ("rosbag2", "mcap"):
+        return sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+    return source_files(path, fmt)
+
+
+def file_hash(path: Path) -> str:
+    """sha256 over the bytes of one file (its name is not part of it)."""
     digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        digest.update(str(f.relative_to(path) if path.is_dir() else f.name).encode() + b"\0")
-        with f.open("rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(chunk)
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
     return "sha256:" + digest.hexdigest()
+
+
+def content_hashes(path: Path, fmt: str) -> tuple[str, list[str]]:
+    """(content hash, per-file hashes) of a recording, over the recorded data only: no file or
+    folder name is part of them, so a renamed copy, or the .mcap/.db3 file of a bag folder
+    imported before, hashes as the data it holds. One data file: its own hash (what
+    `sha256sum` prints); several: the hash of their sorted hashes."""
+    files = sorted(file_hash(f) for f in data_files(path, fmt))
+    if len(files) == 1:
+        return files[0], files
+    return "sha256:" + hashlib.sha256("\n".join(files).encode()).hexdigest(), files
 
 
 def resolve_robot(mapping: Mapping, env: str | None, morphology_id: str | None,
@@ -176,15 +193,18 @@ def read_episodes(path: Path, fmt: str, mapping: Mapping, morphology: Morphology
     return episodes, skipped
 
 
-def already_imported(store: Store, digest: str) -> int:
-    """Number of stored episodes imported from a recording with this content hash."""
+def already_imported(store: Store, files: Sequence[str]) -> int:
+    """Number of stored episodes imported from a recording that shares a data file (by its hash)
+    with one whose data files hash to `files`."""
     if not store.root.exists():
         return 0
     rows = store.query(
-        "SELECT count(*) AS n FROM episodes WHERE json_extract_string(provenance, '$.content_hash') = "
-        f"'{digest}'"
+        "SELECT json_extract_string(provenance, '$.content_hash') AS content, "
+        "json_extract(provenance, '$.file_hashes') AS files, count(*) AS n FROM episodes "
+        "WHERE source = 'lab' GROUP BY ALL"
     )
-    return int(rows[0]["n"]) if rows else 0
+    mine = set(files)
+    return sum(int(r["n"]) for r in rows if r["content"] in mine or mine & set(json.loads(r["files"] or "[]")))
 
 
 def import_recording(path: str | Path, mapping_path: str | Path, store: Store | None, fmt: str = "auto",
@@ -201,16 +221,16 @@ def import_recording(path: str | Path, mapping_path: str | Path, store: Store | 
         raise ImportDataError(f"unknown format {fmt!r} (known: auto, {', '.join(FORMATS)})")
     morphology, x = resolve_robot(mapping, env, morphology_id, design, store)
     episodes, skipped = read_episodes(path, fmt, mapping, morphology)  # first, so a real mismatch is not hidden
-    digest = content_hash(path)
+    digest, files = content_hashes(path, fmt)
     if store is not None and not force and not dry_run:
-        count = already_imported(store, digest)
+        count = already_imported(store, files)
         if count:
             raise ImportDataError(f"{path}: already imported ({count} episodes with content hash {digest[:19]}…); use --force to import it again")
     now = datetime.now(timezone.utc).isoformat()
     for ep in episodes:
         ep.provenance.update({
             "importer": "sgmorph import", "source_path": str(path.resolve()), "format": fmt,
-            "content_hash": digest, "mapping_path": str(Path(mapping_path).resolve()), "mapping_hash": mapping.hash,
+            "content_hash": digest, "file_hashes": files, "mapping_path": str(Path(mapping_path).resolve()), "mapping_hash": mapping.hash,
             "import_time": now, "sgmorph_version": sgmorph.__version__,
         })
     ids: list[str] = []

@@ -88,6 +88,11 @@ class Mapping:
     reward: Signal | None
     terminated: Signal | None
     robot: dict[str, Any] = field(default_factory=dict)
+    action_kp: float = 0.0
+    action_kd: float = 0.0
+    """PD gains of action.kind position (N·m/rad, N·m·s/rad): see sgmorph.ingest.assemble.pd_torque."""
+    allow_out_of_range: bool = False
+    """joints.allow_out_of_range: import joint angles outside the motor range instead of refusing them."""
 
 
 @lru_cache(maxsize=1)
@@ -119,6 +124,7 @@ def _signal(spec: dict[str, Any], where: str, **defaults: Any) -> Signal:
 def _node_signals(spec: dict[str, Any]) -> tuple[dict[str, NodeSignals], str | None, str | None]:
     joints, action = spec["joints"], spec["action"]
     pos_unit = joints.get("unit", "rad")
+    command_unit = {"torque": "N*m", "position": pos_unit}.get(action.get("kind", "normalised"), "")
     vel_unit = joints.get("velocity_unit", "rad/s" if pos_unit == "rad" else "deg/s")
     nodes: dict[str, NodeSignals] = {}
     for node in list(joints["nodes"]) + [n for n in action["nodes"] if n not in joints["nodes"]]:
@@ -138,9 +144,9 @@ def _node_signals(spec: dict[str, Any]) -> tuple[dict[str, NodeSignals], str | N
             position = velocity = None
         if isinstance(a, str):
             command = _signal({"field": action.get("field", "effort").format(joint=a)}, f"action.nodes.{node}",
-                              topic=action.get("topic"), joint=a, unit="N*m" if action.get("kind") == "torque" else "")
+                              topic=action.get("topic"), joint=a, unit=command_unit)
         elif isinstance(a, dict) and "command" in a:
-            command = _signal(a["command"], f"action.nodes.{node}.command")
+            command = _signal(a["command"], f"action.nodes.{node}.command", unit=command_unit)
         else:
             command = None
         nodes[node] = NodeSignals(position, velocity, command)
@@ -159,6 +165,8 @@ def parse_mapping(spec: dict[str, Any], path: Path, extra_bytes: bytes = b"") ->
     needs = {"column": "field", "gap": "gap_s", "flags": "flags"}
     if split in needs and needs[split] not in episodes:
         raise ImportDataError(f"{path}: episodes: split '{split}' needs '{needs[split]}'")
+    if spec["action"].get("kind") == "position" and spec.get("values") == "observation":
+        raise ImportDataError(f"{path}: action: kind 'position' needs values: physical (targets in joints' units)")
     time = spec.get("time", {})
     nodes, joint_topic, action_topic = _node_signals(spec)
     canonical = json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()
@@ -190,6 +198,9 @@ def parse_mapping(spec: dict[str, Any], path: Path, extra_bytes: bytes = b"") ->
         reward=None if "compute" in reward else _signal(reward, "reward"),
         terminated=None if "compute" in terminated else _signal(terminated, "terminated"),
         robot=dict(spec.get("robot", {})),
+        action_kp=float(spec["action"].get("kp", 0.0)),
+        action_kd=float(spec["action"].get("kd", 0.0)),
+        allow_out_of_range=bool(spec["joints"].get("allow_out_of_range", False)),
     )
 
 

@@ -32,13 +32,24 @@ class Place:
         )
 
 
-def check_times(place: Place, t: np.ndarray, first_row: int) -> None:
-    """Timestamps must not go backwards."""
+def time_source(mapping: Mapping, topic: str) -> str:
+    """Where a stream's timestamps come from, as the mapping says (to name it in errors)."""
+    if mapping.time_field:  # tables and HDF5 (whose groups are streams too)
+        return f"time column '{mapping.time_field}'" + (f" of {topic}" if topic else "")
+    if mapping.time_source == "header":
+        return f"topic {topic} header.stamp (time.source: header)"
+    return f"topic {topic} receive time (time.source: bag)"
+
+
+def check_times(place: Place, t: np.ndarray, first_row: int, source: str) -> None:
+    """Timestamps must not go backwards; the error names the time `source`, not a value field."""
     back = np.flatnonzero(np.diff(t) < 0)
     if back.size:
         i = int(back[0]) + 1
         raise ImportDataError(
-            f"{place.at(first_row + i, int(t[i]))}: timestamp goes backwards by {(t[i - 1] - t[i]) / 1e9:.6f} s"
+            f"{place.segment.where}: episode {place.episode}, row {first_row + i} "
+            f"(t={(int(t[i]) - place.t0_ns) / 1e9:.3f} s): {source}: timestamp goes backwards by "
+            f"{(t[i - 1] - t[i]) / 1e9:.6f} s"
         )
 
 
