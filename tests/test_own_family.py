@@ -147,3 +147,22 @@ def test_a_graph_missing_from_the_newest_stored_spec_is_kept(lab: Path, tmp_path
     assert stored.morphology("lc2").graph == old.morphology("lc2").graph
     assert stored.morphology("lc2").node_specs == old.morphology("lc2").node_specs
     assert stored.morphology("lc2").motor == {**old.morphology("lc2").motor}
+
+
+def test_a_family_imported_from_its_file_is_known_by_name(lab: Path) -> None:
+    from sgmorph.ingest import export
+    from sgmorph.samples import simulate
+
+    lc2 = load_family_file("lab/labcrawler.json").morphology("lc2")
+    design = [0.3, 0.1, 0.4, -0.2]
+    export.write_csv("run.csv", lc2, simulate(lc2, design, episodes=1, steps=20, seed=0))
+    mapping = (Path(__file__).parent.parent / "datasets" / "csv.mapping.yaml").read_text()
+    mapping = mapping.replace("{bthigh: bthigh_joint, bshin: bshin_joint, fthigh: fthigh_joint}", "{hip: hip_joint, knee: knee_joint}")
+    mapping = mapping.replace("robot: {env: halfcheetah, morphology: hc3b, design: [0.45, 0.35, 0.4]}",
+                              f"robot: {{env: lab/labcrawler.json, morphology: lc2, design: {design}}}")
+    Path("m.yaml").write_text(mapping)
+    out = cli("import", "run.csv", "--mapping", "m.yaml", "--store", "st", "--json")
+    assert (out["family"], out["morphology"]) == ("labcrawler", "lc2")  # type: ignore[index]
+    assert [m.id for m in find_family("labcrawler", Store("st")).morphologies] == ["lc2", "lc3"]
+    (listed,) = cli("envs", "--env", "labcrawler", "--store", "st", "--json")  # type: ignore[misc]
+    assert [m["id"] for m in listed["morphologies"]] == ["lc2", "lc3"]

@@ -23,6 +23,7 @@ from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_csv, read_parquet
 from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, find_family
+from sgmorph.morphology.spec import is_family_path
 from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store
 
@@ -140,7 +141,10 @@ def content_hashes(path: Path, fmt: str) -> tuple[str, list[str]]:
 def resolve_robot(mapping: Mapping, env: str | None, morphology_id: str | None,
                   design: Sequence[float] | str | None, store: Store | None = None) -> tuple[Morphology, np.ndarray]:
     """--env/--morphology/--design, else the mapping's `robot` defaults; a design is required.
-    The family is found as every command finds it (find_family, with the store's families)."""
+    The family is found as every command finds it (find_family, with the store's families); a
+    family file named by the mapping is relative to the mapping, as its message files are."""
+    if not env and is_family_path(str(mapping.robot.get("env", ""))):
+        env = str(mapping.path.parent / mapping.robot["env"])
     env = env or mapping.robot.get("env")
     morphology_id = morphology_id or mapping.robot.get("morphology")
     design = design if design is not None else mapping.robot.get("design")
