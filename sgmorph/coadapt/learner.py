@@ -47,9 +47,11 @@ class GeneralistLearner:
             self.updates = int(meta.get("coadapt_updates", 0))
             self.pretrained = bool(meta.get("coadapt_pretrained", False))
         stored = self.store.morphologies(self.family)
-        family = find_family(self.family, self.store) if stored else None  # a new run's store knows no family yet
+        if not stored:  # a new run: its store knows no family yet
+            return
+        family = find_family(self.family, self.store)
         for row in stored:
-            for bucket in buckets_of(self.store, family.morphology(row["morphology"])):  # type: ignore[union-attr]
+            for bucket in buckets_of(self.store, family.morphology(row["morphology"])):
                 self.buckets[bucket.key] = bucket
 
     def refresh(self, morphology: Morphology, design: Any) -> str:

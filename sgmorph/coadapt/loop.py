@@ -69,7 +69,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
         torch.set_num_threads(threads)
     s, method = spec.scale, spec.method
     config = learning_config(s, spec.precision)
-    graphs = pool_graphs(spec.family, s)  # type: ignore[arg-type]  # set by RunSpec
+    graphs = pool_graphs(spec.family, s)
     store = open_run(runs, spec)  # after every check that needs no store: a refused run leaves no folder
     params_per_node = graphs[0].design_space.params_per_node
     uses_generalist = method != "random"
@@ -170,4 +170,4 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
             r["params"] = json.loads(json.dumps(r["params"]))
         store.append_proposals(rows)
         row = recorded_choice(store, spec.run_id, cycle.index)
-    return spec.family.morphology(row["morphology"]), np.asarray(row["design"], dtype=np.float64)  # type: ignore[union-attr]
+    return spec.family.morphology(row["morphology"]), np.asarray(row["design"], dtype=np.float64)

@@ -57,9 +57,9 @@ class RunSpec:
     precision: str = "auto"
     """Matrix-product precision of every update and objective (sgmorph.nn.precision); a run with
     an explicit float32 or bfloat16 gets its own run id."""
-    family: Family | None = field(default=None, compare=False, repr=False)
-    """The family `env` names, as sgmorph.morphology.find_family found it (None: a built-in family
-    or one on $SGMORPH_FAMILY_PATH, loaded here); not a setting of the run, its name `env` is."""
+    family: Family = field(default=None, compare=False, repr=False)  # type: ignore[assignment]  # set in __post_init__
+    """The family `env` names, as sgmorph.morphology.find_family found it (not given: a built-in
+    family or one on $SGMORPH_FAMILY_PATH, loaded here); not a setting of the run, its name `env` is."""
 
     def __post_init__(self) -> None:
         if self.family is None:
@@ -146,13 +146,13 @@ def cycle_of_seed(seed: int) -> int:
 
 def num_cycles(spec: RunSpec) -> int:
     """Initial pool plus the design cycles."""
-    return 2 * len(pool_graphs(spec.family, spec.scale)) + spec.scale.cycles  # type: ignore[arg-type]  # set by RunSpec
+    return 2 * len(pool_graphs(spec.family, spec.scale)) + spec.scale.cycles
 
 
 def cycle_at(spec: RunSpec, index: int) -> Cycle:
     """Cycle `index` of the run: initial pool first, then exploitation and exploration alternating
     (exploitation first; every cycle is exploration for the random method)."""
-    graphs = pool_graphs(spec.family, spec.scale)  # type: ignore[arg-type]  # set by RunSpec
+    graphs = pool_graphs(spec.family, spec.scale)
     pool = 2 * len(graphs)
     if index >= pool + spec.scale.cycles:
         raise IndexError(index)
@@ -172,7 +172,7 @@ def cycle_at(spec: RunSpec, index: int) -> Cycle:
 def generalist_start_cycle(spec: RunSpec) -> int:
     """First cycle whose episodes train the generalist: the one that brings the stored designs
     of the initial pool to `gnn_start_fraction` of the pool."""
-    pool = 2 * len(pool_graphs(spec.family, spec.scale))  # type: ignore[arg-type]  # set by RunSpec
+    pool = 2 * len(pool_graphs(spec.family, spec.scale))
     return max(0, int(np.ceil(spec.scale.gnn_start_fraction * pool)) - 1)
 
 

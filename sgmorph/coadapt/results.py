@@ -11,16 +11,23 @@ from sgmorph.coadapt.plan import (
     EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file, recorded_choices,
 )
 from sgmorph.design.calibration import performance
+from sgmorph.errors import UnknownMorphologyError
 from sgmorph.morphology import find_family
 from sgmorph.store import Store
 
 
 def load_spec(root: str | Path) -> RunSpec:
-    """The RunSpec of a run folder (from its coadapt.json)."""
+    """The RunSpec of a run folder (from its coadapt.json), with its family as the run's store
+    knows it (a family from a file is known there once an episode is stored)."""
     path = Path(root) / RUN_FILE
     data = read_run_file(path)
     try:
-        return RunSpec.from_dict(data, find_family(data["env"], Store(root)))
+        try:
+            family = find_family(str(data["env"]), Store(root))
+        except UnknownMorphologyError:
+            raise RunError(f"{path}: family {data['env']!r} is unknown here, and the run's store holds none of "
+                           "its episodes yet") from None
+        return RunSpec.from_dict(data, family)
     except (KeyError, TypeError, ValueError) as exc:
         raise RunError(f"{path}: not the settings of a co-adaptation run ({type(exc).__name__}: {exc})") from None
 
