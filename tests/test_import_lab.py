@@ -5,11 +5,13 @@ PD law, joint angles outside the motor range, the time source in errors, the joi
 from __future__ import annotations
 
 import json
+import random
 import re
 import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import h5py
@@ -17,12 +19,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 from typer.testing import CliRunner
 
 from sgmorph.ingest import export, import_recording
 from sgmorph.ingest.assemble import pd_torque
+from sgmorph.ingest.importer import content_hashes
 from sgmorph.morphology import get_morphology
 from sgmorph.samples import DESIGN, simulate
 from sgmorph.store import Store
@@ -106,6 +111,23 @@ def test_a_recording_that_shares_a_file_with_an_import_is_refused(episodes: list
     cli("import", str(folder), "--mapping", str(DATASETS / "csv.mapping.yaml"), "--store", str(store))
     line = one_line_error("import", str(folder / "b.csv"), "--mapping", str(DATASETS / "csv.mapping.yaml"), "--store", str(store))
     assert "already imported (2 episodes" in line  # the folder's two episodes share b.csv's data
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.binary(min_size=1, max_size=64), min_size=1, max_size=4, unique=True), st.randoms())
+def test_the_content_hash_of_a_folder_does_not_depend_on_names(contents: list[bytes], rnd: random.Random) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        a, b = Path(tmp) / "a", Path(tmp) / "b"
+        a.mkdir(), b.mkdir()
+        names = [f"{k}.csv" for k in range(len(contents))]
+        for name, data in zip(names, contents):
+            (a / name).write_bytes(data)
+        rnd.shuffle(names)
+        for name, data in zip(names, contents):
+            (b / f"renamed-{name}").write_bytes(data)
+        assert content_hashes(a, "csv") == content_hashes(b, "csv")
+        (b / "renamed-0.csv").write_bytes(b"x" * 65)  # longer than any of the contents
+        assert content_hashes(a, "csv")[0] != content_hashes(b, "csv")[0]
 
 
 # -- position targets: the PD law -----------------------------------------------------------------
