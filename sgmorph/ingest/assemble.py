@@ -225,8 +225,11 @@ class EpisodeBuilder:
         counts: dict[str, str] = {}
         worst = (0.0, "", 0, 0, 0.0)
         for spec, s in zip(morph.node_specs, q):
-            angle = s.v - spec.rest_angle if m.joint_zero == "straight" else s.v
-            fraction = angle if m.values == "observation" else angle / r
+            if m.values == "observation":  # already a fraction of the range
+                angle = fraction = s.v
+            else:
+                angle = s.v - spec.rest_angle if m.joint_zero == "straight" else s.v
+                fraction = angle / r
             outside = np.abs(fraction) > 1.0 + RANGE_SLACK
             if outside.any():
                 counts[spec.name] = f"{spec.name} in {int(outside.sum())} of {len(outside)} rows"
