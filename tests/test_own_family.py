@@ -104,11 +104,13 @@ def test_the_whole_chain_knows_the_family_by_name_after_a_collect_by_path(lab: P
     assert again["family"] == "labcrawler"
 
 
-def test_a_coadapt_that_is_refused_leaves_no_run_folder(lab: Path) -> None:
+def test_a_coadapt_by_path_is_named_by_the_family_and_a_refused_one_leaves_no_folder(lab: Path) -> None:
     out = cli("coadapt", "--env", "lab/missing.json", *MICRO, "--runs", "runs", code=1)
     assert "lab/missing.json" in str(out) and not Path("runs").exists()
     out = cli("coadapt", "--env", "lab/labcrawler.json", *MICRO[:-4], "--graphs", "5", "--runs", "runs", code=1)
     assert "has 2 graphs" in str(out) and not Path("runs").exists()
+    run = cli("coadapt", "--env", "lab/labcrawler.json", "--method", "random", *MICRO, "--runs", "runs", "--json")
+    assert [p.name for p in Path("runs").iterdir()] == [run["run_id"]] and run["run_id"].startswith("labcrawler-random-")  # type: ignore[index]
 
 
 def test_a_name_nothing_knows_lists_the_stored_families(lab: Path) -> None:
