@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from sgmorph.config import LearningConfig
-from sgmorph.morphology import Morphology, design_id, get_morphology
+from sgmorph.morphology import Morphology, design_id, find_family
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist, model_folder, save_model
@@ -46,8 +46,12 @@ class GeneralistLearner:
             meta = load_meta(folder)
             self.updates = int(meta.get("coadapt_updates", 0))
             self.pretrained = bool(meta.get("coadapt_pretrained", False))
-        for row in self.store.morphologies(self.family):
-            for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"])):
+        stored = self.store.morphologies(self.family)
+        if not stored:  # a new run: its store knows no family yet
+            return
+        family = find_family(self.family, self.store)
+        for row in stored:
+            for bucket in buckets_of(self.store, family.morphology(row["morphology"])):
                 self.buckets[bucket.key] = bucket
 
     def refresh(self, morphology: Morphology, design: Any) -> str:
