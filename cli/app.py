@@ -12,6 +12,7 @@ from sgmorph_cli import learn_cmd
 from sgmorph_cli import quickstart_cmd
 from sgmorph_cli import sim_cmd
 from sgmorph_cli import store_cmd
+from sgmorph_cli import sweep_cmd
 
 app = typer.Typer(
     name="sgmorph",
@@ -35,6 +36,7 @@ import_cmd.register(app)
 advisor_cmd.register(app)
 learn_cmd.register(app)
 coadapt_cmd.register(app)
+sweep_cmd.register(app)
 
 
 def main() -> None:

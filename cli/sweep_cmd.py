@@ -1,0 +1,109 @@
+"""`sweep`: many co-adaptation runs (families × methods × seeds) in a local pool or on Ray."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Any, Sequence
+
+import typer
+from rich.live import Live
+from rich.table import Table
+
+from sgmorph.coadapt.scales import Scale
+from sgmorph.config import PRECISIONS
+from sgmorph_cli import common
+from sgmorph_cli.coadapt_cmd import RunsOption, runs_path
+
+STATE_STYLES = {"queued": "dim", "running": "cyan", "finished": "green", "failed": "bold red"}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """--seeds '0,1,2': comma-separated whole numbers ≥ 0 (else a usage error)."""
+    try:
+        seeds = [int(v) for v in common.parse_ids(text, "--seeds")]
+    except ValueError:
+        common.usage_error(f"--seeds must be comma-separated whole numbers, got {text!r}")
+    if min(seeds) < 0:
+        common.usage_error(f"--seeds must be at least 0, got {text!r}")
+    return seeds
+
+
+def runs_table(statuses: Sequence[Any], title: str) -> Table:
+    """One row per run: state, cycle (the one running, or designs built), episodes, best so far."""
+    table = Table(title=title, title_justify="left")
+    for name, justify in (("run", "left"), ("state", "left"), ("cycle", "right"), ("episodes", "right"),
+                          ("best so far", "right"), ("note", "left")):
+        table.add_column(name, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    for s in statuses:
+        note = s.error or ("finished before" if s.skipped else "")
+        best = "–" if s.best is None else f"{s.best:.3f}"
+        table.add_row(s.run_id, f"[{STATE_STYLES[s.state]}]{s.state}[/]", f"{s.cycle}/{s.cycles}", str(s.episodes),
+                      best, note)
+    return table
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("sweep")
+    @common.field_options(Scale, "scale_values", "--scale paper: {}.")
+    def sweep_cmd(
+        envs: str = typer.Option(..., "--env", "--envs", help="Family, or comma-separated families (halfcheetah,crawler)."),
+        methods: str = typer.Option(..., "--methods", help="Comma-separated: sgmorph, random, predictor, gnn-only, no-transfer."),
+        seeds: str = typer.Option("0", "--seeds", help="Comma-separated run seeds (0,1,2)."),
+        scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it), for every run."),
+        scale_values: dict[str, Any] | None = None,  # one option per field of Scale, as coadapt's
+        precision: str = typer.Option("auto", "--precision", help="auto, float32 or bfloat16, for every run (as coadapt's)."),
+        threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each run (0: all cores)."),
+        workers: int | None = typer.Option(None, "--workers", min=1, help="Runs at a time in the local pool (default: one per core)."),
+        ray: str | None = typer.Option(None, "--ray", help="Run on Ray: auto (start or join a local instance) or a cluster address."),
+        num_cpus: float | None = typer.Option(None, "--num-cpus", min=0, help="CPUs per run as a Ray task (default 1; with --ray)."),
+        num_gpus: float | None = typer.Option(None, "--num-gpus", min=0, help="GPUs per run as a Ray task (default 0; with --ray)."),
+        runs: Path = RunsOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Co-adapt every family × method × seed as separate runs; run again with the same command to resume."""
+        from sgmorph.coadapt import make_scale
+        from sgmorph.coadapt.plan import METHODS
+        from sgmorph.coadapt.scales import SCALES, ScaleError
+        from sgmorph.coadapt.sweep import summary_results, sweep, sweep_specs
+        from sgmorph.report.summary import summary_markdown
+
+        method_list = common.parse_ids(methods, "--methods")
+        for method in method_list:
+            common.check_choice(method, METHODS, "--methods")
+        common.check_choice(scale, tuple(SCALES), "--scale")
+        common.check_choice(precision, PRECISIONS, "--precision")
+        if ray is None and (num_cpus is not None or num_gpus is not None):
+            common.usage_error("--num-cpus and --num-gpus are the resources of a Ray task: they need --ray")
+        if ray is not None and workers is not None:
+            common.usage_error("--workers sizes the local pool; with --ray, Ray places the runs (see --num-cpus)")
+        seed_list, env_list = parse_seeds(seeds), common.parse_ids(envs, "--env")
+        try:
+            chosen = make_scale(scale, **(scale_values or {}))
+        except ScaleError as exc:
+            common.usage_error(str(exc))
+        folder = runs_path(runs)
+
+        def work() -> list[Any]:
+            specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision)
+            where = f"Ray ({ray})" if ray is not None else "local pool"
+            live = Live(console=common.err_console, transient=True, auto_refresh=False)
+
+            def show(statuses: list[Any]) -> None:
+                live.update(runs_table(statuses, f"sweep of {len(statuses)} runs, {where}"), refresh=True)
+
+            with contextlib.nullcontext() if json_out else live:  # --json: no table on stderr either
+                return sweep(folder, specs, workers=workers, ray=ray, num_cpus=1.0 if num_cpus is None else num_cpus,
+                             num_gpus=0.0 if num_gpus is None else num_gpus, threads=threads,
+                             on_change=None if json_out else show)
+
+        statuses = common.run(work)
+        if json_out:
+            common.print_json([s.row() for s in statuses])
+        else:
+            common.console.print(runs_table(statuses, f"sweep under {folder}"))
+            results = common.run(lambda: summary_results(folder, statuses))
+            if results:
+                common.console.print(summary_markdown(results), markup=False, highlight=False, soft_wrap=True)
+        if any(s.state == "failed" for s in statuses):
+            raise typer.Exit(1)

@@ -1,0 +1,304 @@
+"""Many co-adaptation runs at once: the product of families × methods × seeds, each an
+ordinary run of `coadapt` in its own store under one runs folder, run in a local process
+pool or as Ray tasks.
+
+    from sgmorph.coadapt import make_scale
+    from sgmorph.coadapt.sweep import sweep, sweep_specs
+    specs = sweep_specs(["halfcheetah"], ["sgmorph", "random"], [0, 1], "tiny", make_scale("tiny"))
+    statuses = sweep("out/runs", specs)                 # local pool, one process per run
+    statuses = sweep("out/runs", specs, ray="auto")     # one Ray task per run
+
+A sweep keeps no state of its own: what a run has done is in its store, so a rerun skips the
+finished runs and resumes the others exactly as `coadapt` does. Runs send their progress
+events (those of `coadapt`'s progress callback) through a queue: a multiprocessing queue in
+the pool, a Ray queue actor on Ray. A run that fails is reported with its reason and the
+others go on.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import os
+import queue as queue_module
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, num_cycles
+from sgmorph.coadapt.results import run_results
+from sgmorph.coadapt.scales import Scale
+from sgmorph.errors import SgmorphError
+
+RAY_INSTALL = "--ray needs Ray, an optional extra: pip install 'sgmorph[ray]'"
+
+Event = dict[str, Any]
+"""{"run": run id, "event": "start" | "pretrain" | "cycle" | "episode" | "end", ...}; "end" has
+"state" ("finished" or "failed") and "result" (run_results without per-cycle rows) or "error"."""
+
+
+class SweepError(SgmorphError):
+    """A sweep cannot start: Ray missing or unreachable, the same run listed twice."""
+
+
+def sweep_specs(envs: Sequence[str], methods: Sequence[str], seeds: Sequence[int], scale_name: str, scale: Scale,
+                precision: str = "auto") -> list[RunSpec]:
+    """The runs of a sweep: every family × method × seed, in that order (RunError for a bad one)."""
+    specs = [RunSpec(env, method, scale_name, scale, seed, 0.0, precision)
+             for env, method, seed in itertools.product(envs, methods, seeds)]
+    seen: set[str] = set()
+    for spec in specs:
+        if spec.run_id in seen:
+            raise SweepError(f"run {spec.run_id} is listed twice (a family, method or seed given twice)")
+        seen.add(spec.run_id)
+    return specs
+
+
+@dataclass
+class RunStatus:
+    """What the sweep knows of one run: its state (queued, running, finished, failed), the cycle
+    it is in (or the designs built), episodes committed and the best episodic return so far."""
+
+    spec: RunSpec
+    cycles: int
+    state: str = "queued"
+    cycle: int = 0
+    episodes: int = 0
+    best: float | None = None
+    error: str | None = None
+    skipped: bool = False
+    """Finished before this sweep started (nothing was run)."""
+    result: dict[str, Any] | None = field(default=None, repr=False)
+
+    @property
+    def run_id(self) -> str:
+        return self.spec.run_id
+
+    def apply(self, event: Event) -> None:
+        """Update from one event of the run."""
+        kind = event["event"]
+        if kind == "start":
+            self.state = "running"
+        elif kind == "cycle":
+            self.cycle, self.episodes = event["cycle"], self.episodes_before(event["cycle"] - 1) + event["done"]
+        elif kind == "episode":
+            self.episodes += 1
+            self.best = event["return"] if self.best is None else max(self.best, event["return"])
+        elif kind == "end":
+            self.state, self.error = event["state"], event.get("error")
+            if event.get("result") is not None:
+                self.take(event["result"])
+
+    def episodes_before(self, cycle: int) -> int:
+        """Episodes of the cycles before `cycle` (0-based), as planned: they are committed once it starts."""
+        from sgmorph.coadapt.plan import cycle_at
+
+        return sum(cycle_at(self.spec, i).episodes for i in range(cycle))
+
+    def take(self, result: dict[str, Any]) -> None:
+        """Counts from a run's results (run_results)."""
+        self.result = result
+        self.cycle, self.episodes = result["designs_built"], result["episodes"]
+        self.best = result["best"]["best_return"] if result["best"] else None
+
+    def row(self) -> dict[str, Any]:
+        """The run's JSON row (`sgmorph sweep --json`)."""
+        r = self.result or {}
+        return {"run_id": self.run_id, "env": self.spec.env, "method": self.spec.label, "seed": self.spec.seed,
+                "scale": self.spec.scale_tag, "state": self.state, "skipped": self.skipped,
+                "designs_built": r.get("designs_built", self.cycle if self.state == "finished" else None),
+                "planned_cycles": self.cycles, "episodes": self.episodes, "best_return": self.best,
+                "best": r.get("best"), "error": self.error}
+
+
+def scan(runs: Path, spec: RunSpec) -> RunStatus:
+    """The status of a run from its folder: finished, or queued with what it has done so far. A
+    folder the sweep cannot read stays queued: the run itself says what is wrong with it."""
+    status = RunStatus(spec, num_cycles(spec))
+    if (runs / spec.run_id / RUN_FILE).exists():
+        try:
+            result = brief(run_results(runs / spec.run_id))
+        except SgmorphError:
+            return status
+        status.take(result)
+        if result["designs_built"] >= status.cycles:
+            status.state, status.skipped = "finished", True
+    return status
+
+
+def brief(result: dict[str, Any]) -> dict[str, Any]:
+    """run_results without the per-cycle rows (what an end event carries)."""
+    return {k: v for k, v in result.items() if k != "cycles"}
+
+
+def one_line(exc: BaseException) -> str:
+    """An error as one line: our own errors by their message, others with their type."""
+    text = " ".join(str(exc).split())
+    return text if isinstance(exc, SgmorphError) else f"{type(exc).__name__}: {text}"
+
+
+def execute_run(runs: str, spec: RunSpec, threads: int, report: Callable[[Event], None]) -> Event:
+    """Run (or resume) one run with `coadapt`, sending its progress to `report`; return its end
+    event. Any exception fails this run only: the sweep goes on with the others."""
+    from sgmorph.coadapt.loop import coadapt
+
+    report({"run": spec.run_id, "event": "start", "pid": os.getpid()})
+    try:
+        result = coadapt(runs, spec, lambda event: report({"run": spec.run_id, **event}), threads)
+    except Exception as exc:  # a run's failure, whatever it is, is its row's reason
+        return {"run": spec.run_id, "event": "end", "state": "failed", "error": one_line(exc)}
+    return {"run": spec.run_id, "event": "end", "state": "finished", "result": brief(result)}
+
+
+def default_workers() -> int:
+    """One run per usable core (each run uses one torch thread)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this process when the sweep that started it is gone (killed with SIGKILL, say): an
+    orphaned run would go on writing episodes that the sweep's rerun also collects."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.1)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _pool_process(runs: str, spec: RunSpec, threads: int, events: Any, parent: int) -> None:
+    """A pool process: one run, its events and its end on the queue."""
+    _exit_with_parent(parent)
+    events.put(execute_run(runs, spec, threads, events.put))
+
+
+def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, workers: int) -> Iterator[Event]:
+    """The runs in at most `workers` processes at a time, one fresh process per run; yields their
+    events. A process that dies without its end event (a crash, a kill) fails its run only."""
+    context = multiprocessing.get_context("spawn")  # no inherited torch or DuckDB state
+    events = context.Queue()
+    pending, running, ended = list(specs), {}, set()
+    try:
+        while pending or running:
+            while pending and len(running) < workers:
+                spec = pending.pop(0)
+                process = context.Process(target=_pool_process, args=(str(runs), spec, threads, events, os.getpid()),
+                                          name=f"sgmorph-run-{spec.run_id}", daemon=True)
+                process.start()
+                running[spec.run_id] = process
+            exited = [run for run, p in running.items() if p.exitcode is not None]
+            try:  # an exited process has flushed its events: they are read before its exit is judged
+                event = events.get(timeout=0.3)
+                while True:
+                    ended.update([event["run"]] if event["event"] == "end" else [])
+                    yield event
+                    event = events.get_nowait()
+            except queue_module.Empty:
+                pass
+            for run in exited:
+                process = running.pop(run)
+                process.join()
+                if run not in ended:
+                    yield {"run": run, "event": "end", "state": "failed",
+                           "error": f"its process ended without a result (exit status {process.exitcode})"}
+    finally:
+        for process in running.values():
+            process.kill()
+            process.join()
+
+
+def _ray_task(runs: str, spec: RunSpec, threads: int, events: Any) -> Event:
+    """A Ray task: one run, its events to the Ray queue."""
+    return execute_run(runs, spec, threads, events.put)
+
+
+def connect_ray(address: str) -> bool:
+    """Join Ray: `auto` starts a local instance or joins the one `ray start` made on this machine,
+    anything else is a cluster address. True when this call connected (and should disconnect)."""
+    try:
+        import ray
+    except ImportError:
+        raise SweepError(RAY_INSTALL) from None
+    if ray.is_initialized():
+        return False
+    try:
+        ray.init(address=None if address == "auto" else address, log_to_driver=False, logging_level="warning")
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise SweepError(f"--ray {address}: cannot join Ray ({one_line(exc)})") from None
+    return True
+
+
+def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, num_cpus: float, num_gpus: float) -> Iterator[Event]:
+    """Each run as one Ray task of `num_cpus` CPUs and `num_gpus` GPUs; yields their events."""
+    import ray
+    from ray.exceptions import RayError
+    from ray.util.queue import Empty, Queue
+
+    events = Queue()
+    task = ray.remote(_ray_task).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0)
+    refs = {task.remote(str(runs), spec, threads, events): spec.run_id for spec in specs}
+    try:
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.3, fetch_local=False)
+            while True:  # events before ends: a finished task has put all of its events
+                try:
+                    yield events.get_nowait()
+                except Empty:
+                    break
+            for ref in ready:
+                run = refs.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except RayError as exc:  # the worker died or the task could not run
+                    yield {"run": run, "event": "end", "state": "failed", "error": one_line(exc)}
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        events.shutdown()
+
+
+def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = None, ray: str | None = None,
+          num_cpus: float = 1.0, num_gpus: float = 0.0, threads: int = 1,
+          on_change: Callable[[list[RunStatus]], None] | None = None) -> list[RunStatus]:
+    """Run every run of `specs` that is not finished under `runs`, in a local pool of `workers`
+    processes (default: one per core) or, with `ray` ("auto" or a cluster address), as Ray tasks;
+    call `on_change` with every status after each event; return the statuses in `specs` order.
+
+    On a cluster `runs` must be a folder every node sees at the same path (a shared filesystem):
+    each run's store is inside its run folder, written by whichever node runs it."""
+    root = Path(runs).resolve()  # the same path on every node of a cluster
+    if root.exists() and not root.is_dir():
+        raise RunError(f"--runs {runs}: is a file, not a folder of runs")
+    statuses = {spec.run_id: scan(root, spec) for spec in specs}
+    todo = [spec for spec in specs if statuses[spec.run_id].state != "finished"]
+    if on_change is not None:
+        on_change(list(statuses.values()))
+    if todo:
+        disconnect = ray is not None and connect_ray(ray)
+        try:
+            events = (run_ray(root, todo, threads, num_cpus, num_gpus) if ray is not None
+                      else run_pool(root, todo, threads, min(workers or default_workers(), len(todo))))
+            for event in events:
+                statuses[event["run"]].apply(event)
+                if on_change is not None:
+                    on_change(list(statuses.values()))
+        finally:
+            if disconnect:
+                import ray as ray_module
+
+                ray_module.shutdown()
+    return list(statuses.values())
+
+
+def summary_results(runs: str | Path, statuses: Sequence[RunStatus]) -> list[dict[str, Any]]:
+    """run_results of the sweep's runs that have episodes, for `report`'s summary."""
+    root = Path(runs)
+    results = []
+    for status in statuses:
+        if status.state != "failed" and (root / status.run_id / RUN_FILE).exists():
+            result = run_results(root / status.run_id)
+            if result["cycles"]:
+                results.append(result)
+    return results
