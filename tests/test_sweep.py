@@ -172,4 +172,5 @@ def test_a_status_follows_the_events_of_its_run() -> None:
     status.apply({"event": "episode", "return": 0.25})
     assert (status.state, status.cycle, status.episodes, status.best) == ("running", 5, 4 + 1 + 2, 0.5)
     status.apply({"event": "end", "state": "failed", "error": "boom"})
-    assert status.row()["state"] == "failed" and status.row()["error"] == "boom"
+    status.apply({"event": "episode", "return": 0.75})  # arrived after the end: changes nothing
+    assert status.row()["state"] == "failed" and status.row()["error"] == "boom" and status.best == 0.5

@@ -79,6 +79,8 @@ class RunStatus:
     def apply(self, event: Event) -> None:
         """Update from one event of the run."""
         kind = event["event"]
+        if self.state in ("finished", "failed"):
+            return  # the end's counts are the run's own; a late progress event says nothing new
         if kind == "start":
             self.state = "running"
         elif kind == "cycle":
@@ -210,8 +212,10 @@ def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, workers: int) -
 
 
 def _ray_task(runs: str, spec: RunSpec, threads: int, events: Any) -> Event:
-    """A Ray task: one run, its events to the Ray queue."""
-    return execute_run(runs, spec, threads, events.put)
+    """A Ray task: one run, its events to the Ray queue. They are sent without waiting for the
+    queue (`Queue.put` would): Ray lends the CPU of a task that waits on another to a further
+    task, so a run waiting on its events would let more runs start than there are CPUs."""
+    return execute_run(runs, spec, threads, events.actor.put_nowait.remote)
 
 
 def connect_ray(address: str) -> bool:
@@ -242,17 +246,16 @@ def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, num_cpus: float,
     try:
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.3, fetch_local=False)
-            while True:  # events before ends: a finished task has put all of its events
-                try:
-                    yield events.get_nowait()
-                except Empty:
-                    break
-            for ref in ready:
+            for ref in ready:  # ends first: a run's events still queued say no more than its end
                 run = refs.pop(ref)
                 try:
                     yield ray.get(ref)
                 except RayError as exc:  # the worker died or the task could not run
                     yield {"run": run, "event": "end", "state": "failed", "error": one_line(exc)}
+            try:
+                yield from events.get_nowait_batch(events.size())
+            except Empty:  # taken by no one else: the size only grows
+                pass
     finally:
         for ref in refs:
             ray.cancel(ref, force=True)
