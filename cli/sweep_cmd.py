@@ -34,7 +34,8 @@ def runs_table(statuses: Sequence[Any], title: str) -> Table:
     table = Table(title=title, title_justify="left")
     for name, justify in (("run", "left"), ("state", "left"), ("cycle", "right"), ("episodes", "right"),
                           ("best so far", "right"), ("note", "left")):
-        table.add_column(name, justify=justify, no_wrap=name != "note", overflow="fold")  # type: ignore[arg-type]
+        table.add_column(name, justify=justify, no_wrap=name != "note", overflow="fold",  # type: ignore[arg-type]
+                         min_width=len(name))
     for s in statuses:
         note = s.error or ("finished before" if s.skipped else "")
         best = "–" if s.best is None else f"{s.best:.3f}"
