@@ -123,9 +123,13 @@ def register(app: typer.Typer) -> None:
     def collect_cmd(
         env: str = typer.Option(..., "--env", help="Family name (or path of a family .json)."),
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
-        design: str = typer.Option("random", "--design", help="v1,v2,... in the order of the design parameters, or random."),
+        design: str = typer.Option(None, "--design", help="v1,v2,... in the order of the design parameters, or random (default: random; with --policy specialist the model's design)."),
         episodes: int = typer.Option(10, "--episodes", min=1, help="Number of episodes."),
-        policy: str = typer.Option("random", "--policy", help="Policy that acts: random, or sac (a specialist trained online)."),
+        policy: str = typer.Option("random", "--policy", help="Policy that acts: random, sac (a specialist trained online), or specialist (a stored one, --model)."),
+        model: str = typer.Option(None, "--model", help="With --policy specialist: model id of the stored specialist (sgmorph store query 'SELECT model_id FROM models')."),
+        deterministic: bool = typer.Option(False, "--deterministic", help="With --policy specialist: act with the mean action instead of sampling."),
+        save: bool = typer.Option(True, "--save/--no-save", help="With --policy sac: save and register the trained specialist (its model id is printed)."),
+        video: Path = typer.Option(None, "--video", help="Film the last episode to this .gif or .mp4 (side-on camera, replaying its stored states)."),
         from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: start from the specialist distilled for this design (sgmorph distill), or distill one now from the newest generalist."),
         train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
         distill_iters: int = typer.Option(None, "--distill-iters", min=1, help="With --from-generalist and no specialist distilled for this design yet: transfer updates (default 20000)."),
@@ -139,15 +143,27 @@ def register(app: typer.Typer) -> None:
         from sgmorph.collect import RandomPolicy, collect
         from sgmorph.morphology import get_morphology
 
-        common.check_choice(policy, ("random", "sac"), "--policy")
+        common.check_choice(policy, ("random", "sac", "specialist"), "--policy")
         if policy != "sac" and (from_generalist or train_iters is not None):
             common.usage_error("--from-generalist and --train-iters need --policy sac")
+        if (policy == "specialist") != (model is not None):
+            common.usage_error("--policy specialist needs --model ID, and --model needs --policy specialist")
+        if deterministic and policy != "specialist":
+            common.usage_error("--deterministic needs --policy specialist")
         if distill_iters is not None and not from_generalist:
             common.usage_error("--distill-iters needs --from-generalist")
 
         def work() -> dict[str, Any]:
+            from sgmorph.rl.specialist_policy import save_collected, stored_design, stored_specialist_policy
+            from sgmorph.sim.render import film_episode, video_path
+
             morph = get_morphology(env, morphology)
-            chosen = common.parse_design(design)
+            if video is not None:
+                video_path(video)  # a bad suffix fails before the episodes run
+            if policy == "specialist" and design is None:
+                chosen = stored_design(Store(common.store_path(store), must_exist=True), model)
+            else:
+                chosen = common.parse_design(design or "random")
             if chosen != "random":
                 chosen = morph.validate_design(chosen).tolist()
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
@@ -178,11 +194,20 @@ def register(app: typer.Typer) -> None:
                     acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed,
                                                distill_progress=distilling)
+                elif policy == "specialist":
+                    acting = stored_specialist_policy(Store(common.store_path(store), must_exist=True), morph, model,
+                                                      deterministic, seed)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
-                return collect(Store(common.store_path(store)), morph, chosen, episodes,
-                               acting, seed, progress=show,
-                               flush_every=flush_every, max_steps=max_steps)
+                result = collect(Store(common.store_path(store)), morph, chosen, episodes,
+                                 acting, seed, progress=show,
+                                 flush_every=flush_every, max_steps=max_steps)
+                if policy == "sac" and save:
+                    result["model_id"] = save_collected(Store(common.store_path(store)), acting, morph,
+                                                        np.asarray(result["design"]), config, result, seed)
+                if video is not None and result["episode_ids"]:
+                    result["video"] = str(film_episode(Store(common.store_path(store)), result["episode_ids"][-1], video))
+                return result
 
         result = common.run(work)
         if json_out:

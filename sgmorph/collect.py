@@ -86,7 +86,8 @@ def collect(
 
     design: a vector or 'random' (sampled with `seed`). Episodes are committed to the store
     in batches of `flush_every` (one Parquet file pair per batch); an interrupted collect
-    keeps every batch committed before it. Episode k resets with seed `seed + k`.
+    keeps every batch committed before it. Episode k resets with seed `seed + k`. A policy's
+    `provenance` dict, if it has one (a stored specialist's model id), joins each episode's.
     `progress(event)` is called after each episode with episode, episodes, steps, return,
     committed (ids written after this episode, possibly empty) and the policy's observe() stats.
     """
@@ -94,7 +95,7 @@ def collect(
         design = morphology.design_space.sample(seed=seed) if design == "random" else morphology.validate_design(design)
     x = morphology.validate_design(design)
     env = MorphEnv(morphology, x, max_steps=max_steps)
-    provenance = {"command": "collect", "max_steps": max_steps}
+    provenance = {"command": "collect", "max_steps": max_steps, **getattr(policy, "provenance", {})}
     ids: list[str] = []
     pending: list[Episode] = []
     returns: list[float] = []

@@ -1,7 +1,11 @@
 """The specialist as a `collect` policy: acts with the MLP SAC actor and trains online after
-every episode (`--train-iters` updates; paper: 1,000), optionally warm-started by distillation."""
+every episode (`--train-iters` updates; paper: 1,000), optionally warm-started by distillation;
+saved and registered after collect (`save_collected`), and run again, without training, as
+`collect --policy specialist --model ID` (`StoredSpecialistPolicy`)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import torch
@@ -10,9 +14,9 @@ from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
-from sgmorph.nn.checkpoint import CheckpointError
+from sgmorph.nn.checkpoint import CheckpointError, load_meta
 from sgmorph.rl.distill import ProgressFn
-from sgmorph.rl.models import find_model, load_specialist, model_folder
+from sgmorph.rl.models import find_model, load_specialist, model_folder, save_model
 from sgmorph.rl.training import distill_specialist
 from sgmorph.store import Episode, Store
 
@@ -27,6 +31,7 @@ class SpecialistPolicy:
         self.train_iters = train_iters
         self.replay = ReplayBuffer(specialist.obs_dim, specialist.action_dim, specialist.config.replay_size)
         self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
+        self.started_from: str | None = None  # the distilled specialist's model id (--from-generalist)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """A sampled (or mean) action [N] in [-1, 1] for a flat observation [5 + 2N]."""
@@ -54,16 +59,78 @@ class SpecialistPolicy:
         return metrics
 
 
+class StoredSpecialistPolicy:
+    """A saved specialist acting without training (`collect --policy specialist --model ID`):
+    the mean action with `deterministic`, else a sample (torch's global generator, seeded by collect)."""
+
+    name = "specialist"
+
+    def __init__(self, specialist: Specialist, model_id: str, deterministic: bool) -> None:
+        self.specialist, self.model_id, self.deterministic = specialist, model_id, deterministic
+        self.provenance = {"model": model_id, "deterministic": deterministic}
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """An action [N] in [-1, 1] for a flat observation [5 + 2N]."""
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+        return self.specialist.act(x, self.deterministic or deterministic)[0].numpy()
+
+    def observe(self, episode: Episode) -> dict[str, float] | None:
+        return None
+
+
+def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str, deterministic: bool,
+                             seed: int | None = None) -> StoredSpecialistPolicy:
+    """The policy of `collect --policy specialist --model ID`; CheckpointError unless the model is a
+    specialist of this family and morphology (its observations and actions have their sizes)."""
+    record = find_model(store, "specialist", morphology.family, model_id=model_id)
+    if record["kind"] != "specialist":
+        raise CheckpointError(f"model {model_id} is a {record['kind']}, not a specialist")
+    if (record["family"], record["morphology"]) != (morphology.family, morphology.id):
+        raise CheckpointError(f"model {model_id} is a specialist of {record['family']}/{record['morphology']}, "
+                              f"not of {morphology.family}/{morphology.id}")
+    if seed is not None:
+        torch.manual_seed(seed)
+    specialist, _ = load_specialist(model_folder(store, record))
+    specialist.actor.eval()
+    return StoredSpecialistPolicy(specialist, model_id, deterministic)
+
+
+def stored_design(store: Store, model_id: str) -> list[float]:
+    """The design a stored specialist was trained for (the default design of `--policy specialist`)."""
+    record = find_model(store, "specialist", "", model_id=model_id)
+    return [float(v) for v in load_meta(model_folder(store, record))["design"]]
+
+
+def save_collected(store: Store, policy: SpecialistPolicy, morphology: Morphology, design: np.ndarray,
+                   config: LearningConfig, result: dict[str, Any], seed: int | None) -> str:
+    """Save and register the specialist `collect --policy sac` trained; return its model id.
+
+    Its model.json names the episodes it was trained on (`collected`) and the distilled
+    specialist it started from, if any."""
+    meta = {"family": morphology.family, "morphology": morphology.id, "morphologies": [morphology.id],
+            "design": [float(v) for v in design], "design_id": design_id(design),
+            "trained_by": "collect", "collected": result["episode_ids"], "train_iters": policy.train_iters,
+            "started_from": policy.started_from, "seed": seed}
+    metrics = {"mean_return": result["mean_return"], "best_return": result["best_return"]}
+    return save_model(store, "specialist", policy.specialist, meta, config,
+                      {k: float(v) for k, v in metrics.items() if v is not None})
+
+
 def _distilled(store: Store, morphology: Morphology, design: np.ndarray, config: LearningConfig,
-               seed: int | None, progress: ProgressFn | None) -> Specialist:
-    """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`), else distil one now
-    (`config.distill.iterations` updates, reported to `progress`) and register it."""
-    try:
-        record = find_model(store, "specialist", morphology.family, morphology=morphology, design=design)
-    except CheckpointError:
+               seed: int | None, progress: ProgressFn | None) -> tuple[Specialist, str]:
+    """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`; not one a collect
+    trained), else distil one now (`config.distill.iterations` updates, reported to `progress`)
+    and register it; with its model id."""
+    did = design_id(design)
+    rows = [r for r in store.models() if r["kind"] == "specialist" and r["family"] == morphology.family
+            and r["morphology"] == morphology.id and r["design_id"] == did]
+    distilled = [r for r in rows if "generalist" in load_meta(model_folder(store, r))]
+    if distilled:
+        record = distilled[-1]
+    else:
         model_id = distill_specialist(store, morphology, design, config, seed=seed, progress=progress)["model_id"]
         record = find_model(store, "specialist", morphology.family, model_id=model_id)
-    return load_specialist(model_folder(store, record))[0]
+    return load_specialist(model_folder(store, record))[0], record["model_id"]
 
 
 def specialist_policy(
@@ -82,12 +149,14 @@ def specialist_policy(
     config = config or LearningConfig()
     if seed is not None:
         torch.manual_seed(seed)
+    started_from = None
     if from_generalist:
-        specialist = _distilled(store, morphology, design, config, seed, distill_progress)
+        specialist, started_from = _distilled(store, morphology, design, config, seed, distill_progress)
     else:
         specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac)
     iters = config.sac.train_iters if train_iters is None else train_iters
     policy = SpecialistPolicy(specialist, iters, seed)
+    policy.started_from = started_from
     stored = any(r["morphology"] == morphology.id for r in store.morphologies(morphology.family))
     did = design_id(design)
     if stored and any(r["design_id"] == did for r in store.designs(morphology.family, morphology.id)):

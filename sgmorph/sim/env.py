@@ -11,7 +11,7 @@ from sgmorph.sim.bullet import pybullet as p
 from sgmorph.errors import DesignError
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
-from sgmorph.sim.camera import camera_image
+from sgmorph.sim.camera import Framing, camera_image, frame_robot, side_view
 from sgmorph.morphology.task import (
     CONTROL_DT,
     EPISODE_STEPS,
@@ -152,6 +152,23 @@ class MorphEnv(gym.Env):
         """World positions of the torso and every limb's joint frame, shape (1 + N, 3)."""
         links = range(ROOT_JOINTS - 1, len(self._joints))
         return np.array([p.getLinkState(self._robot, j, physicsClientId=self._client)[4] for j in links])
+
+    def place(self, obs: np.ndarray, x: float) -> None:
+        """Put the robot, without simulating, in the pose of a flat observation [5 + 2N] (torso
+        height and pitch from s^g, joint angles from the node states) with the torso at x:
+        how films of stored episodes replay their states."""
+        g, nodes = self.split_observation(np.asarray(obs, dtype=np.float64))
+        q = [x, g[0] + self.start_height, g[2], *(nodes[:, 0] * self._range)]
+        for j, value in zip(self._joints, q):
+            p.resetJointState(self._robot, j, float(value), 0.0, physicsClientId=self._client)
+
+    def framing(self, aspect: float, margin: float = 1.3) -> Framing:
+        """A side-on framing of the whole robot where it stands now (sgmorph.sim.camera)."""
+        return frame_robot(self._client, self._robot, aspect, margin)
+
+    def picture(self, framing: Framing, width: int, height: int) -> np.ndarray:
+        """An RGB image (height, width, 3) of `framing`, side-on (needs render_mode='rgb_array')."""
+        return side_view(self._client, framing, width, height)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
