@@ -7,6 +7,7 @@ import typer
 from sgmorph_cli import advisor_cmd
 from sgmorph_cli import coadapt_cmd
 from sgmorph_cli import common
+from sgmorph_cli import export_cmd
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
 from sgmorph_cli import quickstart_cmd
@@ -35,6 +36,7 @@ import_cmd.register(app)
 advisor_cmd.register(app)
 learn_cmd.register(app)
 coadapt_cmd.register(app)
+export_cmd.register(app)
 
 
 def main() -> None:

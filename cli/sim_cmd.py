@@ -1,4 +1,4 @@
-"""Commands about robots: `envs` lists the families, `render` draws a robot."""
+"""Commands about robots: `envs` lists the families, `render` draws a robot or films an episode."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from sgmorph.morphology import Morphology, family_names, get_morphology, load_family
@@ -69,22 +70,40 @@ def register(app: typer.Typer) -> None:
 
     @app.command("render")
     def render(
-        env: str = typer.Option(..., "--env", help="Family name or path of a family .json."),
-        morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
+        env: str = typer.Option(None, "--env", help="Family name or path of a family .json."),
+        morphology: str = typer.Option(None, "--morphology", help="Morphology id (see `sgmorph envs`)."),
         design: str = typer.Option("random", "--design", help="v1,v2,... in parameter order, or 'random'."),
-        out: Path = typer.Option(Path("robot.png"), "-o", "--out", help="PNG file to write."),
+        episode: str = typer.Option(None, "--episode", help="Film this stored episode instead (its id: sgmorph store query 'SELECT episode_id FROM episodes')."),
+        out: Path = typer.Option(None, "-o", "--out", help="File to write: a .png of a robot (default robot.png), or a .gif/.mp4 film of --episode (default run.gif)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed for --design random."),
+        store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
-        """Save a PNG of a robot (G, ξ) in its start pose."""
+        """Save a side-on PNG of a robot (G, ξ) in its start pose, or film a stored episode (--episode)."""
+        if episode is None and (env is None or morphology is None):
+            common.usage_error("render needs --env and --morphology (a robot), or --episode (a film)")
+        if episode is not None and env is not None or episode is not None and morphology is not None:
+            common.usage_error("--episode films a stored episode of its own robot: leave out --env and --morphology")
 
-        def action() -> dict[str, Any]:
+        def picture() -> dict[str, Any]:
             m = get_morphology(env, morphology)
             chosen = resolve_design(m, design, seed)
-            path = render_design(m, chosen, out)
+            path = render_design(m, chosen, out or Path("robot.png"))
             return {"path": str(path), "family": m.family, "morphology": m.id, "design": chosen}
 
-        result = common.run(action)
+        def film() -> dict[str, Any]:
+            from sgmorph.sim.render import film_episode, video_path
+            from sgmorph.store import Store
+
+            path = video_path(out or Path("run.gif"))
+            st = Store(common.store_path(store), must_exist=True)
+            columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn())
+            with common.progress(*columns, hidden=json_out) as bar:
+                task = bar.add_task("frames", total=None)
+                written = film_episode(st, episode, path, lambda k, n: bar.update(task, completed=k, total=n))
+            return {"path": str(written), "episode": episode}
+
+        result = common.run(picture if episode is None else film)
         if json_out:
             common.print_json(result)
         else:
