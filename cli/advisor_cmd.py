@@ -48,7 +48,7 @@ def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -
     for r in rows:
         nearest = r["nearest_stored"]
         table.add_row(
-            f"{r['rank']}{'*' if r.get('selected') else ''}",
+            f"{r['rank']}{'*' if r.get('selected') else ''}{'≈' if r.get('within_twin_gap') else ''}",
             escape(r["morphology"]),
             str(r["dof"]),
             escape("\n".join(f"{name}={value:.3f}" for name, value in r["params"].items())),
@@ -131,11 +131,18 @@ def register(app: typer.Typer) -> None:
         proposal = common.run(action)
         calibration = proposal.calibration.to_json()
         rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
+        shortfall = proposal.shortfall(top, graph_ids is not None)
         if json_out:
             common.print_json(rows)
+            if shortfall:
+                common.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
             return
+        ties = any(r["within_twin_gap"] for r in rows)
         print_designs(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})",
-                      "* selected to build next")
+                      "* selected to build next" + ("; ≈ score within the twin gap of the next rank's: "
+                                                    "their order is not resolved" if ties else ""))
+        if shortfall:
+            common.console.print(shortfall, highlight=False)
         common.console.print(calibration_line(calibration), highlight=False)
         common.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
 
@@ -193,7 +200,8 @@ def register(app: typer.Typer) -> None:
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
-        """Map the predicted performance over a 2-D PCA plane of a graph's design space (PNG)."""
+        """Map the predicted performance over a graph's design space (PNG): its two parameters as
+        axes, or with more parameters a 2-D PCA plane with the loadings beside it."""
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
@@ -201,18 +209,20 @@ def register(app: typer.Typer) -> None:
         common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
 
-        def action() -> Path:
+        def action() -> Any:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
                     Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
                     start_states, resolution, seed, precision, progress=show, states=states,
                 )
 
-        path = common.run(action)
+        path, land = common.run(action)
         if json_out:
-            common.print_json({"path": str(path), "family": env, "morphology": morphology})
+            common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json()})
         else:
             common.console.print(f"wrote {path}", highlight=False)
+            for axis, label in zip("xy", land.labels):
+                common.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
 
 
 __all__ = ["register"]

@@ -60,7 +60,8 @@ def test_landscape_command_writes_a_map(stores, tmp_path):  # noqa: F811
                                       "--particles", "12", "--pso-iters", "3", "--resolution", "30",
                                       "--start-states", "8", "--store", str(stores["full"]), "--json"])
     assert result.exit_code == 0, result.stderr
-    assert json.loads(result.stdout) == {"path": str(out), "family": "halfcheetah", "morphology": "hc2"}
+    shown = json.loads(result.stdout)
+    assert {k: shown[k] for k in ("path", "family", "morphology")} == {"path": str(out), "family": "halfcheetah", "morphology": "hc2"}
     pixels = mpimg.imread(out)[..., :3]
     assert pixels.shape[0] > 400 and pixels.shape[1] > 500
     colours = np.unique((pixels * 255).astype(np.uint8).reshape(-1, 3), axis=0)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -33,6 +33,9 @@ from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.errors import AdvisorError, StoreError
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.rl.models import load_generalist, model_folder
+
+if TYPE_CHECKING:
+    from sgmorph.report.landscape import Landscape
 
 DEFAULT_START_STATES = 32
 """States per graph in the objective (a seeded random subset of the stored ones)."""
@@ -85,14 +88,44 @@ class Proposal:
 
     def rows(self, top: int | None = None) -> list[dict[str, Any]]:
         """JSON rows of the best `top` candidates (all by default), best first; the selected one
-        is marked (and always included)."""
+        is marked (and always included), and so is each candidate whose score is within the twin
+        gap of the next one's (`within_twin_gap`, see twin_gap_ties)."""
         keep = self.ranking if top is None else self.ranking[: max(top, 0)]
         ranks = list(range(1, len(keep) + 1))
         if self.selected not in ranks:
             ranks.append(self.selected)
+        margins, ties = twin_gap_ties(self.ranking)
         return [
-            {**self.ranking[r - 1].row(r), "model": self.model_id, "selected": r == self.selected} for r in ranks
+            {**self.ranking[r - 1].row(r), "model": self.model_id, "selected": r == self.selected,
+             "margin_to_next": margins[r - 1], "within_twin_gap": ties[r - 1]} for r in ranks
         ]
+
+    def shortfall(self, top: int, graphs_given: bool = False) -> str | None:
+        """One line when fewer than `top` candidates could be ranked (one per graph with stored
+        episodes, or per graph named in --graphs); None otherwise."""
+        n = len(self.ranking)
+        if n >= top:
+            return None
+        which = "were named in --graphs" if graphs_given else f"of {self.family} have stored episodes"
+        return (f"{n} candidate{'s' if n != 1 else ''}, not --top {top}: one per graph, and only {n} "
+                f"graph{'s' if n != 1 else ''} {which}")
+
+
+def twin_gap_ties(ranking: Sequence[Candidate]) -> tuple[list[float | None], list[bool]]:
+    """Per ranked candidate: its score minus the next one's (None for the last), and whether
+    that margin is smaller than the twin gap of either of the two. The twin gap is how much
+    the generalist's two Q heads disagree; a smaller margin means their order is not resolved."""
+    margins: list[float | None] = []
+    ties = []
+    for this, after in zip(ranking, list(ranking[1:]) + [None]):
+        if after is None:
+            margins.append(None)
+            ties.append(False)
+            continue
+        margin = float(this.score - after.score)
+        margins.append(margin)
+        ties.append(margin < max(this.uncertainty, after.uncertainty))
+    return margins, ties
 
 
 def parse_fixes(items: Sequence[str]) -> dict[str, float]:
@@ -332,10 +365,11 @@ def map_design_space(
     precision: str | None = None,
     progress: Progress | None = None,
     states: str = DEFAULT_OBJECTIVE_STATES,
-) -> Path:
-    """`landscape`: the objective of one graph over the PCA plane of its stored designs and the
-    particles of a PSO run, written as a PNG (paper, Appendix "Visualizing the Performance of
-    the Design Space")."""
+) -> tuple[Path, Landscape]:
+    """`landscape`: the objective of one graph over its design space (2 parameters: their own
+    values as axes) or over the PCA plane of its stored designs and the particles of a PSO run,
+    written as a PNG (paper, Appendix "Visualizing the Performance of the Design Space");
+    the path and the map."""
     from sgmorph.outputs import png_path
     from sgmorph.report.landscape import design_landscape, plot_landscape
 
@@ -352,4 +386,4 @@ def map_design_space(
         f"{family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {model['model_id']}",
         resolution,
     )
-    return plot_landscape(land, out)
+    return plot_landscape(land, out), land
