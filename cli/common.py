@@ -17,6 +17,7 @@ from typing import Any, Callable, Iterator, NoReturn, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress, ProgressColumn
 from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
 from typer.core import TyperGroup
@@ -46,7 +47,7 @@ def store_path(store: Path | None) -> Path:
 
 def fail(message: str) -> NoReturn:
     """Print one line to stderr and exit with status 1."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(1)
 
 

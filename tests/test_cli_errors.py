@@ -91,7 +91,7 @@ def test_malformed_lists_are_usage_errors(runner: CliRunner, tmp_path: Path) -> 
 def test_collect_names_its_policies(runner: CliRunner, tmp_path: Path) -> None:
     base = ["collect", "--env", "halfcheetah", "--morphology", "hc2", "--store", str(tmp_path / "s")]
     line = one_line_error(runner.invoke(app, base + ["--policy", "nosuch"]), status=2)
-    assert "--policy: must be one of random, sac, not 'nosuch'" in line
+    assert "--policy: must be one of random, sac, specialist, not 'nosuch'" in line
     assert "need --policy sac" in one_line_error(runner.invoke(app, base + ["--from-generalist"]), status=2)
     line = one_line_error(runner.invoke(app, base + ["--policy", "sac", "--distill-iters", "5"]), status=2)
     assert "--distill-iters needs --from-generalist" in line
