@@ -86,5 +86,5 @@ def test_collect_cli(tmp_path: Path) -> None:
     assert bad.exit_code == 1 and "design has 2 values" in bad.output
     unknown = runner.invoke(app, ["collect", "--env", "crawler", "--morphology", "cr3", "--policy", "expert",
                                   "--episodes", "1", "--store", root])
-    assert unknown.exit_code == 2 and "--policy: must be one of random, sac, not 'expert'" in unknown.output
+    assert unknown.exit_code == 2 and "--policy: must be one of random, sac, specialist, not 'expert'" in unknown.output
     assert Store(root).query("SELECT count(*) AS n FROM episodes") == [{"n": 2}]
