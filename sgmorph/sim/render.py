@@ -101,8 +101,8 @@ def stored_episode(store: Store, episode_id: str) -> tuple[Morphology, dict[str,
     flat = [np.concatenate([s["g"], np.ravel(s["n"])]) for s in steps]
     flat.append(np.concatenate([steps[-1]["ng"], np.ravel(steps[-1]["nn"])]))
     obs = np.asarray(flat, dtype=np.float64)
-    velocity = obs[1:, 1] / LINEAR_VELOCITY_SCALE  # the x-velocity after each step
-    x = np.concatenate([[0.0], np.cumsum(velocity * CONTROL_DT)])
+    velocity = obs[:, 1] / LINEAR_VELOCITY_SCALE  # the torso's x-velocity at each state
+    x = np.concatenate([[0.0], np.cumsum((velocity[:-1] + velocity[1:]) / 2 * CONTROL_DT)])  # trapezoid rule
     return morphology, row, obs, x
 
 
