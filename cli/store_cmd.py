@@ -206,7 +206,9 @@ def register(app: typer.Typer) -> None:
                     result["model_id"] = save_collected(Store(common.store_path(store)), acting, morph,
                                                         np.asarray(result["design"]), config, result, seed)
                 if video is not None and result["episode_ids"]:
-                    result["video"] = str(film_episode(Store(common.store_path(store)), result["episode_ids"][-1], video))
+                    film = bar.add_task("film", total=None, info="")
+                    result["video"] = str(film_episode(Store(common.store_path(store)), result["episode_ids"][-1], video,
+                                                       lambda k, n: bar.update(film, completed=k, total=n)))
                 return result
 
         result = common.run(work)
