@@ -4,6 +4,7 @@ runs a stored one, and export writes an ONNX policy that onnxruntime runs with s
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -12,9 +13,11 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from sgmorph.config import LearningConfig
 from sgmorph.morphology import get_morphology
 from sgmorph.nn.checkpoint import load_meta
-from sgmorph.rl.models import find_model, load_specialist, model_folder
+from sgmorph.rl.graph_sac import Generalist
+from sgmorph.rl.models import find_model, load_specialist, model_folder, save_model
 from sgmorph.rl.sac import Specialist
 from sgmorph.sim import MorphEnv
 from sgmorph.store import Store
@@ -175,3 +178,17 @@ def test_export_errors_are_one_line(trained, tmp_path: Path, monkeypatch: pytest
     assert result.exit_code == 1 and "pip install 'sgmorph[onnx]'" in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())  # nothing written by any of them
+
+
+def test_a_generalist_is_not_taken_for_a_specialist(trained, tmp_path: Path) -> None:
+    root, _ = trained
+    copy = tmp_path / "store"
+    shutil.copytree(root, copy)
+    generalist = save_model(Store(copy), "generalist", Generalist(1), {"family": "crawler", "morphologies": ["cr3"]},
+                            LearningConfig())
+    for args in (["collect", "--env", "crawler", "--morphology", "cr3", "--policy", "specialist"],
+                 ["export", "-o", str(tmp_path / "p.onnx")]):
+        result = invoke(*args, "--model", generalist, "--store", str(copy))
+        assert result.exit_code == 1 and f"model {generalist} is a generalist, not a specialist" in result.output
+        assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "p.onnx").exists()

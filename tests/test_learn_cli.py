@@ -76,10 +76,19 @@ def test_train_resume_distill_and_collect_with_the_specialist(store: Path) -> No
               "--max-steps", "10", "--policy", "sac", "--from-generalist", "--distill-iters", "7", "--train-iters", "1",
               "--seed", "3", "--store", str(store), "--json")
     st = Store(store)
-    (new,) = [r for r in st.models() if r["kind"] == "specialist" and r["model_id"] not in specialists]
-    _, meta4 = load_specialist(model_folder(st, new))
+    new = [r for r in st.models() if r["kind"] == "specialist" and r["model_id"] not in specialists]
+    (distilled,) = [r for r in new if r["model_id"] != res["model_id"]]  # and the one collect trained from it
+    _, meta4 = load_specialist(model_folder(st, distilled))
     assert meta4["design"] == [0.4, 0.0] * 4 and meta4["config"]["distill"]["iterations"] == 7
     assert res["episodes"] == 1 and meta4["generalist"] == again["model_id"]
+    _, saved = load_specialist(model_folder(st, next(r for r in new if r["model_id"] == res["model_id"])))
+    assert saved["started_from"] == distilled["model_id"] and saved["trained_by"] == "collect"
+    again_res = run("collect", "--env", "crawler", "--morphology", "cr4", "--design", other, "--episodes", "1",
+                    "--max-steps", "5", "--policy", "sac", "--from-generalist", "--train-iters", "1", "--seed", "4",
+                    "--store", str(store), "--json")
+    st = Store(store)
+    _, later = load_specialist(model_folder(st, next(r for r in st.models() if r["model_id"] == again_res["model_id"])))
+    assert later["started_from"] == distilled["model_id"]  # the distilled one, not the newer one collect trained
 
 
 def test_resume_keeps_the_generalists_config_and_architecture(store: Path) -> None:

@@ -28,10 +28,10 @@ from sgmorph.morphology.task import (
     JOINT_VELOCITY_SCALE,
     LINEAR_VELOCITY_SCALE,
 )
-from sgmorph.nn.checkpoint import CheckpointError
 from sgmorph.outputs import OutputError, write_atomic, write_text_atomic
-from sgmorph.rl.models import find_model, load_specialist, model_folder
+from sgmorph.rl.models import load_specialist, model_folder
 from sgmorph.rl.sac import Specialist
+from sgmorph.rl.specialist_policy import specialist_record
 from sgmorph.store import Store
 
 OPSET = 17
@@ -42,7 +42,7 @@ SIDECAR_FORMAT = "sgmorph-onnx-policy/1"
 
 
 class ExportError(SgmorphError):
-    """A model cannot be exported (no onnx package, a bad output path)."""
+    """A model cannot be exported: the onnx package is missing."""
 
 
 def _onnx() -> Any:
@@ -160,10 +160,7 @@ def export_onnx(store: Store, model_id: str, path: str | Path | None = None) -> 
     target = Path(path) if path is not None else Path(f"{model_id}.onnx")
     if target.suffix.lower() != ".onnx":
         raise OutputError(f"{target}: an ONNX policy's file name must end in .onnx")
-    record = find_model(store, "specialist", "", model_id=model_id)
-    if record["kind"] != "specialist":
-        raise CheckpointError(f"model {model_id} is a {record['kind']}; export takes a specialist "
-                              "(sgmorph distill, or collect --policy sac)")
+    record = specialist_record(store, model_id)
     specialist, meta = load_specialist(model_folder(store, record))
     morphology = get_morphology(meta["family"], meta["morphology"])
     design = morphology.validate_design(meta["design"])

@@ -82,9 +82,7 @@ def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str
                              seed: int | None = None) -> StoredSpecialistPolicy:
     """The policy of `collect --policy specialist --model ID`; CheckpointError unless the model is a
     specialist of this family and morphology (its observations and actions have their sizes)."""
-    record = find_model(store, "specialist", morphology.family, model_id=model_id)
-    if record["kind"] != "specialist":
-        raise CheckpointError(f"model {model_id} is a {record['kind']}, not a specialist")
+    record = specialist_record(store, model_id)
     if (record["family"], record["morphology"]) != (morphology.family, morphology.id):
         raise CheckpointError(f"model {model_id} is a specialist of {record['family']}/{record['morphology']}, "
                               f"not of {morphology.family}/{morphology.id}")
@@ -95,9 +93,19 @@ def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str
     return StoredSpecialistPolicy(specialist, model_id, deterministic)
 
 
+def specialist_record(store: Store, model_id: str) -> dict[str, Any]:
+    """The registry record of the specialist `model_id`; CheckpointError if there is none or it
+    is another kind of model."""
+    record = find_model(store, "specialist", "", model_id=model_id)
+    if record["kind"] != "specialist":
+        raise CheckpointError(f"model {model_id} is a {record['kind']}, not a specialist "
+                              "(sgmorph distill or collect --policy sac make specialists)")
+    return record
+
+
 def stored_design(store: Store, model_id: str) -> list[float]:
     """The design a stored specialist was trained for (the default design of `--policy specialist`)."""
-    record = find_model(store, "specialist", "", model_id=model_id)
+    record = specialist_record(store, model_id)
     return [float(v) for v in load_meta(model_folder(store, record))["design"]]
 
 
