@@ -34,4 +34,4 @@ def register(app: typer.Typer) -> None:
             common.print_json(result)
         else:
             common.console.print(f"wrote {result['onnx']} and {result['sidecar']} "
-                                 f"({result['family']}/{result['morphology']})", highlight=False)
+                                 f"({result['family']}/{result['morphology']})", highlight=False, soft_wrap=True)
