@@ -10,10 +10,12 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -118,16 +120,21 @@ def _caption(image: np.ndarray, text: str) -> np.ndarray:
 
 
 def episode_frames(store: Store, episode_id: str, stride: int, size: tuple[int, int] = (WIDTH, HEIGHT),
-                   progress: Callable[[int, int], None] | None = None) -> list[np.ndarray]:
+                   progress: Callable[[int, int], None] | None = None) -> Iterator[np.ndarray]:
     """RGB frames (height, width, 3) of every `stride`-th state of a stored episode (and its
-    last), from a side-on camera that follows the torso at the scale of the start pose."""
+    last), from a side-on camera that follows the torso at the scale of the start pose. The
+    episode is read at once (VideoError if there is none); the frames are drawn as they are taken."""
     morphology, row, obs, x = stored_episode(store, episode_id)
-    width, height = size
     picks = list(range(0, len(obs), stride))
     if picks[-1] != len(obs) - 1:
         picks.append(len(obs) - 1)
-    env = MorphEnv(morphology, row["design"], render_mode="rgb_array")
-    frames = []
+    return _draw(morphology, row["design"], episode_id, obs, x, picks, size, progress)
+
+
+def _draw(morphology: Morphology, design: Sequence[float], episode_id: str, obs: np.ndarray, x: np.ndarray,
+          picks: list[int], size: tuple[int, int], progress: Callable[[int, int], None] | None) -> Iterator[np.ndarray]:
+    width, height = size
+    env = MorphEnv(morphology, design, render_mode="rgb_array")
     try:
         env.place(obs[0], 0.0)
         start = env.framing(width / height, margin=1.6)
@@ -136,15 +143,14 @@ def episode_frames(store: Store, episode_id: str, stride: int, size: tuple[int, 
             image = env.picture(Framing(x[t], start.z, start.half_height), width, height)
             caption = (f"{morphology.family}/{morphology.id}  {episode_id}  "
                        f"t {t * CONTROL_DT:5.2f} s  x {x[t]:+.2f} m  step {t}/{len(obs) - 1}")
-            frames.append(_caption(image, caption))
+            yield _caption(image, caption)
             if progress is not None:
                 progress(k + 1, len(picks))
     finally:
         env.close()
-    return frames
 
 
-def _write_gif(tmp: Path, frames: list[np.ndarray], seconds_per_frame: float) -> None:
+def _write_gif(tmp: Path, frames: Iterator[np.ndarray], seconds_per_frame: float) -> None:
     from PIL import Image
 
     pictures = [Image.fromarray(f) for f in frames]
@@ -152,15 +158,28 @@ def _write_gif(tmp: Path, frames: list[np.ndarray], seconds_per_frame: float) ->
                      duration=round(seconds_per_frame * 1000), loop=0, optimize=True)
 
 
-def _write_mp4(tmp: Path, frames: list[np.ndarray], seconds_per_frame: float) -> None:
-    height, width = frames[0].shape[:2]
+def _write_mp4(tmp: Path, frames: Iterator[np.ndarray], seconds_per_frame: float) -> None:
+    """Encode with H.264, the frames streamed to ffmpeg's standard input as they are drawn."""
+    first = next(frames)
+    height, width = first.shape[:2]
     command = [ffmpeg_executable() or "ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
                "-s", f"{width}x{height}", "-r", f"{1 / seconds_per_frame:.4f}", "-i", "-",
                "-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
-    done = subprocess.run(command, input=b"".join(f.tobytes() for f in frames), capture_output=True)
-    if done.returncode != 0:
-        detail = done.stderr.decode(errors="replace").strip().splitlines()
-        raise VideoError(f"ffmpeg could not encode the film: {detail[-1] if detail else f'exit {done.returncode}'}")
+    with tempfile.TemporaryFile() as log:
+        encoder = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log)
+        assert encoder.stdin is not None
+        try:
+            for frame in itertools.chain([first], frames):
+                encoder.stdin.write(frame.tobytes())
+        except BrokenPipeError:
+            pass  # ffmpeg stopped early: its exit status and message say why
+        finally:
+            encoder.stdin.close()
+            code = encoder.wait()
+        if code != 0:
+            log.seek(0)
+            detail = log.read().decode(errors="replace").strip().splitlines()
+            raise VideoError(f"ffmpeg could not encode the film: {detail[-1] if detail else f'exit {code}'}")
 
 
 def film_episode(store: Store, episode_id: str, path: str | Path,
