@@ -7,6 +7,7 @@ import typer
 from sgmorph_cli import advisor_cmd
 from sgmorph_cli import coadapt_cmd
 from sgmorph_cli import common
+from sgmorph_cli import export_cmd
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
 from sgmorph_cli import quickstart_cmd
@@ -37,6 +38,7 @@ advisor_cmd.register(app)
 learn_cmd.register(app)
 coadapt_cmd.register(app)
 sweep_cmd.register(app)
+export_cmd.register(app)
 
 
 def main() -> None:
