@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.morphology import Family, Morphology, family_names, find_family, get_morphology
+from sgmorph.morphology import Family, Morphology, family_names, find_family
 from sgmorph.sim.render import render_design
 from sgmorph.store import Store
 from sgmorph_cli import common
@@ -113,14 +113,13 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--episode films a stored episode of its own robot: leave out --env and --morphology")
 
         def picture() -> dict[str, Any]:
-            m = get_morphology(env, morphology)
+            m = find_family(env, Store(common.store_path(store))).morphology(morphology)
             chosen = resolve_design(m, design, seed)
             path = render_design(m, chosen, out or Path("robot.png"))
             return {"path": str(path), "family": m.family, "morphology": m.id, "design": chosen}
 
         def film() -> dict[str, Any]:
             from sgmorph.sim.render import film_episode, video_path
-            from sgmorph.store import Store
 
             path = video_path(out or Path("run.gif"))
             st = Store(common.store_path(store), must_exist=True)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.task import (
     ANGULAR_VELOCITY_SCALE,
     CONTROL_DT,
@@ -162,7 +162,7 @@ def export_onnx(store: Store, model_id: str, path: str | Path | None = None) -> 
         raise OutputError(f"{target}: an ONNX policy's file name must end in .onnx")
     record = specialist_record(store, model_id)
     specialist, meta = load_specialist(model_folder(store, record))
-    morphology = get_morphology(meta["family"], meta["morphology"])
+    morphology = find_family(meta["family"], store).morphology(meta["morphology"])
     design = morphology.validate_design(meta["design"])
     data = actor_graph(specialist, model_id).SerializeToString()
     written = write_atomic(target, lambda tmp: tmp.write_bytes(data))

@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.task import CONTROL_DT, LINEAR_VELOCITY_SCALE
 from sgmorph.outputs import OutputError, save_figure, write_atomic
 from sgmorph.sim.camera import HEIGHT, WIDTH, Framing
@@ -95,7 +95,7 @@ def stored_episode(store: Store, episode_id: str) -> tuple[Morphology, dict[str,
     if not rows:
         raise VideoError(f"no episode {episode_id!r} in the store {store.root}")
     row = rows[0]
-    morphology = get_morphology(row["family"], row["morphology"])
+    morphology = find_family(row["family"], store).morphology(row["morphology"])
     steps = store.query(
         'SELECT "observation.global" AS g, "observation.nodes" AS n, "next.observation.global" AS ng, '
         f'"next.observation.nodes" AS nn FROM steps WHERE episode_id = {sql_str(episode_id)} ORDER BY frame_index'
