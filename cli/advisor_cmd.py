@@ -87,8 +87,9 @@ def register(app: typer.Typer) -> None:
                                          help="Episodes a stored design needs to count in the calibration."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
@@ -101,6 +102,7 @@ def register(app: typer.Typer) -> None:
         common.check_choice(precision, PRECISIONS, "--precision")
         common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
+        chosen_device = common.use_device(device)
 
         try:
             fixes = parse_fixes(fix)  # a malformed pin is a usage error, before the store is looked at
@@ -126,6 +128,7 @@ def register(app: typer.Typer) -> None:
                     progress=show,
                     states=states,
                     min_episodes=min_episodes,
+                    device=chosen_device,
                 )
 
         proposal = common.run(action)
@@ -149,6 +152,7 @@ def register(app: typer.Typer) -> None:
         states: str = StatesOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -164,9 +168,10 @@ def register(app: typer.Typer) -> None:
             if parsed == "random":
                 common.usage_error("score --design wants the values of a design, not 'random'")
             designs.append(parsed)
+        chosen_device = common.use_device(device)
 
         rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
-                                                designs, model, start_states, seed, states))
+                                                designs, model, start_states, seed, states, chosen_device))
         if json_out:
             common.print_json(rows)
             return
@@ -188,8 +193,9 @@ def register(app: typer.Typer) -> None:
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -200,12 +206,13 @@ def register(app: typer.Typer) -> None:
         common.check_choice(precision, PRECISIONS, "--precision")
         common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
+        chosen_device = common.use_device(device)
 
         def action() -> Path:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
                     Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
-                    start_states, resolution, seed, precision, progress=show, states=states,
+                    start_states, resolution, seed, precision, progress=show, states=states, device=chosen_device,
                 )
 
         path = common.run(action)

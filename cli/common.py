@@ -32,6 +32,8 @@ DEBUG = {"on": False}
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
 ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torch's default, all cores).")
+DeviceOption = typer.Option("auto", "--device", help="Where the networks compute: auto (the first CUDA GPU torch "
+                            "sees, else the CPU), cpu, cuda or cuda:N.")
 
 
 Command = TypeVar("Command", bound=Callable[..., Any])
@@ -130,6 +132,22 @@ def set_threads(threads: int) -> None:
 
     if threads:
         torch.set_num_threads(threads)
+
+
+def use_device(setting: str) -> Any:
+    """--device: the torch.device to compute on (sgmorph.nn.device.resolve_device), printed on
+    stderr. A word that is no device is a usage error (exit 2); a CUDA device torch does not
+    see is one line and exit 1, before any work."""
+    from sgmorph.nn.device import DeviceError, describe_device, resolve_device
+
+    try:
+        device = resolve_device(setting)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--device") from None
+    except DeviceError as exc:
+        fail(str(exc))
+    err_console.print(f"device: {describe_device(device)}", highlight=False, soft_wrap=True)
+    return device
 
 
 def run(action: Callable[[], Any]) -> Any:

@@ -54,11 +54,14 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the batches and the initial weights."),
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
         """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
         from sgmorph.rl.families import train_generalists
+
+        chosen_device = common.use_device(device)
 
         def work() -> list[dict[str, Any]]:
             load_config(config_file, overrides or [])  # checked before the store is touched
@@ -71,7 +74,8 @@ def register(app: typer.Typer) -> None:
                         tasks[family] = bar.add_task(f"train-generalist {family}", total=total, losses="")
                     bar.update(tasks[family], completed=it, losses=_losses(metrics))
 
-                return train_generalists(st, env, config_file, overrides or [], iterations, resume, morphology, seed, show)
+                return train_generalists(st, env, config_file, overrides or [], iterations, resume, morphology, seed, show,
+                                         chosen_device)
 
         results = common.run(work)
         if json_out:
@@ -91,12 +95,15 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the imagined states and the weights."),
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
         """Pre-train a specialist (MLP SAC) for a new (G, ξ) from the generalist (GNN-to-MLP transfer)."""
         from sgmorph.morphology import get_morphology
         from sgmorph.rl.training import distill_specialist
+
+        chosen_device = common.use_device(device)
 
         def work() -> dict[str, Any]:
             extra = [f"distill.iterations={iterations}"] if iterations else []
@@ -112,7 +119,7 @@ def register(app: typer.Typer) -> None:
                 def show(it: int, metrics: dict[str, float]) -> None:
                     bar.update(task, completed=it, losses=_losses(metrics))
 
-                result = distill_specialist(st, morph, np.asarray(x), config, generalist, seed, show)
+                result = distill_specialist(st, morph, np.asarray(x), config, generalist, seed, show, chosen_device)
             return {"design": x.tolist(), **result}
 
         _print_result(common.run(work), json_out)

@@ -132,6 +132,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
+        device: str = typer.Option("auto", "--device", help="With --policy sac: " + common.DeviceOption.help),
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -144,6 +145,9 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--from-generalist and --train-iters need --policy sac")
         if distill_iters is not None and not from_generalist:
             common.usage_error("--distill-iters needs --from-generalist")
+        if policy != "sac" and device != "auto":
+            common.usage_error("--device needs --policy sac")
+        chosen_device = common.use_device(device) if policy == "sac" else None
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)
@@ -177,7 +181,7 @@ def register(app: typer.Typer) -> None:
 
                     acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed,
-                                               distill_progress=distilling)
+                                               distill_progress=distilling, device=chosen_device)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
                 return collect(Store(common.store_path(store)), morph, chosen, episodes,

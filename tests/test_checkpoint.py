@@ -16,6 +16,7 @@ from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.replay import ReplayBuffer
+from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store
 
 SMALL = {"graph_sac": {"hidden_state": 8, "message_size": 8, "rounds": 2, "output_hidden": [16]}, "sac": {"hidden": [16]}}
@@ -48,9 +49,9 @@ def test_specialist_round_trips_with_optimiser_state(tmp_path: Path) -> None:
     torch.testing.assert_close(again.q(obs, torch.zeros(5, 2), target=True), spec.q(obs, torch.zeros(5, 2), target=True))
     batch = buf.sample(16, torch.Generator().manual_seed(1))
     torch.manual_seed(5)
-    first = spec.update(batch)
+    first = to_floats(spec.update(batch))
     torch.manual_seed(5)
-    assert again.update(batch) == pytest.approx(first)  # same weights and Adam moments: same step
+    assert to_floats(again.update(batch)) == pytest.approx(first)  # same weights and Adam moments: same step
     assert meta["config"] == config.to_dict()
 
 

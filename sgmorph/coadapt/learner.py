@@ -19,63 +19,71 @@ import torch
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id, get_morphology
 from sgmorph.nn.checkpoint import load_meta
+from sgmorph.nn.device import CPU, generator_on
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
 from sgmorph.rl.training import buckets_of, design_bucket
+from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store
 
 
 class GeneralistLearner:
-    """Graph-SAC over every (G, ξ) of a run's store, trained after each episode."""
+    """Graph-SAC over every (G, ξ) of a run's store, trained after each episode on `device`
+    (networks, buckets and the batches' random rows all there)."""
 
-    def __init__(self, store: Store, family: str, config: LearningConfig, run_id: str, seed: int) -> None:
+    def __init__(self, store: Store, family: str, config: LearningConfig, run_id: str, seed: int,
+                 device: torch.device = CPU) -> None:
         self.store, self.family, self.config, self.run_id = store, family, config, run_id
+        self.device = device
         self.rng = random.Random(seed)
+        self.generator = generator_on(device, seed)
         self.generalist: Generalist | None = None
         self.updates = 0
         self.pretrained = False
         self.buckets: dict[str, Bucket] = {}
 
     def restore(self) -> None:
-        """Load the run's newest generalist checkpoint (if any) and every stored bucket."""
+        """Load the run's newest generalist checkpoint (if any, saved on whichever device) and
+        every stored bucket onto the learner's device."""
         rows = [r for r in self.store.models() if r["kind"] == "generalist"]
         if rows:
             folder = model_folder(self.store, rows[-1])
-            self.generalist, _ = load_generalist(folder)
+            self.generalist, _ = load_generalist(folder, device=self.device)
             meta = load_meta(folder)
             self.updates = int(meta.get("coadapt_updates", 0))
             self.pretrained = bool(meta.get("coadapt_pretrained", False))
         for row in self.store.morphologies(self.family):
-            for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"])):
+            for bucket in buckets_of(self.store, get_morphology(self.family, row["morphology"]), self.device):
                 self.buckets[bucket.key] = bucket
 
     def refresh(self, morphology: Morphology, design: Any) -> str:
         """Reload the stored transitions of one (G, ξ) into its bucket; return the bucket key."""
         t = self.store.load_transitions(self.family, morphology.id, design_ids=[design_id(design)])
-        bucket = design_bucket(morphology, torch.as_tensor(design, dtype=torch.float32), t)
+        bucket = design_bucket(morphology, torch.as_tensor(design, dtype=torch.float32), t, self.device)
         self.buckets[bucket.key] = bucket
         return bucket.key
 
     def ensure_generalist(self, params_per_node: int) -> Generalist:
         """The generalist, created with fresh weights on first use."""
         if self.generalist is None:
-            self.generalist = Generalist(params_per_node, self.config.graph_sac)
+            self.generalist = Generalist(params_per_node, self.config.graph_sac, self.device)
         return self.generalist
 
     def train(self, updates: int, current: str | None, params_per_node: int) -> dict[str, float]:
         """`updates` Graph-SAC updates (Algorithm 1: "Train generalists networks"), batches
-        including the bucket `current`; returns the last losses."""
+        including the bucket `current`; returns the last losses, read from the device once."""
         gen = self.ensure_generalist(params_per_node)
         c = self.config.graph_sac
         keys = list(self.buckets)
         replay = GraphReplay([self.buckets[k] for k in keys])
         index = keys.index(current) if current in self.buckets else None
-        metrics: dict[str, float] = {}
+        stats = {}
         for _ in range(updates):
-            metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, current=index, rng=self.rng))
+            stats = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, current=index, rng=self.rng,
+                                             generator=self.generator))
         self.updates += updates
-        return metrics
+        return to_floats(stats)
 
     def pretrain(self, updates: int, params_per_node: int) -> None:
         """`updates` Graph-SAC updates on everything stored so far, once per run, before the

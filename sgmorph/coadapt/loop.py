@@ -35,13 +35,14 @@ from sgmorph.coadapt.plan import (
 )
 from sgmorph.coadapt.policies import GeneralistPolicy
 from sgmorph.coadapt.predictor import predictor_ranking
-from sgmorph.coadapt.results import run_results
+from sgmorph.coadapt.results import record_device, run_results
 from sgmorph.coadapt.scales import Scale
 from sgmorph.coadapt.specialists import cycle_specialist, save_specialist, specialist_collector
 from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
 from sgmorph.morphology import Morphology, get_morphology
+from sgmorph.nn.device import CPU
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
@@ -58,8 +59,12 @@ def learning_config(scale: Scale, precision: str = "auto") -> LearningConfig:
     })
 
 
-def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, threads: int = 0) -> dict[str, Any]:
+def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, threads: int = 0,
+            device: torch.device = CPU) -> dict[str, Any]:
     """Run (or continue) one co-adaptation run to its last cycle; return its results.
+
+    The networks train on `device`; a run started on one device continues on another (its
+    checkpoints load anywhere), and coadapt.json lists every device the run has used.
 
     Algorithm 1, top to bottom: the initial pool, then for each cycle the design (initial
     pool / exploitation with the advisor / exploration at random), the transfer to the
@@ -68,12 +73,13 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     if threads > 0:
         torch.set_num_threads(threads)
     store = open_run(runs, spec)
+    record_device(store.root, device)
     s, method = spec.scale, spec.method
     config = learning_config(s, spec.precision)
     graphs = pool_graphs(spec.env, s)
     params_per_node = graphs[0].design_space.params_per_node
     uses_generalist = method != "random"
-    learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed)
+    learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed, device)
     gnn_from = generalist_start_cycle(spec)
     done = committed_episodes(store)
     if uses_generalist:
@@ -98,7 +104,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
             learner.pretrain(s.gnn_pretrain_iters, params_per_node)
             learner.save(i)
         if cycle.kind == "exploit":
-            morphology, design = exploit_design(store, spec, cycle, graphs)
+            morphology, design = exploit_design(store, spec, cycle, graphs, device)
         if progress is not None:
             progress({"event": "cycle", "cycle": i + 1, "cycles": total, "kind": cycle.kind,
                       "morphology": morphology.id, "design": [float(v) for v in design],
@@ -111,7 +117,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
             policy: Policy = GeneralistPolicy(learner.ensure_generalist(params_per_node), morphology, design)
         else:
             transfer = cycle.kind != "initial" and method in ("sgmorph", "predictor")
-            specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed)
+            specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed, device)
             policy = specialist_collector(store, morphology, design, specialist, config, cycle.seed,
                                           learner.generalist, spec.gnn_prior if cycle.kind != "initial" else 0.0)
             policy.train((have - trained) * s.mlp_iters)  # the updates its checkpoint had not made
@@ -142,9 +148,10 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     return run_results(store.root)
 
 
-def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morphology]) -> tuple[Morphology, np.ndarray]:
+def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morphology],
+                   device: torch.device = CPU) -> tuple[Morphology, np.ndarray]:
     """"Morphology Exploitation": the design recorded for this cycle, else optimise a design per
-    graph (PSO of Eq. mopt, or of the GNN predictor), rank, select by rank, and record all rows."""
+    graph (PSO of Eq. mopt on `device`, or of the GNN predictor), rank, select by rank, and record all rows."""
     row = recorded_choice(store, spec.run_id, cycle.index)
     if row is None:
         s, seed = spec.scale, spec.seed * 1000 + cycle.index
@@ -157,7 +164,7 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
         else:
             proposal = propose(store, spec.env, top=len(graphs), select="rank", graphs=[g.id for g in graphs],
                                particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
-                               seed=seed, precision=spec.precision, record=False)
+                               seed=seed, precision=spec.precision, record=False, device=device)
             selected = proposal.selected
             rows = []
             for r in proposal.rows():

@@ -37,7 +37,10 @@ EPISODE_STRIDE = 10_000
 CYCLE_STRIDE = 1_000
 """Cycles per run seed in the reset-seed layout."""
 RUN_FILE = "coadapt.json"
-"""The run's settings, written once into its store folder."""
+"""The run's settings, written once into its store folder (plus the devices it ran on)."""
+RUN_DEVICES = "devices"
+"""Key of coadapt.json listing the devices the run has trained on (not a setting: a run
+resumed on another device is the same run)."""
 
 
 class RunError(SgmorphError):
@@ -198,7 +201,8 @@ def open_run(runs: str | Path, spec: RunSpec) -> Store:
     root = Path(runs) / spec.run_id
     path = root / RUN_FILE
     if path.exists():
-        stored, wanted = read_run_file(path), json.loads(json.dumps(spec.to_dict()))
+        stored = {k: v for k, v in read_run_file(path).items() if k != RUN_DEVICES}
+        wanted = json.loads(json.dumps(spec.to_dict()))
         if stored != wanted:
             stored, wanted = _flat(stored), _flat(wanted)
             keys = sorted(k for k in stored.keys() | wanted.keys() if stored.get(k) != wanted.get(k))

@@ -21,6 +21,7 @@ from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Batch
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import SpecialistPolicy
+from sgmorph.rl.updates import to_floats
 from sgmorph.store import Episode
 
 LABEL_CHUNK = 8192
@@ -35,23 +36,25 @@ class GeneralistPolicy:
 
     def __init__(self, generalist: Generalist, morphology: Morphology, design: np.ndarray) -> None:
         self.generalist, self.morphology = generalist, morphology
-        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32))
+        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32,
+                                                                                 device=generalist.device))
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """A per-node action [N] in [-1, 1] for a flat observation [5 + 2N]."""
-        x = torch.as_tensor(obs, dtype=torch.float32)
+        x = torch.as_tensor(obs, dtype=torch.float32).to(self.generalist.device)
         n = self.morphology.dof
         batch = GraphBatch.from_morphology(self.morphology, x[None, :5], x[5:].reshape(1, n, 2), self.features)
-        return self.generalist.act(batch, deterministic).numpy()
+        return self.generalist.act(batch, deterministic).cpu().numpy()
 
     def observe(self, episode: Episode) -> dict[str, float] | None:
         return None
 
 
 def prior_update(specialist: Specialist, batch: Batch, gnn_mean: Tensor, gnn_log_std: Tensor,
-                 weight: float) -> dict[str, float]:
+                 weight: float) -> dict[str, Tensor]:
     """One SAC update (Eqs. SAC::value, SAC::policy) whose policy loss adds
-    weight * KL(π_MLP(·|s) ‖ π_GNN(·|s, ξ, G)) (the KL of Eq. Transf::policy) on the batch states."""
+    weight * KL(π_MLP(·|s) ‖ π_GNN(·|s, ξ, G)) (the KL of Eq. Transf::policy) on the batch states;
+    the losses as 0-d tensors on the device (Specialist.update)."""
     stats = specialist.update(
         batch, lambda mean, log_std: transfer_policy_loss(mean, log_std, gnn_mean, gnn_log_std), weight
     )
@@ -72,7 +75,8 @@ class PriorSpecialistPolicy(SpecialistPolicy):
                  design: np.ndarray, weight: float, seed: int | None = None) -> None:
         super().__init__(specialist, train_iters, seed)
         self.generalist, self.morphology, self.weight = generalist, morphology, weight
-        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32))
+        self.features = design_features(morphology.design_space, torch.as_tensor(design, dtype=torch.float32,
+                                                                                 device=self.device))
 
     @torch.no_grad()
     def _labels(self) -> tuple[Tensor, Tensor]:
@@ -87,14 +91,13 @@ class PriorSpecialistPolicy(SpecialistPolicy):
         return torch.cat(means), torch.cat(log_stds)
 
     def train(self, updates: int) -> dict[str, float] | None:
-        """`updates` prior updates on random replay batches (observe() calls this); the last losses."""
+        """`updates` prior updates on random replay batches (observe() calls this); the last losses,
+        read from the device once."""
         if updates == 0:
             return None
         gnn_mean, gnn_log_std = self._labels()
-        metrics = None
+        metrics = {}
         for _ in range(updates):
-            idx = torch.randint(self.replay.size, (self.specialist.config.batch_size,), generator=self.generator)
-            r = self.replay
-            batch = Batch(r.obs[idx], r.action[idx], r.reward[idx], r.next_obs[idx], r.terminated[idx])
-            metrics = prior_update(self.specialist, batch, gnn_mean[idx], gnn_log_std[idx], self.weight)
-        return metrics
+            idx = self.replay.indices(self.specialist.config.batch_size, self.generator)
+            metrics = prior_update(self.specialist, self.replay.batch(idx), gnn_mean[idx], gnn_log_std[idx], self.weight)
+        return to_floats(metrics)

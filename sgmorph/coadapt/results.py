@@ -7,10 +7,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import json
+
+import torch
+
 from sgmorph.coadapt.plan import (
-    EPISODE_STRIDE, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file, recorded_choices,
+    EPISODE_STRIDE, RUN_DEVICES, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
+    recorded_choices,
 )
 from sgmorph.design.calibration import performance
+from sgmorph.nn.device import describe_device
+from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 
 
@@ -24,10 +31,21 @@ def load_spec(root: str | Path) -> RunSpec:
         raise RunError(f"{path}: not the settings of a co-adaptation run ({type(exc).__name__}: {exc})") from None
 
 
+def record_device(root: str | Path, device: torch.device) -> None:
+    """Add `device` to the devices coadapt.json lists (in first-use order), unless it is there."""
+    path = Path(root) / RUN_FILE
+    data = read_run_file(path)
+    name = describe_device(device)
+    if name not in data.get(RUN_DEVICES, []):
+        data[RUN_DEVICES] = [*data.get(RUN_DEVICES, []), name]
+        write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True))
+
+
 def run_results(root: str | Path) -> dict[str, Any]:
-    """{"run_id", "label", "env", "method", "seed", "scale", "precision", "cycles": [...], "designs_built",
-    "episodes", "best": the cycle with the best design} of one run folder."""
+    """{"run_id", "label", "env", "method", "seed", "scale", "precision", "devices", "cycles": [...],
+    "designs_built", "episodes", "best": the cycle with the best design} of one run folder."""
     spec = load_spec(root)
+    devices = read_run_file(Path(root) / RUN_FILE).get(RUN_DEVICES, [])
     store = Store(root)
     rows = store.query('SELECT seed, morphology, design_id, design, "return" FROM episodes '
                        "WHERE seed IS NOT NULL ORDER BY seed")
@@ -53,6 +71,7 @@ def run_results(root: str | Path) -> dict[str, Any]:
     built = [c for c in cycles if c["episodes"] >= c["planned_episodes"]]
     best = max(cycles, key=lambda c: c["best_return"]) if cycles else None
     return {"run_id": spec.run_id, "label": spec.label, "env": spec.env, "method": spec.method,
-            "seed": spec.seed, "scale": spec.scale_tag, "precision": spec.precision, "planned_cycles": num_cycles(spec),
+            "seed": spec.seed, "scale": spec.scale_tag, "precision": spec.precision, "devices": devices,
+            "planned_cycles": num_cycles(spec),
             "designs_built": len(built), "episodes": sum(c["episodes"] for c in cycles),
             "cycles": cycles, "best": None if best is None else {k: v for k, v in best.items() if k not in ("returns", "episode_index")}}

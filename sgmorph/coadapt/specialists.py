@@ -9,6 +9,7 @@ import torch
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.nn.checkpoint import load_meta
+from sgmorph.nn.device import CPU
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_specialist, model_folder, save_model
 from sgmorph.rl.sac import Specialist
@@ -19,9 +20,10 @@ from sgmorph.store import Store
 from sgmorph.coadapt.policies import PriorSpecialistPolicy
 
 
-def stored_specialist(store: Store, morphology: Morphology, design: np.ndarray, cycle: int) -> tuple[Specialist, int] | None:
-    """The newest checkpoint of this cycle's specialist and the episodes it was trained on:
-    a mid-cycle checkpoint of the run, else the distilled specialist of this design."""
+def stored_specialist(store: Store, morphology: Morphology, design: np.ndarray, cycle: int,
+                      device: torch.device = CPU) -> tuple[Specialist, int] | None:
+    """The newest checkpoint of this cycle's specialist (loaded onto `device`) and the episodes
+    it was trained on: a mid-cycle checkpoint of the run, else the distilled specialist of this design."""
     did = design_id(design)
     best: tuple[int, object] | None = None
     for row in store.models():
@@ -35,25 +37,25 @@ def stored_specialist(store: Store, morphology: Morphology, design: np.ndarray, 
             best = (episodes, row)
     if best is None:
         return None
-    specialist, _ = load_specialist(model_folder(store, best[1]))
+    specialist, _ = load_specialist(model_folder(store, best[1]), device)
     return specialist, best[0]
 
 
 def cycle_specialist(store: Store, morphology: Morphology, design: np.ndarray, cycle: int, transfer: bool,
-                     config: LearningConfig, seed: int) -> tuple[Specialist, int]:
+                     config: LearningConfig, seed: int, device: torch.device = CPU) -> tuple[Specialist, int]:
     """Algorithm 1, "Initialize and transfer policy and q-values from generalists networks to
     specialists networks" (transfer=True), or a fresh specialist; a checkpoint left by an
-    earlier attempt at this cycle is resumed instead. Returns it and the episodes it has seen."""
-    found = stored_specialist(store, morphology, design, cycle)
+    earlier attempt at this cycle is resumed instead. Returns it, on `device`, and the episodes it has seen."""
+    found = stored_specialist(store, morphology, design, cycle, device)
     if found is not None:
         return found
     torch.manual_seed(seed)
     if transfer:
-        result = distill_specialist(store, morphology, design, config, seed=seed)
+        result = distill_specialist(store, morphology, design, config, seed=seed, device=device)
         row = next(r for r in store.models() if r["model_id"] == result["model_id"])
-        specialist, _ = load_specialist(model_folder(store, row))
+        specialist, _ = load_specialist(model_folder(store, row), device)
         return specialist, 0
-    return Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac), 0
+    return Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device), 0
 
 
 def specialist_collector(store: Store, morphology: Morphology, design: np.ndarray, specialist: Specialist,

@@ -32,6 +32,7 @@ from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.errors import AdvisorError, StoreError
 from sgmorph.morphology import Morphology, load_family
+from sgmorph.nn.device import CPU, to_device
 from sgmorph.rl.models import load_generalist, model_folder
 
 DEFAULT_START_STATES = 32
@@ -180,11 +181,15 @@ def pool_objectives(
     start_states: int = DEFAULT_START_STATES,
     seed: int = 0,
     states: str = DEFAULT_OBJECTIVE_STATES,
+    device: torch.device = CPU,
 ) -> list[Objective]:
     """The float32 objective o(ξ, G) of every graph of the pool, over its stored states
-    (objective_states; graph k's drawn with seed + k)."""
-    return [Objective(generalist, m, *objective_states(store, m, start_states, seed + k, states))
-            for k, m in enumerate(pool)]
+    (objective_states; graph k's drawn with seed + k), on `device` (the generalist's)."""
+    objectives = []
+    for k, m in enumerate(pool):
+        start_global, start_nodes = objective_states(store, m, start_states, seed + k, states)
+        objectives.append(Objective(generalist, m, to_device(start_global, device), to_device(start_nodes, device)))
+    return objectives
 
 
 def data_support(store: Any, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
@@ -213,9 +218,8 @@ def optimise_pool(
     precision: str | None = None,
     progress: Progress | None = None,
 ) -> list[Candidate]:
-    """PSO per graph of the objectives' graphs (search in `precision`, default search_precision());
-    the candidates, scored in float32, ranked best first."""
-    precision = search_precision(precision)
+    """PSO per graph of the objectives' graphs (search in `precision` as search_precision()
+    resolves it on the objectives' device); the candidates, scored in float32, ranked best first."""
     pool = [o.morphology for o in objectives]
     candidates = []
     for k, (objective, pinned) in enumerate(zip(objectives, pinned_spaces(pool, fixes or {}))):
@@ -225,21 +229,22 @@ def optimise_pool(
             if progress is not None:
                 progress(mid, i + 1, pso_iters)
 
-        search = optimise_design(objective.with_precision(precision), pinned, particles, pso_iters, seed + k, tick)
+        searched = objective.with_precision(search_precision(precision, objective.device))
+        search = optimise_design(searched, pinned, particles, pso_iters, seed + k, tick)
         values = objective.evaluate(search.design[None])
         candidates.append(Candidate(morphology, search.design, float(values.score[0]), float(values.uncertainty[0]),
                                     data_support(store, morphology, search.design), search))
     return [candidates[i] for i in rank_order([c.score for c in candidates])]
 
 
-def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs: Sequence[str] | None
-                    ) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
-    """The generalist's models row, the candidate pool and the loaded generalist."""
+def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs: Sequence[str] | None,
+                    device: torch.device = CPU) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
+    """The generalist's models row, the candidate pool and the generalist, loaded onto `device`."""
     if family is not None:
         load_family(family)  # an unknown family is named as such, not as one without a generalist
     model = find_generalist(store, family, model_id)
     pool = candidate_pool(store, family or str(model["family"]), graphs)
-    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0])
+    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0], device=device)
     return model, pool, generalist
 
 
@@ -260,21 +265,22 @@ def propose(
     progress: Progress | None = None,
     states: str = DEFAULT_OBJECTIVE_STATES,
     min_episodes: int = DEFAULT_MIN_EPISODES,
+    device: torch.device = CPU,
 ) -> Proposal:
     """Rank the candidate graphs of a family by their PSO-optimised objective and select one.
 
     The generalist is the latest registered for the family (or `model_id`); with record=True
     the rows of the best `top` candidates are appended to the store's `proposals`. The
     proposal carries the objective's in-sample calibration over the stored designs of the
-    pool with at least `min_episodes` episodes.
+    pool with at least `min_episodes` episodes. The networks run on `device`.
     """
     if top < 1:
         raise AdvisorError("--top must be at least 1")
     if particles < 1 or pso_iters < 1 or start_states < 1 or min_episodes < 1:
         raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
-    model, pool, generalist = _generalist_for(store, family, model_id, graphs)
+    model, pool, generalist = _generalist_for(store, family, model_id, graphs, device)
     family = pool[0].family
-    objectives = pool_objectives(generalist, store, pool, start_states, seed, states)
+    objectives = pool_objectives(generalist, store, pool, start_states, seed, states, device)
     ranking = optimise_pool(objectives, store, fixes, particles, pso_iters, seed, precision, progress)
     by_graph = {o.morphology.id: o for o in objectives}
     calibration = calibrate(store, pool, lambda m, designs: by_graph[m.id](designs), min_episodes)
@@ -286,7 +292,7 @@ def propose(
     rows = []
     for row in proposal.rows(top):
         row["family"], row["model_id"] = row.pop("env"), row.pop("model")
-        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": search_precision(precision)})
+        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": search_precision(precision, device)})
     return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows), calibration)
 
 
@@ -299,16 +305,17 @@ def score_designs(
     start_states: int = DEFAULT_START_STATES,
     seed: int = 0,
     states: str = DEFAULT_OBJECTIVE_STATES,
+    device: torch.device = CPU,
 ) -> list[dict[str, Any]]:
     """`score`: the objective, twin gap and data support of given designs of one graph, with the
-    objective propose ranks with (no search). Rows in the order of the designs."""
+    objective propose ranks with (no search), on `device`. Rows in the order of the designs."""
     if not designs:
         raise AdvisorError("give at least one design to score")
     if start_states < 1:
         raise AdvisorError("--start-states must be at least 1")
-    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id])
+    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
     checked = np.array([morphology.validate_design(d) for d in designs])
-    (objective,) = pool_objectives(generalist, store, [morphology], start_states, seed, states)
+    (objective,) = pool_objectives(generalist, store, [morphology], start_states, seed, states, device)
     values = objective.evaluate(checked)
     return [
         {"env": family, "morphology": morphology.id, "dof": morphology.dof, "design": [float(v) for v in d],
@@ -332,20 +339,21 @@ def map_design_space(
     precision: str | None = None,
     progress: Progress | None = None,
     states: str = DEFAULT_OBJECTIVE_STATES,
+    device: torch.device = CPU,
 ) -> Path:
     """`landscape`: the objective of one graph over the PCA plane of its stored designs and the
     particles of a PSO run, written as a PNG (paper, Appendix "Visualizing the Performance of
-    the Design Space")."""
+    the Design Space"); the networks run on `device`."""
     from sgmorph.outputs import png_path
     from sgmorph.report.landscape import design_landscape, plot_landscape
 
     out = png_path(out)  # a bad file name fails before the search
-    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id])
-    objectives = pool_objectives(generalist, store, [morphology], start_states, seed, states)
+    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
+    objectives = pool_objectives(generalist, store, [morphology], start_states, seed, states, device)
     (best,) = optimise_pool(objectives, store, None, particles, pso_iters, seed, precision, progress)
     stored = np.array([r["design"] for r in store.designs(family, morphology_id)], dtype=np.float64)
     land = design_landscape(
-        objectives[0].with_precision(search_precision(precision)),
+        objectives[0].with_precision(search_precision(precision, device)),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,

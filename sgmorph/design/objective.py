@@ -12,6 +12,7 @@ heads per start state, as Graph-SAC's own policy loss uses it); its uncertainty 
 twin disagreement max_k Q_k - min_k Q_k averaged over the start states.
 
 `Objective.differentiable` gives the same value with autograd, for gradient ascent on ξ.
+The objective computes on the device of its start states, which must be the generalist's.
 """
 
 from __future__ import annotations
@@ -26,20 +27,23 @@ from torch import Tensor
 from sgmorph.config import PRECISIONS
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import Morphology
+from sgmorph.nn.device import CPU
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.nn.precision import matmul_precision, resolve_precision
 
 DEFAULT_CHUNK = 2048
 """Transitions per forward pass (measured in bench/objective.py)."""
 
-def search_precision(precision: str | None = None) -> str:
-    """float32 or bfloat16 for a precision setting of the design search (auto, float32,
-    bfloat16; None or auto: bfloat16 where the CPU multiplies bfloat16 natively). Only the
-    networks' hidden products change; reported scores are always float32."""
+def search_precision(precision: str | None = None, device: torch.device = CPU) -> str:
+    """float32 or bfloat16 (or tf32 on a GPU) for a precision setting of the design search on
+    `device` (auto, float32, bfloat16; None or auto: bfloat16 where the device multiplies
+    bfloat16 natively, sgmorph.nn.precision). Only the networks' hidden products change;
+    reported scores are always float32."""
     precision = precision or "auto"
-    if precision not in PRECISIONS:
-        raise AdvisorError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
-    return resolve_precision(precision)
+    try:
+        return resolve_precision(precision, device)
+    except ValueError:
+        raise AdvisorError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}") from None
 
 
 class GeneralistNets(Protocol):
@@ -98,7 +102,8 @@ class Objective:
         chunk_transitions: int = DEFAULT_CHUNK,
         precision: str = "float32",
     ) -> None:
-        precision = search_precision(precision)
+        self.device = start_global.device
+        precision = search_precision(precision, self.device)
         if start_global.shape[0] == 0:
             raise AdvisorError(f"{morphology.family}/{morphology.id} has no start states")
         if start_nodes.shape[1:] != (morphology.dof, 2):
@@ -136,7 +141,7 @@ class Objective:
         spread = features.new_zeros(p)
         for p0 in range(0, p, p_step):
             for s0 in range(0, self.num_start_states, s_step):
-                with matmul_precision(self.precision):
+                with matmul_precision(self.precision, self.device):
                     q = node_averaged_q(
                         self.generalist,
                         self.morphology,
@@ -154,9 +159,9 @@ class Objective:
         """Score and uncertainty of designs [P, dim] (raw values within the bounds), without autograd."""
         designs = torch.as_tensor(np.asarray(designs, dtype=np.float64).reshape(-1, self.space.dim))
         with torch.inference_mode():
-            score, spread = self._sums(design_features(self.space, designs))
+            score, spread = self._sums(design_features(self.space, designs.to(self.device)))
         n = self.num_start_states
-        return ObjectiveValues((score / n).double().numpy(), (spread / n).double().numpy())
+        return ObjectiveValues((score / n).double().cpu().numpy(), (spread / n).double().cpu().numpy())
 
     def __call__(self, designs: np.ndarray | Tensor) -> np.ndarray:
         """Scores [P] of designs [P, dim]."""
@@ -166,6 +171,7 @@ class Objective:
         """Scores [P] of designs [P, dim] with autograd to the designs (for gradient ascent on ξ).
 
         The generalist's weights are not changed; gradients to them are the caller's to ignore.
+        The scores are on the device of `designs`.
         """
-        score, _ = self._sums(design_features(self.space, designs))
-        return score / self.num_start_states
+        score, _ = self._sums(design_features(self.space, designs.to(self.device)))
+        return (score / self.num_start_states).to(designs.device)

@@ -66,14 +66,15 @@ def load_meta(folder: str | Path) -> dict[str, Any]:
     return meta
 
 
-def load_checkpoint(folder: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """(tensors, meta) of a checkpoint folder; never unpickles anything."""
+def load_checkpoint(folder: str | Path, device: torch.device | str = "cpu") -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """(tensors, meta) of a checkpoint folder, the tensors on `device` (weights are saved from
+    the CPU, so a checkpoint written on any device loads on any other); never unpickles anything."""
     meta = load_meta(folder)
     path = Path(folder) / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"{path}: weights file missing")
     try:
-        tensors = load_file(str(path))
+        tensors = load_file(str(path), device=str(device))
     except (SafetensorError, OSError, ValueError) as exc:
         raise CheckpointError(
             f"{path}: not a safetensors file ({exc}); refusing to load it (only safetensors weights are read)"

@@ -55,8 +55,9 @@ class GraphStructure:
 
 
 @lru_cache(maxsize=512)
-def graph_structure(layout: tuple[tuple[MorphGraph, int], ...]) -> GraphStructure:
-    """The (cached) index tensors for groups of (graph, number of transitions)."""
+def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device = torch.device("cpu")) -> GraphStructure:
+    """The (cached) index tensors for groups of (graph, number of transitions), on `device`
+    (built once per layout and device, so a GPU batch copies no index to the GPU)."""
     src, dst, attr, body, owner = [], [], [], [], []
     node_offset = graph_offset = 0
     for graph, m in layout:
@@ -72,11 +73,11 @@ def graph_structure(layout: tuple[tuple[MorphGraph, int], ...]) -> GraphStructur
         node_offset += m * n
         graph_offset += m
     return GraphStructure(
-        src=torch.cat(src),
-        dst=torch.cat(dst),
-        edge_attr=torch.cat(attr),
-        node_attr=torch.cat(body),
-        graph_of_node=torch.cat(owner),
+        src=torch.cat(src).to(device),
+        dst=torch.cat(dst).to(device),
+        edge_attr=torch.cat(attr).to(device),
+        node_attr=torch.cat(body).to(device),
+        graph_of_node=torch.cat(owner).to(device),
         layout=layout,
     )
 
@@ -90,10 +91,11 @@ def node_inputs(obs_global: Tensor, obs_nodes: Tensor, design_features: Tensor) 
 
 
 def design_features(design_space: DesignSpace, designs: Tensor | np.ndarray) -> Tensor:
-    """Per-node normalised design features ξ^i in torch: designs [..., dim] -> [..., N, d] float32."""
+    """Per-node normalised design features ξ^i in torch: designs [..., dim] -> [..., N, d] float32
+    (on the device of `designs`)."""
     designs = torch.as_tensor(designs, dtype=torch.float32)
-    low = torch.as_tensor(design_space.low, dtype=torch.float32)
-    high = torch.as_tensor(design_space.high, dtype=torch.float32)
+    low = torch.as_tensor(design_space.low, dtype=torch.float32, device=designs.device)
+    high = torch.as_tensor(design_space.high, dtype=torch.float32, device=designs.device)
     unit = 2.0 * (designs - low) / (high - low) - 1.0
     return unit.reshape(*unit.shape[:-1], len(design_space.node_names), design_space.params_per_node)
 
@@ -123,7 +125,7 @@ class GraphBatch:
         """One batch from several groups (graphs may differ between groups)."""
         layout = tuple((g.graph, int(g.obs_nodes.shape[0])) for g in groups)
         x = torch.cat([node_inputs(g.obs_global, g.obs_nodes, g.design_features) for g in groups])
-        return cls(x, graph_structure(layout))
+        return cls(x, graph_structure(layout, x.device))
 
     @classmethod
     def from_morphology(

@@ -30,7 +30,7 @@ class MLP(nn.Module):
         for layer in self.layers[:-1]:
             x = torch.relu(layer(x))
         last = self.layers[-1]
-        with full_precision():
+        with full_precision(x.device.type):
             return last(x.to(last.weight.dtype))
 
 

@@ -25,7 +25,7 @@ from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import flat_obs
 from sgmorph.rl.sac import Specialist
-from sgmorph.rl.updates import make_adam
+from sgmorph.rl.updates import make_adam, to_floats
 
 ProgressFn = Callable[[int, dict[str, float]], None]
 
@@ -68,11 +68,12 @@ def transfer_q_loss(q: Tensor, gnn_q: Tensor) -> Tensor:
 
 
 def sample_imagined_states(transitions, size: int, generator: torch.Generator | None = None) -> ImaginedStates:
-    """Up to `size` distinct random stored transitions (obs_global, obs_nodes, action) of one graph."""
+    """Up to `size` distinct random stored transitions (obs_global, obs_nodes, action) of one graph
+    (drawn on the transitions' device, `generator` on that device)."""
     m = len(transitions)
     if m == 0:
         raise DistillError("no stored states of this graph to imagine from; collect episodes of it first")
-    idx = torch.randperm(m, generator=generator)[:size]
+    idx = torch.randperm(m, generator=generator, device=transitions.obs_global.device)[:size]
     return ImaginedStates(transitions.obs_global[idx], transitions.obs_nodes[idx], transitions.action[idx])
 
 
@@ -87,19 +88,21 @@ def gnn_targets(
     generator: torch.Generator | None = None,
     precision: str = "auto",
 ) -> TransferTargets:
-    """Label imagined states with the GNN's policy and Q for design ξ (batched, chunk by chunk).
+    """Label imagined states with the GNN's policy and Q for design ξ (batched, chunk by chunk, on
+    the generalist's device, where the states are).
 
     The Q target is taken at the stored action for a share `stored_action_fraction` of the
     states and at an action sampled from the GNN policy for the others.
     """
-    feats = design_features(morphology.design_space, np.asarray(design)[None])[0]
+    device = generalist.device
+    feats = design_features(morphology.design_space, np.asarray(design)[None])[0].to(device)
     parts: list[tuple[Tensor, ...]] = []
     for g, nodes, stored in zip(*(t.split(chunk_size) for t in (states.obs_global, states.obs_nodes, states.action))):
         batch = GraphBatch.from_morphology(morphology, g, nodes, feats)
-        with matmul_precision(precision):
+        with matmul_precision(precision, device):
             mean, log_std = generalist.policy(batch)
             sampled = sample_tanh_gaussian(mean, log_std)[0].reshape(stored.shape)
-            keep = torch.rand(stored.shape[0], 1, generator=generator) < stored_action_fraction
+            keep = torch.rand(stored.shape[0], 1, generator=generator, device=device) < stored_action_fraction
             action = torch.where(keep, stored, sampled)
             q = generalist.q(batch, action.reshape(-1))
         parts.append((flat_obs(g, nodes), action, mean.reshape(stored.shape), log_std.reshape(stored.shape), q))
@@ -116,7 +119,8 @@ def distill(
     progress: ProgressFn | None = None,
     generator: torch.Generator | None = None,
 ) -> tuple[Specialist, dict[str, float]]:
-    """A specialist for (G, ξ) pre-trained from the generalist; returns it and the final losses."""
+    """A specialist for (G, ξ) pre-trained from the generalist, on the generalist's device (the
+    states must be there; `generator` too); returns it and the final losses."""
     config = config or LearningConfig()
     c = config.distill
     if generalist.params_per_node != morphology.design_space.params_per_node:
@@ -128,13 +132,14 @@ def distill(
         generalist, morphology, design, states, c.stored_action_fraction, c.chunk_size, generator, c.precision
     )
     n = morphology.dof
-    specialist = Specialist(targets.obs.shape[1], n, config.sac)
+    device = generalist.device
+    specialist = Specialist(targets.obs.shape[1], n, config.sac, device)
     optimizer = make_adam(
         [(specialist.actor.parameters(), c.actor_lr), (specialist.critic.parameters(), c.critic_lr)]
     )
     for it in range(1, c.iterations + 1):
-        idx = torch.randint(len(states), (c.batch_size,), generator=generator)
-        with matmul_precision(c.precision):
+        idx = torch.randint(len(states), (c.batch_size,), generator=generator, device=device)
+        with matmul_precision(c.precision, device):
             mean, log_std = specialist.policy(targets.obs[idx])
             policy_loss = transfer_policy_loss(mean, log_std, targets.mean[idx], targets.log_std[idx])
             q_loss = transfer_q_loss(specialist.q(targets.obs[idx], targets.action[idx]), targets.q[idx])
@@ -142,6 +147,6 @@ def distill(
         (policy_loss + q_loss).backward()
         optimizer.step()
         if progress is not None and (it % 100 == 0 or it == c.iterations):
-            progress(it, {"kl": policy_loss.item(), "q_loss": q_loss.item()})
+            progress(it, to_floats({"kl": policy_loss, "q_loss": q_loss}))
     specialist.critic_target.load_state_dict(specialist.critic.state_dict())
-    return specialist, ({"kl": policy_loss.item(), "q_loss": q_loss.item()} if c.iterations > 0 else {})
+    return specialist, (to_floats({"kl": policy_loss, "q_loss": q_loss}) if c.iterations > 0 else {})

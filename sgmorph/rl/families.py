@@ -41,9 +41,10 @@ def train_generalists(
     morphology_ids: Sequence[str] | None = None,
     seed: int | None = None,
     progress: FamilyProgress | None = None,
+    device: torch.device = torch.device("cpu"),
 ) -> list[dict[str, Any]]:
     """train_generalist for `family`, else for every family in the store (in name order), each
-    with its run_config; one result dict per family. NoDataError if the store holds no episodes."""
+    with its run_config, on `device`; one result dict per family. NoDataError if the store holds no episodes."""
     families = [family] if family else sorted({r["family"] for r in store.morphologies()})
     if not families:
         raise NoDataError(f"the store {store.root} holds no episodes; run `sgmorph collect` first")
@@ -57,5 +58,5 @@ def train_generalists(
             progress(name, it, total, metrics)  # type: ignore[misc]  # only passed when given
 
         results.append(train_generalist(store, name, config, iterations, resume, morphology_ids, seed,
-                                        show if progress is not None else None))
+                                        show if progress is not None else None, device))
     return results

@@ -25,6 +25,7 @@ from torch import Tensor
 
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
+from sgmorph.nn.device import CPU
 from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
@@ -85,11 +86,13 @@ class Generalist:
     """Graph-SAC actor and twin critic shared by every morphology of one family.
 
     Node input x^i = s^g (5) ++ s^i (2) ++ ξ^i (params_per_node) (++ a^i for Q), with the
-    body layout f^i and the edge features of the graph (sgmorph.nn.gnn).
+    body layout f^i and the edge features of the graph (sgmorph.nn.gnn). The networks live on
+    `device`; batches must be there too.
     """
 
-    def __init__(self, params_per_node: int, config: GraphSACConfig | None = None) -> None:
+    def __init__(self, params_per_node: int, config: GraphSACConfig | None = None, device: torch.device = CPU) -> None:
         self.config = c = config or GraphSACConfig()
+        self.device = device
         self.params_per_node = params_per_node
         in_features = GLOBAL_DIM + NODE_DIM + params_per_node
         shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
@@ -98,6 +101,8 @@ class Generalist:
         self.critic_target = GraphQ(in_features, shape)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
+        for net in (self.actor, self.critic, self.critic_target):
+            net.to(device)
         self.optimizer = make_adam([(self.actor.parameters(), c.actor_lr), (self.critic.parameters(), c.critic_lr)])
 
     def compile(self) -> None:
@@ -123,11 +128,12 @@ class Generalist:
         """Per-node actions [nodes] in [-1, 1]."""
         return sample_tanh_gaussian(*self.policy(batch), deterministic=deterministic)[0]
 
-    def update(self, t: GraphTransitions) -> dict[str, float]:
-        """One Graph-SAC update (Eqs. GNN::value and GNN::policy) of actor, twin critic and targets."""
+    def update(self, t: GraphTransitions) -> dict[str, Tensor]:
+        """One Graph-SAC update (Eqs. GNN::value and GNN::policy) of actor, twin critic and targets;
+        the losses as 0-d tensors on the device (sgmorph.rl.updates.to_floats reads them)."""
         c = self.config
         batch = t.batch
-        with matmul_precision(c.precision):
+        with matmul_precision(c.precision, self.device):
             with torch.no_grad():
                 next_batch = t.next_batch
                 next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
@@ -142,8 +148,7 @@ class Generalist:
         (q_loss + policy_loss).backward()
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
-        q_value, pl, ql = torch.stack([q_pi.mean(), policy_loss, q_loss]).tolist()
-        return {"q_loss": ql, "policy_loss": pl, "q": q_value}
+        return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "q": q_pi.mean().detach()}
 
     def tensors(self) -> dict[str, Tensor]:
         """All weights, targets and optimiser state, for a checkpoint."""

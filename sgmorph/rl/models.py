@@ -9,10 +9,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from sgmorph.config import GraphSACConfig, LearningConfig
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.nn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from sgmorph.nn.device import CPU, describe_device
 from sgmorph.rl.graph_sac import Generalist, input_layout
 from sgmorph.rl.sac import Specialist
 from sgmorph.store import Store
@@ -36,7 +38,8 @@ def save_model(
 ) -> str:
     """Write the checkpoint folder and register it in the store; return its model id.
 
-    meta["store_snapshot"] should be the snapshot taken when the training data was read.
+    meta["store_snapshot"] should be the snapshot taken when the training data was read. The
+    device the model was trained on is recorded (model.json and the registry's `extra`).
     """
     family = meta["family"]
     model_id = new_model_id(kind, family)
@@ -49,6 +52,7 @@ def save_model(
         "store_snapshot": snapshot,
         "shapes": model.describe(),
         "metrics": metrics or {},
+        "device": describe_device(model.device),
         **meta,
     }
     save_checkpoint(store.root / rel, model.tensors(), full)
@@ -63,21 +67,23 @@ def save_model(
         "metrics": metrics or {},
         "config": config.to_dict(),
         "morphologies": meta.get("morphologies", []),
+        "device": full["device"],
     }
     store.register_model(record)
     return model_id
 
 
 def load_generalist(
-    folder: str | Path, config: GraphSACConfig | None = None, morphology: Morphology | None = None
+    folder: str | Path, config: GraphSACConfig | None = None, morphology: Morphology | None = None,
+    device: torch.device = CPU,
 ) -> tuple[Generalist, dict[str, Any]]:
     """A Generalist (with optimiser state, ready to resume) and its model.json; built with
     `config` instead of the recorded one if given (a resumed run's learning rates, say).
 
     With `morphology` it is loaded to evaluate that morphology's designs (the advisor):
     CheckpointError unless it takes the morphology's design values per node, and its
-    networks are in evaluation mode."""
-    tensors, meta = load_checkpoint(folder)
+    networks are in evaluation mode. It is loaded onto `device`, whichever device saved it."""
+    tensors, meta = load_checkpoint(folder, device)
     if meta.get("kind") != "generalist":
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a generalist")
     params_per_node = int(meta["shapes"]["params_per_node"])
@@ -93,7 +99,7 @@ def load_generalist(
             f"generalist {meta.get('model_id', folder)} takes {params_per_node} design values per node, "
             f"{morphology.family} has {morphology.design_space.params_per_node}"
         )
-    gen = Generalist(params_per_node, config or LearningConfig.from_dict(meta["config"]).graph_sac)
+    gen = Generalist(params_per_node, config or LearningConfig.from_dict(meta["config"]).graph_sac, device)
     _load(gen, tensors, folder)
     if morphology is not None:
         gen.actor.eval()
@@ -110,13 +116,13 @@ def _load(model: Generalist | Specialist, tensors: dict[str, Any], folder: str |
         raise CheckpointError(f"{folder}: the weights do not fit the recorded config ({detail})") from None
 
 
-def load_specialist(folder: str | Path) -> tuple[Specialist, dict[str, Any]]:
-    """A Specialist (with optimiser state) and its model.json."""
-    tensors, meta = load_checkpoint(folder)
+def load_specialist(folder: str | Path, device: torch.device = CPU) -> tuple[Specialist, dict[str, Any]]:
+    """A Specialist (with optimiser state) on `device`, whichever device saved it, and its model.json."""
+    tensors, meta = load_checkpoint(folder, device)
     if meta.get("kind") != "specialist":
         raise CheckpointError(f"{folder}: is a {meta.get('kind')} checkpoint, not a specialist")
     config = LearningConfig.from_dict(meta["config"])
-    spec = Specialist(int(meta["shapes"]["obs_dim"]), int(meta["shapes"]["action_dim"]), config.sac)
+    spec = Specialist(int(meta["shapes"]["obs_dim"]), int(meta["shapes"]["action_dim"]), config.sac, device)
     _load(spec, tensors, folder)
     return spec, meta
 

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor
 
 from sgmorph.morphology import MorphGraph
+from sgmorph.nn.device import CPU, to_device
 from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, node_inputs
 
 
@@ -30,15 +31,17 @@ class Batch:
 
 
 class ReplayBuffer:
-    """A fixed-capacity ring buffer of flat transitions (float32, terminated as 0/1)."""
+    """A fixed-capacity ring buffer of flat transitions (float32, terminated as 0/1) on `device`:
+    added transitions are copied there once (through pinned memory to a GPU), and batches are
+    gathered there with indices drawn there, so an update never crosses to the host."""
 
-    def __init__(self, obs_dim: int, action_dim: int, capacity: int) -> None:
-        self.capacity = capacity
-        self.obs = torch.zeros(capacity, obs_dim)
-        self.action = torch.zeros(capacity, action_dim)
-        self.reward = torch.zeros(capacity)
-        self.next_obs = torch.zeros(capacity, obs_dim)
-        self.terminated = torch.zeros(capacity)
+    def __init__(self, obs_dim: int, action_dim: int, capacity: int, device: torch.device = CPU) -> None:
+        self.capacity, self.device = capacity, device
+        self.obs = torch.zeros(capacity, obs_dim, device=device)
+        self.action = torch.zeros(capacity, action_dim, device=device)
+        self.reward = torch.zeros(capacity, device=device)
+        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
+        self.terminated = torch.zeros(capacity, device=device)
         self.size = 0
         self._next = 0
 
@@ -53,20 +56,27 @@ class ReplayBuffer:
                 t[-self.capacity :] for t in (obs, action, reward, next_obs, terminated)
             )
             m = self.capacity
-        idx = (torch.arange(m) + self._next) % self.capacity
-        self.obs[idx] = obs.float()
-        self.action[idx] = action.float()
-        self.reward[idx] = reward.float()
-        self.next_obs[idx] = next_obs.float()
-        self.terminated[idx] = terminated.float()
+        idx = (torch.arange(m, device=self.device) + self._next) % self.capacity
+        self.obs[idx] = to_device(obs.float(), self.device)
+        self.action[idx] = to_device(action.float(), self.device)
+        self.reward[idx] = to_device(reward.float(), self.device)
+        self.next_obs[idx] = to_device(next_obs.float(), self.device)
+        self.terminated[idx] = to_device(terminated.float(), self.device)
         self._next = (self._next + m) % self.capacity
         self.size = min(self.size + m, self.capacity)
 
     def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
-        """Uniformly random transitions (with replacement)."""
+        """Uniformly random transitions (with replacement); `generator` is on the buffer's device."""
+        return self.batch(self.indices(batch_size, generator))
+
+    def indices(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
+        """`batch_size` uniformly random positions (with replacement), drawn on the buffer's device."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(self.size, (batch_size,), generator=generator)
+        return torch.randint(self.size, (batch_size,), generator=generator, device=self.device)
+
+    def batch(self, idx: Tensor) -> Batch:
+        """The transitions at positions `idx`."""
         return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
 
 
@@ -91,7 +101,7 @@ class GraphTransitions:
 
 @dataclass(frozen=True)
 class Bucket:
-    """All stored transitions of one (G, ξ) pair."""
+    """All stored transitions of one (G, ξ) pair (every tensor on one device)."""
 
     key: str
     graph: MorphGraph
@@ -106,6 +116,10 @@ class Bucket:
 
     def __len__(self) -> int:
         return int(self.reward.shape[0])
+
+    @property
+    def device(self) -> torch.device:
+        return self.reward.device
 
 
 class GraphReplay:
@@ -139,10 +153,12 @@ class GraphReplay:
         rng: random.Random | None = None,
         generator: torch.Generator | None = None,
     ) -> GraphTransitions:
-        """`per_bucket` random transitions from each of `buckets` buckets, as one GraphTransitions."""
+        """`per_bucket` random transitions from each of `buckets` buckets, as one GraphTransitions;
+        the buckets are chosen on the host (`rng`), the rows on the buckets' device (`generator`
+        is on that device), so no index crosses between them."""
         rng = rng or random.Random()
         picks = [self.buckets[i] for i in self.choose(buckets, current, rng)]
-        idx = [torch.randint(len(b), (per_bucket,), generator=generator) for b in picks]
+        idx = [torch.randint(len(b), (per_bucket,), generator=generator, device=b.device) for b in picks]
         return transitions_of(picks, idx)
 
 

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from sgmorph.config import SACConfig
+from sgmorph.nn.device import CPU
 from sgmorph.nn.heads import sample_tanh_gaussian, split_mean_log_std
 from sgmorph.nn.mlp import MLP, TwinMLP
 from sgmorph.nn.precision import matmul_precision
@@ -43,11 +44,13 @@ class Specialist:
     """MLP SAC for one robot: tanh-Gaussian actor, twin Q critic (one ensemble module) with targets.
 
     Observations are the flat [5 + 2N] vectors of the simulator; actions are [N] in [-1, 1].
-    α = config.alpha / N (paper: α_MLP = α_GNN / N).
+    α = config.alpha / N (paper: α_MLP = α_GNN / N). The networks live on `device`; batches
+    must be there too.
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, config: SACConfig | None = None) -> None:
+    def __init__(self, obs_dim: int, action_dim: int, config: SACConfig | None = None, device: torch.device = CPU) -> None:
         self.config = config or SACConfig()
+        self.device = device
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.alpha = self.config.alpha / action_dim
         self.actor = MLP(obs_dim, self.config.hidden, 2 * action_dim)
@@ -55,6 +58,8 @@ class Specialist:
         self.critic_target = TwinMLP(obs_dim + action_dim, self.config.hidden, 1)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
+        for net in (self.actor, self.critic, self.critic_target):
+            net.to(device)
         self.optimizer = make_adam(
             [(self.actor.parameters(), self.config.actor_lr), (self.critic.parameters(), self.config.critic_lr)]
         )
@@ -79,15 +84,17 @@ class Specialist:
         batch: Batch,
         policy_penalty: Callable[[Tensor, Tensor], Tensor] | None = None,
         penalty_weight: float = 1.0,
-    ) -> dict[str, float]:
-        """One SAC update of actor, twin critic and targets from one batch; returns the losses.
+    ) -> dict[str, Tensor]:
+        """One SAC update of actor, twin critic and targets from one batch; returns the losses
+        as 0-d tensors on the device, so that a loop of updates never waits for the device
+        (sgmorph.rl.updates.to_floats reads them once).
 
         policy_penalty(mean, log_std) -> scalar, if given, is added to the policy loss times
         penalty_weight (e.g. a KL prior towards the generalist) and reported as "penalty".
         The gradients stay in .grad after the step.
         """
         c = self.config
-        with matmul_precision(c.precision):
+        with matmul_precision(c.precision, self.device):
             with torch.no_grad():
                 next_action, next_log_prob = sample_tanh_gaussian(*self.policy(batch.next_obs))
                 next_q = self.q(batch.next_obs, next_action, target=True).min(dim=0).values
@@ -107,7 +114,7 @@ class Specialist:
         (q_loss + policy_loss).backward()
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
-        return dict(zip(logged, torch.stack([v.detach() for v in logged.values()]).tolist()))
+        return {k: v.detach() for k, v in logged.items()}
 
     def tensors(self) -> dict[str, Tensor]:
         """All weights, target and optimiser state, for a checkpoint."""

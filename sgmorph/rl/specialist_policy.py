@@ -8,12 +8,14 @@ import torch
 
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.nn.device import CPU, generator_on
 from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
 from sgmorph.nn.checkpoint import CheckpointError
 from sgmorph.rl.distill import ProgressFn
 from sgmorph.rl.models import find_model, load_specialist, model_folder
 from sgmorph.rl.training import distill_specialist
+from sgmorph.rl.updates import to_floats
 from sgmorph.store import Episode, Store
 
 
@@ -25,13 +27,14 @@ class SpecialistPolicy:
     def __init__(self, specialist: Specialist, train_iters: int, seed: int | None = None) -> None:
         self.specialist = specialist
         self.train_iters = train_iters
-        self.replay = ReplayBuffer(specialist.obs_dim, specialist.action_dim, specialist.config.replay_size)
-        self.generator = torch.Generator().manual_seed(seed) if seed is not None else None
+        self.device = specialist.device
+        self.replay = ReplayBuffer(specialist.obs_dim, specialist.action_dim, specialist.config.replay_size, self.device)
+        self.generator = generator_on(self.device, seed)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """A sampled (or mean) action [N] in [-1, 1] for a flat observation [5 + 2N]."""
-        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
-        return self.specialist.act(x, deterministic)[0].numpy()
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0).to(self.device)
+        return self.specialist.act(x, deterministic)[0].cpu().numpy()
 
     def add(self, obs_global: torch.Tensor, obs_nodes: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
             next_obs_global: torch.Tensor, next_obs_nodes: torch.Tensor, terminated: torch.Tensor) -> None:
@@ -47,23 +50,25 @@ class SpecialistPolicy:
         return self.train(self.train_iters)
 
     def train(self, updates: int) -> dict[str, float] | None:
-        """`updates` SAC updates on random replay batches; the last losses (None for 0 updates)."""
+        """`updates` SAC updates on random replay batches; the last losses (None for 0 updates),
+        read from the device once, after the loop."""
         metrics = None
         for _ in range(updates):
             metrics = self.specialist.update(self.replay.sample(self.specialist.config.batch_size, self.generator))
-        return metrics
+        return None if metrics is None else to_floats(metrics)
 
 
 def _distilled(store: Store, morphology: Morphology, design: np.ndarray, config: LearningConfig,
-               seed: int | None, progress: ProgressFn | None) -> Specialist:
+               seed: int | None, progress: ProgressFn | None, device: torch.device = CPU) -> Specialist:
     """The newest specialist distilled for this (G, ξ) (by `sgmorph distill`), else distil one now
     (`config.distill.iterations` updates, reported to `progress`) and register it."""
     try:
         record = find_model(store, "specialist", morphology.family, morphology=morphology, design=design)
     except CheckpointError:
-        model_id = distill_specialist(store, morphology, design, config, seed=seed, progress=progress)["model_id"]
+        model_id = distill_specialist(store, morphology, design, config, seed=seed, progress=progress,
+                                      device=device)["model_id"]
         record = find_model(store, "specialist", morphology.family, model_id=model_id)
-    return load_specialist(model_folder(store, record))[0]
+    return load_specialist(model_folder(store, record), device)[0]
 
 
 def specialist_policy(
@@ -75,17 +80,19 @@ def specialist_policy(
     from_generalist: bool = False,
     seed: int | None = None,
     distill_progress: ProgressFn | None = None,
+    device: torch.device = CPU,
 ) -> SpecialistPolicy:
     """The policy of `collect --policy sac`: a fresh specialist, or (`from_generalist`) the one
     distilled for this (G, ξ) by `sgmorph distill`, distilled now from the newest generalist if
-    there is none; its replay starts with the stored episodes of this (G, ξ)."""
+    there is none; its replay starts with the stored episodes of this (G, ξ). It acts and
+    trains on `device`."""
     config = config or LearningConfig()
     if seed is not None:
         torch.manual_seed(seed)
     if from_generalist:
-        specialist = _distilled(store, morphology, design, config, seed, distill_progress)
+        specialist = _distilled(store, morphology, design, config, seed, distill_progress, device)
     else:
-        specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac)
+        specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device)
     iters = config.sac.train_iters if train_iters is None else train_iters
     policy = SpecialistPolicy(specialist, iters, seed)
     stored = any(r["morphology"] == morphology.id for r in store.morphologies(morphology.family))

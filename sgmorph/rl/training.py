@@ -14,6 +14,7 @@ import torch
 from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
+from sgmorph.nn.device import CPU, generator_on, to_device
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
@@ -21,43 +22,54 @@ from sgmorph.rl.graph_sac import Generalist
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
+from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store, Transitions
+
+LOG_EVERY = 100
+"""Updates between two reads of the losses from the device (for the progress bar): a read
+waits for the device to finish, so the update loop reads them only this often."""
 
 
 class NoDataError(SgmorphError):
     """The store holds no experience to learn from for the request."""
 
 
-def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions) -> Bucket:
-    """The transitions `t` of one design ξ [D] of a graph as its (G, ξ) bucket."""
+def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions, device: torch.device = CPU) -> Bucket:
+    """The transitions `t` (on the host) of one design ξ [D] of a graph as its (G, ξ) bucket on
+    `device`, copied there once through pinned memory."""
+    def put(x: torch.Tensor) -> torch.Tensor:
+        return to_device(x, device)
+
     return Bucket(
         key=f"{morphology.id}/{design_id(design.double().numpy())}",
         graph=morphology.graph,
-        design_features=design_features(morphology.design_space, design),
-        obs_global=t.obs_global,
-        obs_nodes=t.obs_nodes,
-        action=t.action,
-        reward=t.reward,
-        next_obs_global=t.next_obs_global,
-        next_obs_nodes=t.next_obs_nodes,
-        terminated=t.terminated.float(),
+        design_features=put(design_features(morphology.design_space, design)),
+        obs_global=put(t.obs_global),
+        obs_nodes=put(t.obs_nodes),
+        action=put(t.action),
+        reward=put(t.reward),
+        next_obs_global=put(t.next_obs_global),
+        next_obs_nodes=put(t.next_obs_nodes),
+        terminated=put(t.terminated.float()),
     )
 
 
-def buckets_of(store: Store, morphology: Morphology) -> list[Bucket]:
-    """All stored transitions of one graph as (G, ξ) buckets, one per design."""
+def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU) -> list[Bucket]:
+    """All stored transitions of one graph as (G, ξ) buckets on `device`, one per design."""
     t = store.load_transitions(morphology.family, morphology.id)
     if len(t) == 0:
         return []
     designs, inverse = torch.unique(t.design, dim=0, return_inverse=True)
-    return [design_bucket(morphology, d, t.index((inverse == k).nonzero().squeeze(1))) for k, d in enumerate(designs)]
+    return [design_bucket(morphology, d, t.index((inverse == k).nonzero().squeeze(1)), device)
+            for k, d in enumerate(designs)]
 
 
-def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None) -> tuple[GraphReplay, list[str]]:
-    """The generalist's replay over every stored morphology of `family` (or only those listed)."""
+def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None,
+                  device: torch.device = CPU) -> tuple[GraphReplay, list[str]]:
+    """The generalist's replay over every stored morphology of `family` (or only those listed), on `device`."""
     stored = [r["morphology"] for r in store.morphologies(family)]
     chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
-    buckets = [b for m in chosen for b in buckets_of(store, get_morphology(family, m))]
+    buckets = [b for m in chosen for b in buckets_of(store, get_morphology(family, m), device)]
     if not buckets:
         raise NoDataError(
             f"the store {store.root} holds no transitions of family {family!r}"
@@ -106,8 +118,11 @@ def train_generalist(
     morphology_ids: Sequence[str] | None = None,
     seed: int | None = None,
     progress: ProgressFn | None = None,
+    device: torch.device = CPU,
 ) -> dict[str, Any]:
-    """Train (or resume) the family's generalist with Graph-SAC on all its stored experience.
+    """Train (or resume) the family's generalist with Graph-SAC on all its stored experience, on
+    `device` (a resumed generalist continues there, whichever device trained it before);
+    progress(update, losses) follows every update, the losses read every LOG_EVERY updates.
 
     A resumed run continues the newest generalist; its config defaults to that generalist's
     (build one with load_config(..., base=resumed_config(store, family)) to change settings);
@@ -119,25 +134,27 @@ def train_generalist(
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
-    replay, morphologies = family_replay(store, family, morphology_ids)
+    replay, morphologies = family_replay(store, family, morphology_ids, device)
     params_per_node = get_morphology(family, morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
     if resume:
         record = find_model(store, "generalist", family)
         folder = model_folder(store, record)
         check_architecture(resumed_config(store, family).graph_sac, config.graph_sac)
-        gen, meta = load_generalist(folder, config.graph_sac)
+        gen, meta = load_generalist(folder, config.graph_sac, device=device)
         parent, done_before = record["model_id"], int(meta.get("iterations_total", 0))
     else:
-        gen = Generalist(params_per_node, config.graph_sac)
+        gen = Generalist(params_per_node, config.graph_sac, device)
     c = config.graph_sac
     n = c.iterations if iterations is None else iterations
     if should_compile(c.compile, n, c.precision):
         gen.compile()
-    rng = random.Random(seed)
+    rng, generator = random.Random(seed), generator_on(device, seed)
     metrics: dict[str, float] = {}
     for it in range(1, n + 1):
-        metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
+        stats = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng, generator=generator))
+        if it % LOG_EVERY == 0 or it == n:
+            metrics = to_floats(stats)
         if progress is not None:
             progress(it, metrics)
     meta = {
@@ -164,19 +181,22 @@ def distill_specialist(
     generalist_id: str | None = None,
     seed: int | None = None,
     progress: ProgressFn | None = None,
+    device: torch.device = CPU,
 ) -> dict[str, Any]:
-    """Pre-train a specialist for (G, ξ) from the family's newest generalist (or `generalist_id`).
+    """Pre-train a specialist for (G, ξ) from the family's newest generalist (or `generalist_id`)
+    on `device`: the stored states go there once, through pinned memory.
 
     Returns {"model_id", "family", "morphology", "generalist", "imagined_states", "metrics"}.
     """
     config = config or LearningConfig()
-    generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    generator = generator_on(device, seed)
     if seed is not None:
         torch.manual_seed(seed)
     record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
-    gen, _ = load_generalist(model_folder(store, record))
+    gen, _ = load_generalist(model_folder(store, record), device=device)
     snapshot = store.snapshot()
     transitions = store.load_transitions(morphology.family, morphology.id)
+    transitions = Transitions(**{k: to_device(v, device) for k, v in vars(transitions).items()})
     states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
     specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
     meta = {

@@ -10,7 +10,8 @@ from torch import Tensor, nn
 
 
 def make_adam(groups: Iterable[tuple[Iterable[nn.Parameter], float]]) -> torch.optim.Adam:
-    """One Adam over several parameter groups (each with its own learning rate), fused kernels.
+    """One Adam over several parameter groups (each with its own learning rate), fused kernels
+    (on the CPU and on CUDA: its step counts stay on the parameters' device, no host sync).
 
     A single optimiser step for actor and critic saves one pass of Python overhead per update.
     """
@@ -19,6 +20,14 @@ def make_adam(groups: Iterable[tuple[Iterable[nn.Parameter], float]]) -> torch.o
         return torch.optim.Adam(param_groups, fused=True)
     except (RuntimeError, TypeError):  # a torch build without fused CPU Adam
         return torch.optim.Adam(param_groups, foreach=True)
+
+
+def to_floats(stats: dict[str, Tensor]) -> dict[str, float]:
+    """Python floats of an update's statistics (0-d tensors on the device): one host sync for
+    all of them. Update loops keep the tensors and call this once per episode or log step."""
+    if not stats:
+        return {}
+    return dict(zip(stats, torch.stack([v.detach().float() for v in stats.values()]).tolist()))
 
 
 @contextmanager
@@ -52,7 +61,8 @@ def module_tensors(modules: dict[str, nn.Module], optimizer: torch.optim.Optimiz
 def load_module_tensors(
     modules: dict[str, nn.Module], optimizer: torch.optim.Optimizer | None, tensors: dict[str, Tensor]
 ) -> None:
-    """Inverse of module_tensors: load weights (strictly) and, when present, the Adam state."""
+    """Inverse of module_tensors: load weights (strictly) and, when present, the Adam state,
+    each on the device of its parameter (a checkpoint saved on one device resumes on another)."""
     for name, m in modules.items():
         prefix = f"{name}."
         m.load_state_dict({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
@@ -60,6 +70,6 @@ def load_module_tensors(
         return
     params = [p for g in optimizer.param_groups for p in g["params"]]
     for i, p in enumerate(params):
-        state = {k.split(".", 2)[2]: v.clone() for k, v in tensors.items() if k.startswith(f"optim.{i}.")}
+        state = {k.split(".", 2)[2]: v.to(p.device, copy=True) for k, v in tensors.items() if k.startswith(f"optim.{i}.")}
         if state:
             optimizer.state[p] = state
