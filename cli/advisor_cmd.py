@@ -132,6 +132,7 @@ def register(app: typer.Typer) -> None:
                 )
 
         proposal = common.run(action)
+        common.print_device(chosen_device)
         calibration = proposal.calibration.to_json()
         rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
         if json_out:
@@ -172,6 +173,7 @@ def register(app: typer.Typer) -> None:
 
         rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
                                                 designs, model, start_states, seed, states, chosen_device))
+        common.print_device(chosen_device)
         if json_out:
             common.print_json(rows)
             return
@@ -216,6 +218,7 @@ def register(app: typer.Typer) -> None:
                 )
 
         path = common.run(action)
+        common.print_device(chosen_device)
         if json_out:
             common.print_json({"path": str(path), "family": env, "morphology": morphology})
         else:

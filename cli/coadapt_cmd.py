@@ -65,7 +65,7 @@ def register(app: typer.Typer) -> None:
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
             with common.progress(*columns, hidden=json_out) as bar:
-                designs = bar.add_task("designs", total=None, info=spec.run_id)
+                designs = bar.add_task("designs", total=None, info=f"{spec.run_id} ({common.device_line(chosen_device)})")
                 episodes = bar.add_task("episodes", total=None, info="")
 
                 def show(event: dict[str, Any]) -> None:
@@ -83,6 +83,7 @@ def register(app: typer.Typer) -> None:
             return result
 
         result = common.run(work)
+        common.print_device(chosen_device)
         if json_out:
             common.print_json(result)
         else:

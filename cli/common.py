@@ -135,19 +135,30 @@ def set_threads(threads: int) -> None:
 
 
 def use_device(setting: str) -> Any:
-    """--device: the torch.device to compute on (sgmorph.nn.device.resolve_device), printed on
-    stderr. A word that is no device is a usage error (exit 2); a CUDA device torch does not
-    see is one line and exit 1, before any work."""
-    from sgmorph.nn.device import DeviceError, describe_device, resolve_device
+    """--device: the torch.device to compute on (sgmorph.nn.device.resolve_device). A word that
+    is no device is a usage error (exit 2); a CUDA device torch does not see is one line and
+    exit 1, before any work."""
+    from sgmorph.nn.device import DeviceError, resolve_device
 
     try:
-        device = resolve_device(setting)
+        return resolve_device(setting)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--device") from None
     except DeviceError as exc:
         fail(str(exc))
-    err_console.print(f"device: {describe_device(device)}", highlight=False, soft_wrap=True)
-    return device
+
+
+def device_line(device: Any) -> str:
+    """How a command names the device it computed on ("device: cuda:0 (NVIDIA H100 ...)")."""
+    from sgmorph.nn.device import describe_device
+
+    return f"device: {describe_device(device)}"
+
+
+def print_device(device: Any) -> None:
+    """The device line on stderr, once the work is done (so that --json stdout stays JSON and an
+    error stays one line)."""
+    err_console.print(device_line(device), highlight=False, soft_wrap=True)
 
 
 def run(action: Callable[[], Any]) -> Any:

@@ -78,6 +78,7 @@ def register(app: typer.Typer) -> None:
                                          chosen_device)
 
         results = common.run(work)
+        common.print_device(chosen_device)
         if json_out:
             common.print_json(results)
         else:
@@ -122,4 +123,6 @@ def register(app: typer.Typer) -> None:
                 result = distill_specialist(st, morph, np.asarray(x), config, generalist, seed, show, chosen_device)
             return {"design": x.tolist(), **result}
 
-        _print_result(common.run(work), json_out)
+        result = common.run(work)
+        common.print_device(chosen_device)
+        _print_result(result, json_out)

@@ -189,6 +189,8 @@ def register(app: typer.Typer) -> None:
                                flush_every=flush_every, max_steps=max_steps)
 
         result = common.run(work)
+        if chosen_device is not None:
+            common.print_device(chosen_device)
         if json_out:
             common.print_json(result)
         else:
