@@ -21,6 +21,7 @@ import torch
 from torch import Tensor
 
 from sgmorph.morphology import DesignSpace, MorphGraph, Morphology
+from sgmorph.nn.device import to_device
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,8 @@ class GraphStructure:
 @lru_cache(maxsize=512)
 def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device = torch.device("cpu")) -> GraphStructure:
     """The (cached) index tensors for groups of (graph, number of transitions), on `device`
-    (built once per layout and device, so a GPU batch copies no index to the GPU)."""
+    (built once per layout and device, so a GPU batch copies no index to the GPU; a new
+    layout is one asynchronous copy from pinned memory)."""
     src, dst, attr, body, owner = [], [], [], [], []
     node_offset = graph_offset = 0
     for graph, m in layout:
@@ -73,11 +75,11 @@ def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.de
         node_offset += m * n
         graph_offset += m
     return GraphStructure(
-        src=torch.cat(src).to(device),
-        dst=torch.cat(dst).to(device),
-        edge_attr=torch.cat(attr).to(device),
-        node_attr=torch.cat(body).to(device),
-        graph_of_node=torch.cat(owner).to(device),
+        src=to_device(torch.cat(src), device),
+        dst=to_device(torch.cat(dst), device),
+        edge_attr=to_device(torch.cat(attr), device),
+        node_attr=to_device(torch.cat(body), device),
+        graph_of_node=to_device(torch.cat(owner), device),
         layout=layout,
     )
 
