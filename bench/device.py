@@ -21,6 +21,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import tempfile
 import time
 from typing import Any, Callable
@@ -45,6 +46,11 @@ from sgmorph.store import Store
 MORPHOLOGIES = ("hc2", "hc3b", "hc4", "hc5f", "hc6")
 PAPER_MLP_ITERS, PAPER_GNN_ITERS, PAPER_EPISODES = 1000, 100, 5700
 """Updates per episode and episodes of a paper-scale run (docs/coadapt.md)."""
+
+
+def note(text: str) -> None:
+    """Progress on stderr (stdout is the JSON)."""
+    print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
 def sync(device: torch.device) -> None:
@@ -80,17 +86,20 @@ def time_device(device: torch.device, store: Store, runs: int, mlp_iters: int, g
                torch.randn(10_000, generator=g), torch.randn(10_000, spec.obs_dim, generator=g), torch.zeros(10_000))
     generator = torch.Generator(device=device).manual_seed(0)
     mlp_s = per_call(lambda: spec.update(buffer.sample(256, generator)), 50, device, runs)
+    note(f"{device}: MLP SAC update {1e3 * mlp_s:.2f} ms")
 
     learner = GeneralistLearner(store, "halfcheetah", config, "bench", 0, device)
     learner.restore()
     key = learner.refresh(hc6, design)
     graph_s = per_call(lambda: learner.train(10, key, 1), 1, device, runs) / 10  # 128 x 5 graphs per batch
+    note(f"{device}: Graph-SAC update {1e3 * graph_s:.1f} ms")
 
     s0 = store.load_transitions("halfcheetah", "hc6")
     objective = Objective(learner.ensure_generalist(1), hc6, to_device(s0.obs_global[:256], device),
                           to_device(s0.obs_nodes[:256], device), precision=config.graph_sac.precision)
     designs = hc6.design_space.sample(80, seed=1)
     objective_s = per_call(lambda: objective.evaluate(designs), 1, device, runs)
+    note(f"{device}: objective 80 x 256 {1e3 * objective_s:.0f} ms")
 
     policy = SpecialistPolicy(Specialist(5 + 2 * hc6.dof, hc6.dof, config.sac, device), mlp_iters, seed=0)
     env = MorphEnv(hc6, design, max_steps=600)
@@ -105,6 +114,7 @@ def time_device(device: torch.device, store: Store, runs: int, mlp_iters: int, g
         sync(device)
         t3 = time.perf_counter()
         episodes.append({"steps": len(episode), "steps_s": t1 - t0, "mlp_s": t2 - t1, "gnn_s": t3 - t2})
+        note(f"{device}: episode {r + 1}: {episodes[-1]}")
     env.close()
     med = {k: statistics.median(e[k] for e in episodes) for k in ("steps_s", "mlp_s", "gnn_s")}
     paper_s = med["steps_s"] + med["mlp_s"] * PAPER_MLP_ITERS / mlp_iters + med["gnn_s"] * PAPER_GNN_ITERS / gnn_iters
@@ -139,6 +149,7 @@ def main() -> None:
         for k, mid in enumerate(MORPHOLOGIES):  # one 600-step episode per graph fills the generalist's replay
             m = get_morphology("halfcheetah", mid)
             collect(store, m, m.design_space.sample(seed=k), 1, RandomPolicy(m.dof, k), seed=k, max_steps=600)
+        note("replay filled: one 600-step episode of each graph")
         results = {}
         if chosen != CPU:
             results["chosen"] = time_device(chosen, store, args.runs, PAPER_MLP_ITERS, PAPER_GNN_ITERS)

@@ -78,7 +78,7 @@ class GeneralistLearner:
         keys = list(self.buckets)
         replay = GraphReplay([self.buckets[k] for k in keys])
         index = keys.index(current) if current in self.buckets else None
-        stats = {}
+        stats: dict[str, torch.Tensor] = {}
         for _ in range(updates):
             stats = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, current=index, rng=self.rng,
                                              generator=self.generator))

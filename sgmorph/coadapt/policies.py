@@ -96,7 +96,7 @@ class PriorSpecialistPolicy(SpecialistPolicy):
         if updates == 0:
             return None
         gnn_mean, gnn_log_std = self._labels()
-        metrics = {}
+        metrics: dict[str, Tensor] = {}
         for _ in range(updates):
             idx = self.replay.indices(self.specialist.config.batch_size, self.generator)
             metrics = prior_update(self.specialist, self.replay.batch(idx), gnn_mean[idx], gnn_log_std[idx], self.weight)

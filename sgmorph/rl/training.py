@@ -79,9 +79,10 @@ def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | Non
     return GraphReplay(buckets), chosen
 
 
-def should_compile(setting: str, updates: int, precision: str) -> bool:
+def should_compile(setting: str, updates: int, precision: str, device: torch.device = CPU) -> bool:
     """graph_sac.compile: "always", "never", or "auto" = a run of at least COMPILE_MIN_UPDATES
-    bfloat16 updates on a machine with a C++ compiler (torch.compile's CPU backend builds C++).
+    bfloat16 updates on the CPU of a machine with a C++ compiler (torch.compile's CPU backend
+    builds C++); compiling for a GPU was never measured, so auto leaves GPU runs eager.
 
     Only bfloat16 (`precision` as resolved by sgmorph.nn.precision): compiling gave 1.2-1.5x
     the bfloat16 updates/s with the earlier stacked critic pass, ×1.0 with the current update,
@@ -89,7 +90,8 @@ def should_compile(setting: str, updates: int, precision: str) -> bool:
     if setting == "auto":
         compiler = os.environ.get("CXX") or "g++"
         return (
-            updates >= COMPILE_MIN_UPDATES
+            device.type == "cpu"
+            and updates >= COMPILE_MIN_UPDATES
             and resolve_precision(precision) == "bfloat16"
             and shutil.which(compiler) is not None
         )
@@ -147,7 +149,7 @@ def train_generalist(
         gen = Generalist(params_per_node, config.graph_sac, device)
     c = config.graph_sac
     n = c.iterations if iterations is None else iterations
-    if should_compile(c.compile, n, c.precision):
+    if should_compile(c.compile, n, c.precision, device):
         gen.compile()
     rng, generator = random.Random(seed), generator_on(device, seed)
     metrics: dict[str, float] = {}
