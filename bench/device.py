@@ -53,6 +53,18 @@ def note(text: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo (else platform.machine())."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()
+
+
 def sync(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize(device)
@@ -141,6 +153,7 @@ def main() -> None:
     parser.add_argument("--cpu-mlp-iters", type=int, default=200, help="MLP updates of the CPU's episode (extrapolated to 1,000)")
     parser.add_argument("--cpu-gnn-iters", type=int, default=20, help="Graph-SAC updates of the CPU's episode (extrapolated to 100)")
     args = parser.parse_args()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     if args.threads:
         torch.set_num_threads(args.threads)
     chosen = resolve_device(args.device)
@@ -154,7 +167,9 @@ def main() -> None:
         if chosen != CPU:
             results["chosen"] = time_device(chosen, store, args.runs, PAPER_MLP_ITERS, PAPER_GNN_ITERS)
         results["cpu"] = time_device(CPU, store, args.runs, args.cpu_mlp_iters, args.cpu_gnn_iters)
-    out: dict[str, Any] = {"host": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    out: dict[str, Any] = {"host": cpu_model(), "cpus": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 1),
+                           "wall_s": round(wall, 1), "process_cpu_s": round(cpu, 1),  # cpu/wall < threads: a busy host
                            "threads": torch.get_num_threads(), "torch": torch.__version__,
                            "cuda_devices": torch.cuda.device_count() if torch.cuda.is_available() else 0, **results}
     if "chosen" in results:
