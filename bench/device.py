@@ -36,7 +36,6 @@ from sgmorph.design.objective import Objective
 from sgmorph.morphology import get_morphology
 from sgmorph.nn.device import CPU, describe_device, resolve_device, to_device
 from sgmorph.nn.precision import resolve_precision
-from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import SpecialistPolicy

@@ -149,7 +149,7 @@ def use_device(setting: str) -> Any:
 
 
 def device_line(device: Any) -> str:
-    """How a command names the device it computed on ("device: cuda:0 (NVIDIA H100 ...)")."""
+    """How a command names the device it computed on ("device: cpu", "device: cuda:0 (<the GPU's name>)")."""
     from sgmorph.nn.device import describe_device
 
     return f"device: {describe_device(device)}"
