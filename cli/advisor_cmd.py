@@ -87,8 +87,9 @@ def register(app: typer.Typer) -> None:
                                          help="Episodes a stored design needs to count in the calibration."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
@@ -101,6 +102,7 @@ def register(app: typer.Typer) -> None:
         common.check_choice(precision, PRECISIONS, "--precision")
         common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
+        chosen_device = common.use_device(device)
 
         try:
             fixes = parse_fixes(fix)  # a malformed pin is a usage error, before the store is looked at
@@ -126,9 +128,11 @@ def register(app: typer.Typer) -> None:
                     progress=show,
                     states=states,
                     min_episodes=min_episodes,
+                    device=chosen_device,
                 )
 
         proposal = common.run(action)
+        common.print_device(chosen_device)
         calibration = proposal.calibration.to_json()
         rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
         shortfall = proposal.shortfall(top, graph_ids is not None)
@@ -156,6 +160,7 @@ def register(app: typer.Typer) -> None:
         states: str = StatesOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -171,9 +176,11 @@ def register(app: typer.Typer) -> None:
             if parsed == "random":
                 common.usage_error("score --design wants the values of a design, not 'random'")
             designs.append(parsed)
+        chosen_device = common.use_device(device)
 
         rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
-                                                designs, model, start_states, seed, states))
+                                                designs, model, start_states, seed, states, chosen_device))
+        common.print_device(chosen_device)
         if json_out:
             common.print_json(rows)
             return
@@ -195,8 +202,9 @@ def register(app: typer.Typer) -> None:
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU has it natively)."),
+                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
         threads: int = common.ThreadsOption,
+        device: str = common.DeviceOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -208,15 +216,17 @@ def register(app: typer.Typer) -> None:
         common.check_choice(precision, PRECISIONS, "--precision")
         common.check_choice(states, OBJECTIVE_STATES, "--states")
         common.set_threads(threads)
+        chosen_device = common.use_device(device)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
                     Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
-                    start_states, resolution, seed, precision, progress=show, states=states,
+                    start_states, resolution, seed, precision, progress=show, states=states, device=chosen_device,
                 )
 
         path, land = common.run(action)
+        common.print_device(chosen_device)
         if json_out:
             common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json()})
         else:

@@ -34,6 +34,8 @@ DEBUG = {"on": False}
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
 ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torch's default, all cores).")
+DeviceOption = typer.Option("auto", "--device", help="Where the networks compute: auto (the first CUDA GPU torch "
+                            "sees, else the CPU), cpu, cuda or cuda:N.")
 
 
 Command = TypeVar("Command", bound=Callable[..., Any])
@@ -147,6 +149,33 @@ def set_threads(threads: int) -> None:
 
     if threads:
         torch.set_num_threads(threads)
+
+
+def use_device(setting: str) -> Any:
+    """--device: the torch.device to compute on (sgmorph.nn.device.resolve_device). A word that
+    is no device is a usage error (exit 2); a CUDA device torch does not see is one line and
+    exit 1, before any work."""
+    from sgmorph.nn.device import DeviceError, resolve_device
+
+    try:
+        return resolve_device(setting)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--device") from None
+    except DeviceError as exc:
+        fail(str(exc))
+
+
+def device_line(device: Any) -> str:
+    """How a command names the device it computed on ("device: cpu", "device: cuda:0 (<the GPU's name>)")."""
+    from sgmorph.nn.device import describe_device
+
+    return f"device: {describe_device(device)}"
+
+
+def print_device(device: Any) -> None:
+    """The device line on stderr, once the work is done (so that --json stdout stays JSON and an
+    error stays one line)."""
+    err_console.print(device_line(device), highlight=False, soft_wrap=True)
 
 
 def run(action: Callable[[], Any]) -> Any:
