@@ -55,6 +55,7 @@ def register(app: typer.Typer) -> None:
         scale_values: dict[str, Any] | None = None,  # one option per field of Scale, as coadapt's
         precision: str = typer.Option("auto", "--precision", help="auto, float32 or bfloat16, for every run (as coadapt's)."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each run (0: all cores)."),
+        device: str = typer.Option("cpu", "--device", help="Where each run's networks compute: cpu, cuda, cuda:N or auto, resolved where the run runs (on Ray: that node's GPU; give --num-gpus)."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Runs at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run on Ray: auto (start or join a local instance) or a cluster address."),
         num_cpus: float | None = typer.Option(None, "--num-cpus", min=0, help="CPUs per run as a Ray task (default 1; with --ray)."),
@@ -83,6 +84,15 @@ def register(app: typer.Typer) -> None:
             chosen = make_scale(scale, **(scale_values or {}))
         except ScaleError as exc:
             common.usage_error(str(exc))
+        from sgmorph.nn.device import DeviceError, resolve_device
+
+        try:
+            resolve_device(device)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--device") from None
+        except DeviceError as exc:  # the pool's runs compute here; on Ray, on their nodes
+            if ray is None:
+                common.fail(str(exc))
         folder = runs_path(runs)
 
         def work() -> list[Any]:
@@ -95,7 +105,7 @@ def register(app: typer.Typer) -> None:
 
             with contextlib.nullcontext() if json_out else live:  # --json: no table on stderr either
                 return sweep(folder, specs, workers=workers, ray=ray, num_cpus=1.0 if num_cpus is None else num_cpus,
-                             num_gpus=0.0 if num_gpus is None else num_gpus, threads=threads,
+                             num_gpus=0.0 if num_gpus is None else num_gpus, threads=threads, device=device,
                              on_change=None if json_out else show)
 
         statuses = common.run(work)

@@ -152,7 +152,9 @@ def test_bad_sweeps_are_refused_before_any_run(tmp_path: Path, monkeypatch: pyte
             (["--methods", "random", "--num-gpus", "1"], 2, "need --ray"),
             (["--methods", "random", "--ray", "auto", "--workers", "2"], 2, "--workers sizes the local pool"),
             (["--methods", "random", "--seeds", "0,0"], 1, "is listed twice"),
-            (["--methods", "random", "--envs", "halfcheetah,nope"], 1, "nope")):
+            (["--methods", "random", "--envs", "halfcheetah,nope"], 1, "nope"),
+            (["--methods", "random", "--device", "gpu"], 2, "--device"),
+            (["--methods", "random", "--device", "cuda:99"], 1, "no CUDA device")):
         result = runner.invoke(app, [*base, *extra])
         assert result.exit_code == status, (extra, result.output)
         assert message in result.output and "Traceback" not in result.output

@@ -141,14 +141,17 @@ def one_line(exc: BaseException) -> str:
     return text if isinstance(exc, SgmorphError) else f"{type(exc).__name__}: {text}"
 
 
-def execute_run(runs: str, spec: RunSpec, threads: int, report: Callable[[Event], None]) -> Event:
-    """Run (or resume) one run with `coadapt`, sending its progress to `report`; return its end
+def execute_run(runs: str, spec: RunSpec, threads: int, device: str, report: Callable[[Event], None]) -> Event:
+    """Run (or resume) one run with `coadapt` on `device` (a --device setting, resolved where the
+    run runs: `auto` is that node's GPU), sending its progress to `report`; return its end
     event. Any exception fails this run only: the sweep goes on with the others."""
     from sgmorph.coadapt.loop import coadapt
+    from sgmorph.nn.device import resolve_device
 
     report({"run": spec.run_id, "event": "start", "pid": os.getpid()})
     try:
-        result = coadapt(runs, spec, lambda event: report({"run": spec.run_id, **event}), threads)
+        result = coadapt(runs, spec, lambda event: report({"run": spec.run_id, **event}), threads,
+                         resolve_device(device))
     except Exception as exc:  # a run's failure, whatever it is, is its row's reason
         return {"run": spec.run_id, "event": "end", "state": "failed", "error": one_line(exc)}
     return {"run": spec.run_id, "event": "end", "state": "finished", "result": brief(result)}
@@ -170,13 +173,13 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _pool_process(runs: str, spec: RunSpec, threads: int, events: Any, parent: int) -> None:
+def _pool_process(runs: str, spec: RunSpec, threads: int, device: str, events: Any, parent: int) -> None:
     """A pool process: one run, its events and its end on the queue."""
     _exit_with_parent(parent)
-    events.put(execute_run(runs, spec, threads, events.put))
+    events.put(execute_run(runs, spec, threads, device, events.put))
 
 
-def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, workers: int) -> Iterator[Event]:
+def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, device: str, workers: int) -> Iterator[Event]:
     """The runs in at most `workers` processes at a time, one fresh process per run; yields their
     events. A process that dies without its end event (a crash, a kill) fails its run only."""
     context = multiprocessing.get_context("spawn")  # no inherited torch or DuckDB state
@@ -186,7 +189,7 @@ def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, workers: int) -
         while pending or running:
             while pending and len(running) < workers:
                 spec = pending.pop(0)
-                process = context.Process(target=_pool_process, args=(str(runs), spec, threads, events, os.getpid()),
+                process = context.Process(target=_pool_process, args=(str(runs), spec, threads, device, events, os.getpid()),
                                           name=f"sgmorph-run-{spec.run_id}", daemon=True)
                 process.start()
                 running[spec.run_id] = process
@@ -211,11 +214,11 @@ def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, workers: int) -
             process.join()
 
 
-def _ray_task(runs: str, spec: RunSpec, threads: int, events: Any) -> Event:
+def _ray_task(runs: str, spec: RunSpec, threads: int, device: str, events: Any) -> Event:
     """A Ray task: one run, its events to the Ray queue. They are sent without waiting for the
     queue (`Queue.put` would): Ray lends the CPU of a task that waits on another to a further
     task, so a run waiting on its events would let more runs start than there are CPUs."""
-    return execute_run(runs, spec, threads, events.actor.put_nowait.remote)
+    return execute_run(runs, spec, threads, device, events.actor.put_nowait.remote)
 
 
 def connect_ray(address: str) -> bool:
@@ -234,7 +237,8 @@ def connect_ray(address: str) -> bool:
     return True
 
 
-def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, num_cpus: float, num_gpus: float) -> Iterator[Event]:
+def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, device: str, num_cpus: float,
+            num_gpus: float) -> Iterator[Event]:
     """Each run as one Ray task of `num_cpus` CPUs and `num_gpus` GPUs; yields their events."""
     import ray
     from ray.exceptions import RayError
@@ -242,7 +246,7 @@ def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, num_cpus: float,
 
     events = Queue()
     task = ray.remote(_ray_task).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0)
-    refs = {task.remote(str(runs), spec, threads, events): spec.run_id for spec in specs}
+    refs = {task.remote(str(runs), spec, threads, device, events): spec.run_id for spec in specs}
     try:
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.3, fetch_local=False)
@@ -263,7 +267,7 @@ def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, num_cpus: float,
 
 
 def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = None, ray: str | None = None,
-          num_cpus: float = 1.0, num_gpus: float = 0.0, threads: int = 1,
+          num_cpus: float = 1.0, num_gpus: float = 0.0, threads: int = 1, device: str = "cpu",
           on_change: Callable[[list[RunStatus]], None] | None = None) -> list[RunStatus]:
     """Run every run of `specs` that is not finished under `runs`, in a local pool of `workers`
     processes (default: one per core) or, with `ray` ("auto" or a cluster address), as Ray tasks;
@@ -281,8 +285,8 @@ def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = N
     if todo:
         disconnect = ray is not None and connect_ray(ray)
         try:
-            events = (run_ray(root, todo, threads, num_cpus, num_gpus) if ray is not None
-                      else run_pool(root, todo, threads, min(workers or default_workers(), len(todo))))
+            events = (run_ray(root, todo, threads, device, num_cpus, num_gpus) if ray is not None
+                      else run_pool(root, todo, threads, device, min(workers or default_workers(), len(todo))))
             for event in events:
                 statuses[event["run"]].apply(event)
                 if on_change is not None:
