@@ -55,7 +55,7 @@ def register(app: typer.Typer) -> None:
         scale_values: dict[str, Any] | None = None,  # one option per field of Scale, as coadapt's
         precision: str = typer.Option("auto", "--precision", help="auto, float32 or bfloat16, for every run (as coadapt's)."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each run (0: all cores)."),
-        device: str = typer.Option("cpu", "--device", help="Where each run's networks compute: cpu, cuda, cuda:N or auto, resolved where the run runs (on Ray: that node's GPU; give --num-gpus)."),
+        device: str = typer.Option("auto", "--device", help="Where each run's networks compute: auto, cpu, cuda or cuda:N, resolved where the run runs (on Ray: that node's GPU; give --num-gpus)."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Runs at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run on Ray: auto (start or join a local instance) or a cluster address."),
         num_cpus: float | None = typer.Option(None, "--num-cpus", min=0, help="CPUs per run as a Ray task (default 1; with --ray)."),
