@@ -23,8 +23,19 @@ app = typer.Typer(
 )
 
 
+def _version(shown: bool) -> None:
+    if shown:
+        from sgmorph import __version__
+
+        common.console.print(f"sgmorph {__version__}", highlight=False)
+        raise typer.Exit()
+
+
 @app.callback()
-def _global(debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors.")) -> None:
+def _global(
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+    version: bool = typer.Option(False, "--version", is_eager=True, callback=_version, help="Print the version and exit."),
+) -> None:
     common.DEBUG["on"] = debug
 
 

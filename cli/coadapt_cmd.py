@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
-        threads: int = typer.Option(1, "--threads", min=0, help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
+        threads: int = common.ThreadsOption,
         runs: Path = RunsOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -57,6 +57,7 @@ def register(app: typer.Typer) -> None:
             chosen = make_scale(scale, **(scale_values or {}))
         except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
             common.usage_error(str(exc))
+        common.set_threads(threads)
 
         def work() -> dict[str, Any]:
             spec = RunSpec(env, method, scale, chosen, seed, gnn_prior, precision)
@@ -76,7 +77,7 @@ def register(app: typer.Typer) -> None:
                     else:
                         bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
 
-                result = coadapt(runs_path(runs), spec, show, threads)
+                result = coadapt(runs_path(runs), spec, show)
                 bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 

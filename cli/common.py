@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import copy
 import dataclasses
 import functools
 import inspect
@@ -18,8 +19,10 @@ from typing import Any, Callable, Iterator, NoReturn, TypeVar
 import typer
 from rich.console import Console
 from rich.progress import Progress, ProgressColumn
+from typer._click.core import Command as ClickCommand
+from typer._click.core import Context
 from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 from sgmorph.errors import SgmorphError
 
@@ -31,7 +34,11 @@ DEBUG = {"on": False}
 
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
-ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torch's default, all cores).")
+DEFAULT_THREADS = 1
+"""torch threads of a command without --threads (docs/learning.md, "Threads"; bench/threads_load.py)."""
+ThreadsOption = typer.Option(None, "--threads", min=0, show_default=False,
+                             help=f"torch threads (default {DEFAULT_THREADS}, or the config's num_threads; 0: torch's "
+                                  "default, one per core).")
 
 
 Command = TypeVar("Command", bound=Callable[..., Any])
@@ -52,7 +59,12 @@ def fail(message: str) -> NoReturn:
 
 class OneLineErrors(TyperGroup):
     """The command group: a usage error (a bad option or argument) is one line on stderr, like
-    every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box."""
+    every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box.
+    Its help shows flags as flags and `--debug` in every command's help (tidy_help)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        tidy_help(self, next((p for p in self.params if p.name == "debug"), None))
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
         try:
@@ -77,6 +89,21 @@ class OneLineErrors(TyperGroup):
         if "--debug" in args[:end]:
             args = ["--debug", *(a for i, a in enumerate(args) if i >= end or a != "--debug")]
         return super().parse_args(ctx, args)
+
+
+def tidy_help(command: ClickCommand, debug: Any | None) -> None:
+    """Help of `command` and the commands below it: a flag (`--json`, `--help`) shows no value
+    type (typer 0.29 shows `<bool>`, as if it took a value); every command below lists the
+    global `--debug` (OneLineErrors.parse_args takes it there), as a copy that passes no value."""
+    for param in [*command.params, command.get_help_option(Context(command))]:
+        if isinstance(param, TyperOption) and param.is_flag and param.metavar is None:
+            param.metavar = ""
+    for sub in getattr(command, "commands", {}).values():
+        if debug is not None and not any(p.name == "debug" for p in sub.params):
+            flag = copy.copy(debug)
+            flag.expose_value = False
+            sub.params.append(flag)
+        tidy_help(sub, debug)
 
 
 def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> None:
@@ -120,16 +147,19 @@ def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[P
             raise
 
 
-def set_threads(threads: int) -> None:
-    """--threads: torch intra-op threads for this command (0 keeps torch's default).
+def set_threads(threads: int | None, config_threads: int = 0) -> None:
+    """Give torch the threads of --threads, else of the config's num_threads (when above 0),
+    else DEFAULT_THREADS; 0 keeps torch's default (one per core). Every command that runs
+    torch calls this, once, before its work.
 
-    One thread is the default: on the 2-core benchmark machine under load, the objective ran
-    4-6x faster with 1 thread than with 2, while on an idle machine 2 threads gain only
-    1.2-1.3x (docs/benchmarks.md)."""
+    One thread is the default: on the 2-core benchmark machine with one core kept busy by
+    another process, 2 threads made every learning command several times slower, while on an
+    idle machine they gain only 1.2-1.3x (docs/benchmarks.md, "Threads under load")."""
     import torch
 
-    if threads:
-        torch.set_num_threads(threads)
+    chosen = threads if threads is not None else (config_threads or DEFAULT_THREADS)
+    if chosen:
+        torch.set_num_threads(chosen)
 
 
 def run(action: Callable[[], Any]) -> Any:

@@ -28,11 +28,9 @@ def _losses(metrics: dict[str, float]) -> str:
     return "  ".join(f"{k} {v:.4g}" for k, v in metrics.items())
 
 
-def _config(config_file: Path | None, overrides: list[str] | None) -> LearningConfig:
-    from sgmorph.rl.families import use_threads
-
+def _config(config_file: Path | None, overrides: list[str] | None, threads: int | None) -> LearningConfig:
     config = load_config(config_file, overrides or [])
-    use_threads(config)
+    common.set_threads(threads, config.num_threads)
     return config
 
 
@@ -52,6 +50,7 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help="Graph-SAC updates (default graph_sac.iterations, 10000)."),
         resume: bool = typer.Option(False, "--resume", help="Continue the newest generalist of the family (weights and optimiser)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the batches and the initial weights."),
+        threads: int = common.ThreadsOption,
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
         store: Path = common.StoreOption,
@@ -61,7 +60,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.rl.families import train_generalists
 
         def work() -> list[dict[str, Any]]:
-            load_config(config_file, overrides or [])  # checked before the store is touched
+            _config(config_file, overrides, threads)  # checked before the store is touched
             st = Store(common.store_path(store), must_exist=True)
             with _progress(json_out) as bar:
                 tasks: dict[str, Any] = {}
@@ -89,6 +88,7 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help="Transfer updates (default distill.iterations, 20000)."),
         dataset_size: int = typer.Option(None, "--dataset-size", min=1, help="Imagined states (default 200000)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the imagined states and the weights."),
+        threads: int = common.ThreadsOption,
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
         store: Path = common.StoreOption,
@@ -101,7 +101,7 @@ def register(app: typer.Typer) -> None:
         def work() -> dict[str, Any]:
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
-            config = _config(config_file, (overrides or []) + extra)
+            config = _config(config_file, (overrides or []) + extra, threads)
             morph = get_morphology(env, morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)

@@ -132,6 +132,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
+        threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -144,6 +145,7 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--from-generalist and --train-iters need --policy sac")
         if distill_iters is not None and not from_generalist:
             common.usage_error("--distill-iters needs --from-generalist")
+        common.set_threads(threads)
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)

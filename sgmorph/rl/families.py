@@ -6,20 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-import torch
-
 from sgmorph.config import LearningConfig, load_config
 from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
 from sgmorph.store import Store
 
 FamilyProgress = Callable[[str, int, int, dict[str, float]], None]
 """progress(family, updates done, updates in all, latest losses) after every update."""
-
-
-def use_threads(config: LearningConfig) -> None:
-    """Give torch config.num_threads intra-op threads (0 leaves torch's default)."""
-    if config.num_threads > 0:
-        torch.set_num_threads(config.num_threads)
 
 
 def run_config(
@@ -50,7 +42,6 @@ def train_generalists(
     results = []
     for name in families:
         config = run_config(store, name, config_file, overrides, resume)
-        use_threads(config)
         total = config.graph_sac.iterations if iterations is None else iterations
 
         def show(it: int, metrics: dict[str, float], name: str = name, total: int = total) -> None:
