@@ -172,6 +172,17 @@ def run(action: Callable[[], Any]) -> Any:
         fail(str(exc))
 
 
+def sample_path(path: Path) -> Path:
+    """A recording or mapping path as given; `datasets/NAME` where no such file is here is the
+    sample NAME shipped with sgmorph, so that the README's import works from any directory."""
+    if path.exists() or path.parent != Path("datasets"):
+        return path
+    from importlib import resources
+
+    shipped = Path(str(resources.files("sgmorph_datasets").joinpath(path.name)))
+    return shipped if shipped.exists() else path
+
+
 def parse_design(text: str) -> list[float] | str:
     """--design 'v1,v2,...' or 'random'; anything else is a usage error (whether the numbers
     suit the robot is the library's to say, exit 1)."""

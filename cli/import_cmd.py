@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
         common.check_choice(fmt, ("auto", *FORMATS), "--format")
         parsed = common.parse_design(design) if design is not None else None
         report = common.run(lambda: import_recording(
-            path, mapping, Store(common.store_path(store)), fmt=fmt, env=env, morphology_id=morphology,
+            common.sample_path(path), common.sample_path(mapping), Store(common.store_path(store)), fmt=fmt, env=env, morphology_id=morphology,
             design=parsed, dry_run=dry_run, force=force))
         if json_out:
             common.print_json(report.to_json())
