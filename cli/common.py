@@ -34,11 +34,9 @@ DEBUG = {"on": False}
 
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
-DEFAULT_THREADS = 1
-"""torch threads of a command without --threads (docs/learning.md, "Threads"; bench/threads_load.py)."""
 ThreadsOption = typer.Option(None, "--threads", min=0, show_default=False,
-                             help=f"torch threads (default {DEFAULT_THREADS}, or the config's num_threads; 0: torch's "
-                                  "default, one per core).")
+                             help="torch threads (default: the config's num_threads, else one per core this "
+                                  "process may use; 0: torch's default).")
 
 
 Command = TypeVar("Command", bound=Callable[..., Any])
@@ -147,17 +145,23 @@ def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[P
             raise
 
 
+def default_threads() -> int:
+    """torch threads of a command without --threads: one per core this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def set_threads(threads: int | None, config_threads: int = 0) -> None:
     """Give torch the threads of --threads, else of the config's num_threads (when above 0),
-    else DEFAULT_THREADS; 0 keeps torch's default (one per core). Every command that runs
-    torch calls this, once, before its work.
+    else default_threads(); 0 keeps torch's default. Every command that runs torch calls
+    this, once, before its work.
 
-    One thread is the default: on the 2-core benchmark machine with one core kept busy by
-    another process, 2 threads made every learning command several times slower, while on an
-    idle machine they gain only 1.2-1.3x (docs/benchmarks.md, "Threads under load")."""
+    All cores hold up under load because sgmorph_cli sets OMP_WAIT_POLICY=PASSIVE before
+    torch loads OpenMP: with OpenMP's spinning default, 2 threads beside a busy core were
+    10-100x slower than 1 on the 2-core host; passive, they were as fast as the best setting
+    or within the noise (docs/benchmarks.md, "Threads under load")."""
     import torch
 
-    chosen = threads if threads is not None else (config_threads or DEFAULT_THREADS)
+    chosen = threads if threads is not None else (config_threads or default_threads())
     if chosen:
         torch.set_num_threads(chosen)
 

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Iterator
 
 import pytest
 from typer.testing import CliRunner
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `sgmorph` sets it (cli/__init__.py), before a test imports torch
 
 
 @pytest.fixture
