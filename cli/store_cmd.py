@@ -145,7 +145,8 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--from-generalist and --train-iters need --policy sac")
         if distill_iters is not None and not from_generalist:
             common.usage_error("--distill-iters needs --from-generalist")
-        common.set_threads(threads)
+        if policy == "sac":  # a random policy runs no torch: no need to load it
+            common.set_threads(threads)
 
         def work() -> dict[str, Any]:
             morph = get_morphology(env, morphology)

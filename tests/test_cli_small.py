@@ -80,7 +80,7 @@ def failing_args(command: str, tmp_path: Path) -> list[str]:
     return {
         "train-generalist": ["train-generalist", *store],
         "distill": ["distill", "--env", "halfcheetah", "--morphology", "hc2", "--design", "random", *store],
-        "collect": ["collect", "--env", "no-such-family", "--morphology", "x", *store],
+        "collect": ["collect", "--env", "no-such-family", "--morphology", "x", "--policy", "sac", *store],
         "coadapt": ["coadapt", "--env", "no-such-family", "--runs", str(tmp_path / "runs")],
         "propose": ["propose", "--env", "halfcheetah", *store],
         "score": ["score", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.4,0.4", *store],
