@@ -2,7 +2,7 @@
 transitions of 5 HalfCheetah graphs), of `collect --policy sac` (MLP SAC specialist updates,
 batch 256, 6 joints) and of `propose`/`score`/`landscape` (objective evaluations of 80 designs x
 32 start states on hc6, as one PSO iteration of propose), timed with 1 thread, 2 threads,
-2 threads with OMP_WAIT_POLICY=PASSIVE, and the commands' default (what `sgmorph` sets up
+2 threads with OMP_WAIT_POLICY=PASSIVE, 2 threads with GOMP_SPINCOUNT=10000 and the commands' default (what `sgmorph` sets up
 before torch is imported, then `--threads` not given), on the machine as it is ("idle") and
 with a busy-loop process pinned on CPU 0. Each setting has its own process, since
 OpenMP reads its wait policy once, when torch loads it; the processes take turns, one timed

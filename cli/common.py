@@ -157,8 +157,8 @@ def set_threads(threads: int | None, config_threads: int = 0) -> None:
 
     All cores hold up under load because sgmorph_cli sets OMP_WAIT_POLICY=PASSIVE before
     torch loads OpenMP: with OpenMP's spinning default, 2 threads beside a busy core were
-    10-100x slower than 1 on the 2-core host; passive, they were as fast as the best setting
-    or within the noise (docs/benchmarks.md, "Threads under load")."""
+    8-100x slower than the best setting on the 2-core host; passive, they were the best
+    setting or within the noise of it (docs/benchmarks.md, "Threads under load")."""
     import torch
 
     chosen = threads if threads is not None else (config_threads or default_threads())
