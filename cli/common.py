@@ -183,7 +183,10 @@ def sample_path(path: Path) -> Path:
         return path
     from importlib import resources
 
-    shipped = Path(str(resources.files("sgmorph_datasets").joinpath(path.name)))
+    try:
+        shipped = Path(str(resources.files("sgmorph_datasets").joinpath(path.name)))
+    except ModuleNotFoundError:  # an install from before the samples were package data
+        return path
     return shipped if shipped.exists() else path
 
 
