@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU or GPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
-        threads: int = typer.Option(1, "--threads", min=0, help="torch threads (0: all cores, ~1.2x faster on an idle 2-core machine; 1 leaves a core to a second run)."),
+        threads: int = common.ThreadsOption,
         device: str = common.DeviceOption,
         runs: Path = RunsOption,
         store: Path = typer.Option(None, "--store", help="Store whose families --env may name (default: $SGMORPH_STORE or ./sgmorph-store); the run itself has its own store."),
@@ -62,6 +62,7 @@ def register(app: typer.Typer) -> None:
         except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
             common.usage_error(str(exc))
         chosen_device = common.use_device(device)
+        common.set_threads(threads)
 
         def work() -> dict[str, Any]:
             family = find_family(env, Store(common.store_path(store)))
@@ -82,7 +83,7 @@ def register(app: typer.Typer) -> None:
                     else:
                         bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
 
-                result = coadapt(runs_path(runs), spec, show, threads, chosen_device)
+                result = coadapt(runs_path(runs), spec, show, device=chosen_device)
                 bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 

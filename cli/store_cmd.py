@@ -159,6 +159,7 @@ def register(app: typer.Typer) -> None:
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
         device: str = typer.Option("auto", "--device", help="With --policy sac: " + common.DeviceOption.help),
+        threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
@@ -178,6 +179,8 @@ def register(app: typer.Typer) -> None:
         if policy != "sac" and device != "auto":
             common.usage_error("--device needs --policy sac")
         chosen_device = common.use_device(device) if policy == "sac" else None
+        if policy != "random":  # a random policy runs no torch: no need to load it
+            common.set_threads(threads)
 
         def work() -> dict[str, Any]:
             from sgmorph.rl.specialist_policy import save_collected, stored_design, stored_specialist_policy
