@@ -22,7 +22,7 @@ from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import get_morphology
 from sgmorph.nn.checkpoint import load_checkpoint, load_meta
-from sgmorph.nn.device import CPU, DeviceError, resolve_device
+from sgmorph.nn.device import CPU, DeviceError, describe_device, resolve_device
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist, load_specialist, model_folder, save_model
 from sgmorph.rl.replay import ReplayBuffer
@@ -206,8 +206,8 @@ def test_coadapt_records_its_devices_and_a_run_with_another_device_resumes(tmp_p
     assert json.loads((root / RUN_FILE).read_text())["devices"] == ["cpu"] and result["devices"] == ["cpu"]
     st = Store(root)
     assert {load_meta(model_folder(st, r))["device"] for r in st.models()} == {"cpu"}
-    record_device(root, torch.device("meta"))  # as a session on another device would
-    record_device(root, CPU)  # a device already listed is not listed twice
+    record_device(root, describe_device(torch.device("meta")))  # as a session on another device would
+    record_device(root, describe_device(CPU))  # a device already listed is not listed twice
     open_run(tmp_path, spec)  # the devices are no setting: the same run
     again = coadapt(tmp_path, spec, threads=1, device=CPU)
     assert again["devices"] == ["cpu", "meta"] and again["episodes"] == result["episodes"]

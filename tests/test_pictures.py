@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from PIL import Image
 from typer.testing import CliRunner
 
-from sgmorph.collect import RandomPolicy, collect, run_episode
+from sgmorph.collect import RandomPolicy, run_episode
 from sgmorph.design.advisor import Candidate, twin_gap_ties
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import get_morphology, load_family

@@ -6,7 +6,6 @@ morphology, an uncommitted steps file and the leftovers of an interrupted compac
 from __future__ import annotations
 
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np

@@ -42,7 +42,7 @@ from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
 from sgmorph.morphology import Morphology
-from sgmorph.nn.device import CPU
+from sgmorph.nn.device import CPU, describe_device
 from sgmorph.store import Store
 
 Progress = Callable[[dict[str, Any]], None]
@@ -76,7 +76,7 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     config = learning_config(s, spec.precision)
     graphs = pool_graphs(spec.family, s)
     store = open_run(runs, spec)  # after every check that needs no store: a refused run leaves no folder
-    record_device(store.root, device)
+    record_device(store.root, describe_device(device))
     params_per_node = graphs[0].design_space.params_per_node
     uses_generalist = method != "random"
     learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed, device)

@@ -9,8 +9,6 @@ from typing import Any
 
 import json
 
-import torch
-
 from sgmorph.coadapt.plan import (
     EPISODE_STRIDE, RUN_DEVICES, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
     recorded_choices,
@@ -18,7 +16,6 @@ from sgmorph.coadapt.plan import (
 from sgmorph.design.calibration import performance
 from sgmorph.errors import UnknownMorphologyError
 from sgmorph.morphology import find_family
-from sgmorph.nn.device import describe_device
 from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 
@@ -39,11 +36,11 @@ def load_spec(root: str | Path) -> RunSpec:
         raise RunError(f"{path}: not the settings of a co-adaptation run ({type(exc).__name__}: {exc})") from None
 
 
-def record_device(root: str | Path, device: torch.device) -> None:
-    """Add `device` to the devices coadapt.json lists (in first-use order), unless it is there."""
+def record_device(root: str | Path, name: str) -> None:
+    """Add the device `name` (sgmorph.nn.device.describe_device) to the devices coadapt.json lists
+    (in first-use order), unless it is there."""
     path = Path(root) / RUN_FILE
     data = read_run_file(path)
-    name = describe_device(device)
     if name not in data.get(RUN_DEVICES, []):
         data[RUN_DEVICES] = [*data.get(RUN_DEVICES, []), name]
         write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True))

@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+import torch
+
 from sgmorph.config import LearningConfig, load_config
 from sgmorph.morphology import find_family
 from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
