@@ -16,9 +16,10 @@ from sgmorph_cli import common
 RunsOption = typer.Option(None, "--runs", help="Folder of run stores (default: $SGMORPH_RUNS or ./sgmorph-runs).")
 
 
-def runs_path(runs: Path | None) -> Path:
-    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs."""
-    return runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs"))
+def runs_path(runs: Path | None, write: bool = False) -> Path:
+    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs; checked before any work (common.store_path)."""
+    return common.checked_folder(runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs")),
+                                 "folder of runs", write)
 
 
 def _print_run(result: dict[str, Any]) -> None:
@@ -59,6 +60,7 @@ def register(app: typer.Typer) -> None:
             common.usage_error(str(exc))
 
         def work() -> dict[str, Any]:
+            root = runs_path(runs, write=True)
             spec = RunSpec(env, method, scale, chosen, seed, gnn_prior, precision)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
@@ -76,7 +78,7 @@ def register(app: typer.Typer) -> None:
                     else:
                         bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
 
-                result = coadapt(runs_path(runs), spec, show, threads)
+                result = coadapt(root, spec, show, threads)
                 bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 
@@ -95,7 +97,7 @@ def register(app: typer.Typer) -> None:
         """Plots of co-adaptation runs (best-so-far per method, per graph, episodic returns) and a summary."""
         from sgmorph.report.coadapt import write_report
 
-        result = common.run(lambda: write_report(runs_path(runs), out))
+        result = common.run(lambda: write_report(runs_path(runs), common.checked_folder(out, "report folder", write=True)))
         if json_out:
             common.print_json(result)
         else:

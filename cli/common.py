@@ -21,7 +21,9 @@ from rich.progress import Progress, ProgressColumn
 from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
 from typer.core import TyperGroup
 
+from sgmorph import interrupts
 from sgmorph.errors import SgmorphError
+from sgmorph.outputs import check_folder
 
 console = Console()
 err_console = Console(stderr=True)
@@ -37,11 +39,17 @@ ThreadsOption = typer.Option(1, "--threads", min=0, help="torch threads (0: torc
 Command = TypeVar("Command", bound=Callable[..., Any])
 
 
-def store_path(store: Path | None) -> Path:
-    """The store root: --store, else $SGMORPH_STORE, else ./sgmorph-store (DESIGN.md)."""
-    if store is not None:
-        return store
-    return Path(os.environ.get("SGMORPH_STORE", "sgmorph-store"))
+def store_path(store: Path | None, write: bool = False) -> Path:
+    """The store root: --store, else $SGMORPH_STORE, else ./sgmorph-store (DESIGN.md), checked
+    before any work (one line, exit 1): a folder we can read (`write`: and write) in, or a
+    missing one that can be created."""
+    root = store if store is not None else Path(os.environ.get("SGMORPH_STORE", "sgmorph-store"))
+    return run(lambda: check_folder(root, "store", write))
+
+
+def checked_folder(path: Path, what: str, write: bool = False) -> Path:
+    """An output or input folder (--runs, --out), checked like the store root (store_path)."""
+    return run(lambda: check_folder(path, what, write))
 
 
 def fail(message: str) -> NoReturn:
@@ -55,6 +63,7 @@ class OneLineErrors(TyperGroup):
     every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box."""
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
+        interrupts.install()  # a second Ctrl-C aborts the first one's clean-up at once
         try:
             rv = super().main(*args, standalone_mode=False, **kwargs)
         except NoArgsIsHelpError as exc:  # a bare `sgmorph` or `sgmorph store`: the help, as before
@@ -133,13 +142,17 @@ def set_threads(threads: int) -> None:
 
 
 def run(action: Callable[[], Any]) -> Any:
-    """Run a library call; turn our own errors into one line and exit 1 (traceback with --debug)."""
+    """Run a library call; turn our own errors into one line and exit 1 (traceback with --debug),
+    and Ctrl-C into the line(s) saying what the run kept, exit 130."""
     try:
         return action()
     except SgmorphError as exc:
         if DEBUG["on"]:
             raise
         fail(str(exc))
+    except KeyboardInterrupt as exc:
+        err_console.print(f"[bold yellow]interrupted:[/] {exc or 'stopped; nothing half-written is kept'}", highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
 
 
 def parse_design(text: str) -> list[float] | str:

@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
 
         def work() -> list[dict[str, Any]]:
             load_config(config_file, overrides or [])  # checked before the store is touched
-            st = Store(common.store_path(store), must_exist=True)
+            st = Store(common.store_path(store, write=True), must_exist=True)
             with _progress(json_out) as bar:
                 tasks: dict[str, Any] = {}
 
@@ -105,7 +105,7 @@ def register(app: typer.Typer) -> None:
             morph = get_morphology(env, morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
-            st = Store(common.store_path(store), must_exist=True)
+            st = Store(common.store_path(store, write=True), must_exist=True)
             with _progress(json_out) as bar:
                 task = bar.add_task(f"distill {env}/{morphology}", total=config.distill.iterations, losses="")
 

@@ -146,6 +146,7 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--distill-iters needs --from-generalist")
 
         def work() -> dict[str, Any]:
+            root = common.store_path(store, write=True)  # before any episode is simulated
             morph = get_morphology(env, morphology)
             chosen = common.parse_design(design)
             if chosen != "random":
@@ -175,12 +176,12 @@ def register(app: typer.Typer) -> None:
                             distill_task = bar.add_task("distill", total=config.distill.iterations, info="")
                         bar.update(distill_task, completed=iteration)
 
-                    acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
+                    acting = specialist_policy(Store(root), morph, np.asarray(chosen), config,
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed,
                                                distill_progress=distilling)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
-                return collect(Store(common.store_path(store)), morph, chosen, episodes,
+                return collect(Store(root), morph, chosen, episodes,
                                acting, seed, progress=show,
                                flush_every=flush_every, max_steps=max_steps)
 

@@ -10,6 +10,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
+from sgmorph.interrupts import Aborted, Interrupted
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv
 from sgmorph.store import Episode, Store
@@ -85,8 +86,9 @@ def collect(
     """Run `episodes` episodes of `policy` on the robot (morphology, design) and write them.
 
     design: a vector or 'random' (sampled with `seed`). Episodes are committed to the store
-    in batches of `flush_every` (one Parquet file pair per batch); an interrupted collect
-    keeps every batch committed before it. Episode k resets with seed `seed + k`.
+    in batches of `flush_every` (one Parquet file pair per batch); on Ctrl-C the finished
+    episodes not yet committed are committed too and Interrupted says how many the store got
+    (a kill keeps the batches committed before it). Episode k resets with seed `seed + k`.
     `progress(event)` is called after each episode with episode, episodes, steps, return,
     committed (ids written after this episode, possibly empty) and the policy's observe() stats.
     """
@@ -103,18 +105,24 @@ def collect(
         for k in range(episodes):
             ep = run_episode(env, policy, None if seed is None else seed + k)
             ep.provenance = provenance
-            stats = policy.observe(ep) or {}
-            pending.append(ep)
+            pending.append(ep)  # finished: kept even if Ctrl-C comes while the policy trains on it
             returns.append(ep.episode_return)
             steps += len(ep)
+            stats = policy.observe(ep) or {}
             committed: list[str] = []
             if len(pending) >= flush_every or k == episodes - 1:
-                committed = store.write_episodes(morphology, x, pending)
+                committed, pending = store.write_episodes(morphology, x, pending), []
                 ids += committed
-                pending = []
             if progress is not None:
                 progress({"episode": k + 1, "episodes": episodes, "steps": len(ep), "return": ep.episode_return,
                           "committed": committed, **stats})
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, Aborted):
+            raise
+        ids += store.write_episodes(morphology, x, pending)  # a second Ctrl-C here aborts (Aborted)
+        raise Interrupted(f"collect stopped after {len(ids)} of {episodes} episodes: committed {len(ids)} "
+                          f"finished episode{'s' if len(ids) != 1 else ''} to the store {store.root} "
+                          "(the episode being run is dropped)") from None
     finally:
         env.close()
     return {

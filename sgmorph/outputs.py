@@ -52,14 +52,50 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 
 def png_path(path: str | Path) -> Path:
-    """`path` if it can name a PNG picture (ends in .png, is not a folder); checked before
-    long work so that a typo fails at once."""
+    """`path` if it can name a PNG picture (ends in .png, is not a folder, its folder is or can
+    be made one we write in); checked before long work so that a typo fails at once."""
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{path}: is a folder; give a file name")
     if path.suffix.lower() != ".png":
         raise OutputError(f"{path}: a PNG picture's file name must end in .png")
+    check_folder(path.parent, "output folder", write=True)
     return path
+
+
+def check_folder(path: str | Path, what: str, write: bool = False) -> Path:
+    """`path` if it is a folder we can read (and with `write`, write) in, or if it is missing and
+    could be created; OutputError naming the path otherwise (a file where the folder should be,
+    no permission, a read-only or virtual file system). Checked before long work starts, so
+    that a bad --store or --out fails at once. Writing is tried, as root passes every
+    permission check: a folder of a temporary name is made and removed again."""
+    path = Path(path)
+    try:
+        if path.is_dir():
+            if not os.access(path, os.R_OK | os.X_OK):
+                raise OutputError(f"{path}: cannot read the {what} (permission denied)")
+            if write:
+                _try_mkdir(path, f"{path}: cannot write in the {what}")
+            return path
+        if path.exists():
+            raise OutputError(f"no {what} at {path}: it is not a folder")
+        parent = next(p for p in path.absolute().parents if p.exists())
+    except OSError as exc:  # e.g. a parent folder we may not enter
+        raise OutputError(f"{path}: cannot use it as the {what} ({exc.strerror or exc})") from None
+    if not parent.is_dir():
+        raise OutputError(f"no {what} at {path}: {parent} is a file, not a folder")
+    _try_mkdir(parent, f"no {what} at {path}: cannot write in {parent} to create it")
+    return path
+
+
+def _try_mkdir(folder: Path, failure: str) -> None:
+    """Make and remove a folder of a temporary name in `folder`; OutputError(failure (why)) if it cannot be made."""
+    probe = folder / f".sgmorph-probe-{secrets.token_hex(4)}"
+    try:
+        probe.mkdir()
+    except OSError as exc:
+        raise OutputError(f"{failure} ({exc.strerror or exc})") from None
+    probe.rmdir()
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 100) -> Path:

@@ -41,6 +41,7 @@ from sgmorph.coadapt.specialists import cycle_specialist, save_specialist, speci
 from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.advisor import propose
+from sgmorph.interrupts import explain
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.store import Store
 
@@ -64,7 +65,31 @@ def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, t
     Algorithm 1, top to bottom: the initial pool, then for each cycle the design (initial
     pool / exploitation with the advisor / exploration at random), the transfer to the
     specialist, and per episode: collect, train the specialist, train the generalist.
+    On Ctrl-C, Interrupted says what the run kept and where the same command resumes it.
     """
+    try:
+        return _run(runs, spec, progress, threads)
+    except KeyboardInterrupt as exc:
+        raise explain(exc, rerun_note(Store(Path(runs) / spec.run_id), spec)) from None
+
+
+def rerun_note(store: Store, spec: RunSpec) -> str:
+    """What an interrupted run kept (its committed episodes, its checkpoints) and what rerunning does."""
+    if not store.root.is_dir():
+        return f"coadapt run {spec.run_id} wrote nothing yet; the same command starts it"
+    store.refresh()
+    done = committed_episodes(store)
+    total = num_cycles(spec)
+    at = next((i for i in range(total) if done.get(i, 0) < cycle_at(spec, i).episodes), total)
+    where = (f"at cycle {at + 1} of {total}, episode {done.get(at, 0) + 1}" if at < total
+             else "with its last checkpoint")
+    return (f"coadapt run {spec.run_id} keeps its {sum(done.values())} committed episodes and the checkpoints "
+            f"saved so far in {store.root}; the same command resumes it {where} "
+            "(redoing the updates made since the last checkpoint)")
+
+
+def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: int) -> dict[str, Any]:
+    """coadapt() without the Ctrl-C note."""
     if threads > 0:
         torch.set_num_threads(threads)
     store = open_run(runs, spec)

@@ -18,6 +18,7 @@ from torch import Tensor
 
 from sgmorph.config import LearningConfig
 from sgmorph.errors import SgmorphError
+from sgmorph.interrupts import explain
 from sgmorph.morphology import Morphology
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
@@ -132,16 +133,21 @@ def distill(
     optimizer = make_adam(
         [(specialist.actor.parameters(), c.actor_lr), (specialist.critic.parameters(), c.critic_lr)]
     )
-    for it in range(1, c.iterations + 1):
-        idx = torch.randint(len(states), (c.batch_size,), generator=generator)
-        with matmul_precision(c.precision):
-            mean, log_std = specialist.policy(targets.obs[idx])
-            policy_loss = transfer_policy_loss(mean, log_std, targets.mean[idx], targets.log_std[idx])
-            q_loss = transfer_q_loss(specialist.q(targets.obs[idx], targets.action[idx]), targets.q[idx])
-        optimizer.zero_grad(set_to_none=True)
-        (policy_loss + q_loss).backward()
-        optimizer.step()
-        if progress is not None and (it % 100 == 0 or it == c.iterations):
-            progress(it, {"kl": policy_loss.item(), "q_loss": q_loss.item()})
+    done = 0
+    try:
+        for it in range(1, c.iterations + 1):
+            idx = torch.randint(len(states), (c.batch_size,), generator=generator)
+            with matmul_precision(c.precision):
+                mean, log_std = specialist.policy(targets.obs[idx])
+                policy_loss = transfer_policy_loss(mean, log_std, targets.mean[idx], targets.log_std[idx])
+                q_loss = transfer_q_loss(specialist.q(targets.obs[idx], targets.action[idx]), targets.q[idx])
+            optimizer.zero_grad(set_to_none=True)
+            (policy_loss + q_loss).backward()
+            optimizer.step()
+            done = it
+            if progress is not None and (it % 100 == 0 or it == c.iterations):
+                progress(it, {"kl": policy_loss.item(), "q_loss": q_loss.item()})
+    except KeyboardInterrupt as exc:
+        raise explain(exc, f"distill stopped after {done} of {c.iterations} transfer updates") from None
     specialist.critic_target.load_state_dict(specialist.critic.state_dict())
     return specialist, ({"kl": policy_loss.item(), "q_loss": q_loss.item()} if c.iterations > 0 else {})

@@ -9,6 +9,7 @@ from typing import Any, Callable, Iterable, Sequence
 import torch
 
 from sgmorph.config import LearningConfig, load_config
+from sgmorph.interrupts import explain
 from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
 from sgmorph.store import Store
 
@@ -56,6 +57,12 @@ def train_generalists(
         def show(it: int, metrics: dict[str, float], name: str = name, total: int = total) -> None:
             progress(name, it, total, metrics)  # type: ignore[misc]  # only passed when given
 
-        results.append(train_generalist(store, name, config, iterations, resume, morphology_ids, seed,
-                                        show if progress is not None else None))
+        try:
+            results.append(train_generalist(store, name, config, iterations, resume, morphology_ids, seed,
+                                            show if progress is not None else None))
+        except KeyboardInterrupt as exc:
+            if not results:
+                raise
+            finished = ", ".join(f"{r['family']} ({r['model_id']})" for r in results)
+            raise explain(exc, f"the generalists trained before are saved: {finished}") from None
     return results

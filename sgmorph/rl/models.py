@@ -64,6 +64,8 @@ def save_model(
         "config": config.to_dict(),
         "morphologies": meta.get("morphologies", []),
     }
+    if meta.get("interrupted"):  # stopped by Ctrl-C (train-generalist): in the record's `extra`
+        record["interrupted"] = True
     store.register_model(record)
     return model_id
 

@@ -13,6 +13,7 @@ import torch
 
 from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
+from sgmorph.interrupts import Interrupted, explain, stop_requests
 from sgmorph.morphology import Morphology, design_id, get_morphology, load_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
@@ -113,6 +114,10 @@ def train_generalist(
     (build one with load_config(..., base=resumed_config(store, family)) to change settings);
     the architecture cannot change. Returns {"model_id", "family", "iterations", "morphologies",
     "metrics", "parent", "iterations_total"}.
+
+    Ctrl-C stops after the update under way: the generalist as it stands is saved and registered
+    (its model.json and registry record marked "interrupted") and Interrupted says so; --resume
+    continues it.
     """
     load_family(family)  # an unknown family is named as such, not as one without data
     config = config or (resumed_config(store, family) if resume else LearningConfig())
@@ -136,22 +141,35 @@ def train_generalist(
         gen.compile()
     rng = random.Random(seed)
     metrics: dict[str, float] = {}
-    for it in range(1, n + 1):
-        metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
-        if progress is not None:
-            progress(it, metrics)
+    done = 0
+    with stop_requests() as stop:  # Ctrl-C stops after a whole update, never inside one
+        for it in range(1, n + 1):
+            metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
+            done = it
+            if progress is not None:
+                progress(it, metrics)
+            if stop.requested:
+                break
+    if stop.requested and done == 0:
+        raise Interrupted(f"train-generalist {family}: stopped before the first update; nothing was saved")
     meta = {
         "family": family,
         "morphologies": morphologies,
         "buckets": [b.key for b in replay.buckets],
         "transitions": len(replay),
-        "iterations": n,
-        "iterations_total": done_before + n,
+        "iterations": done,
+        "iterations_total": done_before + done,
         "parent": parent,
         "seed": seed,
         "store_snapshot": snapshot,
+        **({"interrupted": True, "iterations_planned": n} if stop.requested else {}),
     }
-    model_id = save_model(store, "generalist", gen, meta, config, metrics)
+    model_id = save_model(store, "generalist", gen, meta, config, metrics)  # a second Ctrl-C here aborts
+    if stop.requested:
+        raise Interrupted(
+            f"train-generalist {family}: stopped after {done} of {n} updates; saved and registered the generalist "
+            f"{model_id} as it stands (marked interrupted); `sgmorph train-generalist --env {family} --resume` "
+            "continues it")
     return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics,
             "parent": parent, "iterations_total": done_before + n}
 
@@ -176,9 +194,12 @@ def distill_specialist(
     record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
     gen, _ = load_generalist(model_folder(store, record))
     snapshot = store.snapshot()
-    transitions = store.load_transitions(morphology.family, morphology.id)
-    states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
-    specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
+    try:
+        transitions = store.load_transitions(morphology.family, morphology.id)
+        states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
+        specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
+    except KeyboardInterrupt as exc:  # nothing is saved before the end: a rerun starts again
+        raise explain(exc, "no specialist was saved; the same command distills it again from the start") from None
     meta = {
         "family": morphology.family,
         "morphology": morphology.id,
