@@ -8,6 +8,7 @@ import dataclasses
 import functools
 import inspect
 import json
+import math
 import os
 import sys
 import textwrap
@@ -60,7 +61,12 @@ def fail(message: str) -> NoReturn:
 
 class OneLineErrors(TyperGroup):
     """The command group: a usage error (a bad option or argument) is one line on stderr, like
-    every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box."""
+    every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box.
+    Every float option of every command refuses NaN and infinity (finite_floats)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        finite_floats(self)
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
         interrupts.install()  # a second Ctrl-C aborts the first one's clean-up at once
@@ -86,6 +92,35 @@ class OneLineErrors(TyperGroup):
         if "--debug" in args[:end]:
             args = ["--debug", *(a for i, a in enumerate(args) if i >= end or a != "--debug")]
         return super().parse_args(ctx, args)
+
+
+def finite_floats(command: Any) -> None:
+    """Make every float option of `command` and its subcommands (those from field_options too)
+    a usage error for nan and inf: click's float type takes them, and they would then run as
+    settings ("coadapt --gnn-prior nan" made a run "sgmorph+priornan")."""
+    for sub in getattr(command, "commands", {}).values():
+        finite_floats(sub)
+    for param in command.params:
+        descriptor = getattr(param, "type_descriptor", None)
+        if descriptor is not None and _is_float(descriptor.annotation) and not getattr(param.callback, "finite", False):
+            param.callback = _finite_callback(param.callback)
+
+
+def _is_float(annotation: Any) -> bool:
+    """float, float | None, list[float] and the like."""
+    return annotation is float or float in typing.get_args(annotation)
+
+
+def _finite_callback(then: Callable[..., Any] | None) -> Callable[..., Any]:
+    def check(ctx: Any, param: Any, value: Any) -> Any:
+        values = value if isinstance(value, (list, tuple)) else [value]
+        bad = next((v for v in values if isinstance(v, float) and not math.isfinite(v)), None)
+        if bad is not None:
+            raise typer.BadParameter(f"must be a finite number, not {bad}", ctx=ctx, param=param)
+        return then(ctx, param, value) if then is not None else value
+
+    check.finite = True  # type: ignore[attr-defined]
+    return check
 
 
 def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> None:

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from sgmorph.sim.bullet import pybullet as p
 
-from sgmorph.errors import DesignError
+from sgmorph.errors import DesignError, SgmorphError
 from sgmorph.morphology import Morphology, get_morphology
 from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
 from sgmorph.sim.camera import camera_image
@@ -38,6 +38,22 @@ def joint_spring_torque(q: np.ndarray, qd: np.ndarray, stiffness: float, horizon
     return -stiffness * (q + horizon * qd)
 
 
+class ActionError(SgmorphError, ValueError):
+    """An action the robot cannot take: the wrong number of values, NaN or infinite ones."""
+
+
+def check_action(action: Any, num_nodes: int) -> np.ndarray:
+    """The action as float64 [num_nodes]; ActionError (a ValueError) for another size or a
+    non-finite value, which PyBullet would turn into NaN states without a word."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.size != num_nodes:
+        raise ActionError(f"an action has one value per node: {num_nodes}, got {a.size}")
+    a = a.reshape(num_nodes)
+    if not np.isfinite(a).all():
+        raise ActionError(f"action {a.tolist()} is not finite; actions are numbers in [-1, 1]")
+    return a
+
+
 class MorphEnv(gym.Env):
     """Locomotion with a robot built from (G, ξ).
 
@@ -58,6 +74,9 @@ class MorphEnv(gym.Env):
         render_mode: str | None = None,
         max_steps: int = EPISODE_STEPS,
     ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; MorphEnv renders "
+                             f"{', '.join(map(repr, self.metadata['render_modes']))} (or None: no rendering)")
         self.morphology = morphology
         self.design = morphology.validate_design(design)
         self.design_features = morphology.design_space.node_features(self.design)
@@ -132,7 +151,8 @@ class MorphEnv(gym.Env):
         return self._observe(q, qd), {"x": self._x, "x_velocity": 0.0}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.minimum(np.maximum(np.asarray(action, dtype=np.float64).reshape(self.num_nodes), -1.0), 1.0)
+        """One control step; actions outside [-1, 1] are clipped, a non-finite one is an ActionError."""
+        a = np.minimum(np.maximum(check_action(action, self.num_nodes), -1.0), 1.0)
         q, qd = self._state  # read after the previous physics step: nothing moved since
         torque = self._max_torque * a + joint_spring_torque(q[ROOT_JOINTS:], qd[ROOT_JOINTS:], self._stiffness)
         p.setJointMotorControlArray(self._robot, self._node_joints, p.TORQUE_CONTROL, forces=torque, physicsClientId=self._client)
@@ -154,6 +174,7 @@ class MorphEnv(gym.Env):
         return np.array([p.getLinkState(self._robot, j, physicsClientId=self._client)[4] for j in links])
 
     def render(self) -> np.ndarray | None:
+        """rgb_array: the camera image, uint8 (height, width, 3); without a render mode None (gymnasium's rule)."""
         if self.render_mode != "rgb_array":
             return None
         return camera_image(self._client, self._robot)
