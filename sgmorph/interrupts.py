@@ -4,6 +4,7 @@ a finished update), keeps that and says what was kept; a second one aborts at on
     with stop_requests() as stop:
         for it in range(n):
             update()
+            stop.keeping = True
             if stop.requested:
                 break
 
@@ -58,21 +59,29 @@ def install() -> None:
 
 
 class StopRequest:
-    """Set by the first Ctrl-C inside stop_requests(); the loop reads `requested` where its work is whole."""
+    """Set by the first Ctrl-C inside stop_requests(); the loop reads `requested` where its work
+    is whole. Until the loop sets `keeping` (it has finished something worth keeping), a
+    Ctrl-C raises KeyboardInterrupt at once instead: nothing would be kept by waiting."""
 
     def __init__(self) -> None:
         self.requested = False
+        self.keeping = False
+        self.seen = False
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        self.requested = True
+        self.seen = True
         signal.signal(signal.SIGINT, _abort)
+        if not self.keeping:
+            raise KeyboardInterrupt()
+        self.requested = True
 
 
 @contextlib.contextmanager
 def stop_requests() -> Iterator[StopRequest]:
-    """Within the block the first Ctrl-C only sets `requested` (a second one raises Aborted);
+    """Within the block the first Ctrl-C only sets `requested` once `keeping` is set (before,
+    it raises KeyboardInterrupt), and a second one raises Aborted;
     outside the main thread, or where Ctrl-C is ignored, `requested` stays False. After a
-    request the second-Ctrl-C handler stays, so that saving what was kept can be aborted."""
+    Ctrl-C the second-Ctrl-C handler stays, so that saving what was kept can be aborted."""
     stop = StopRequest()
     previous: Any = signal.getsignal(signal.SIGINT) if _in_main_thread() else None
     if previous is None or previous is signal.SIG_IGN:
@@ -82,7 +91,7 @@ def stop_requests() -> Iterator[StopRequest]:
     try:
         yield stop
     finally:
-        if not stop.requested:
+        if not stop.seen:
             signal.signal(signal.SIGINT, previous)
 
 

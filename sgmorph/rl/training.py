@@ -142,16 +142,17 @@ def train_generalist(
     rng = random.Random(seed)
     metrics: dict[str, float] = {}
     done = 0
-    with stop_requests() as stop:  # Ctrl-C stops after a whole update, never inside one
-        for it in range(1, n + 1):
-            metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
-            done = it
-            if progress is not None:
-                progress(it, metrics)
-            if stop.requested:
-                break
-    if stop.requested and done == 0:
-        raise Interrupted(f"train-generalist {family}: stopped before the first update; nothing was saved")
+    try:
+        with stop_requests() as stop:  # Ctrl-C stops after a whole update, never inside one
+            for it in range(1, n + 1):
+                metrics = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng))
+                done, stop.keeping = it, True
+                if progress is not None:
+                    progress(it, metrics)
+                if stop.requested:
+                    break
+    except KeyboardInterrupt as exc:  # in the first update (compiling, say): nothing to keep yet
+        raise explain(exc, f"train-generalist {family}: stopped in the first update; nothing was saved") from None
     meta = {
         "family": family,
         "morphologies": morphologies,
@@ -191,10 +192,10 @@ def distill_specialist(
     generator = torch.Generator().manual_seed(seed) if seed is not None else None
     if seed is not None:
         torch.manual_seed(seed)
-    record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
-    gen, _ = load_generalist(model_folder(store, record))
-    snapshot = store.snapshot()
     try:
+        record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
+        gen, _ = load_generalist(model_folder(store, record))
+        snapshot = store.snapshot()
         transitions = store.load_transitions(morphology.family, morphology.id)
         states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
         specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)

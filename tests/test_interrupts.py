@@ -1,0 +1,187 @@
+"""Ctrl-C says what it kept (issue 16, row 5): a real SIGINT sent to a real `sgmorph` process
+while it works, then the exit status, the line it printed and the store it left."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from sgmorph.collect import RandomPolicy, collect
+from sgmorph.morphology import get_morphology
+from sgmorph.rl.training import train_generalist
+from sgmorph.store import Store, validate
+from sgmorph_cli.app import app
+
+SGMORPH = str(Path(sys.executable).with_name("sgmorph"))
+ANSI = re.compile(r"\x1b\[[0-9;?]*[a-zA-Z]")
+WAIT_S = 240  # the machine is shared: starting and the first steps can be slow
+
+
+class Running:
+    """A `sgmorph` subprocess whose stderr (its progress bar, forced on) is read as it comes."""
+
+    def __init__(self, *args: str) -> None:
+        env = dict(os.environ, FORCE_COLOR="1", COLUMNS="200")  # progress drawn though stderr is a pipe
+        # a test runner started in the background may ignore SIGINT; sgmorph keeps an ignored one ignored
+        self.proc = subprocess.Popen([SGMORPH, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        self.chunks: list[str] = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for chunk in iter(lambda: self.proc.stderr.read(1), ""):  # type: ignore[union-attr]
+            self.chunks.append(chunk)
+
+    @property
+    def stderr(self) -> str:
+        return ANSI.sub("", "".join(self.chunks))
+
+    def wait_for(self, pattern: str) -> re.Match[str]:
+        """The first match of `pattern` in stderr, waiting for it while the process runs."""
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            match = re.search(pattern, self.stderr)
+            if match:
+                return match
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        self.proc.kill()
+        pytest.fail(f"no {pattern!r} in the output of sgmorph:\n{self.stderr[-2000:]}")
+
+    def interrupt(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+
+    def finish(self) -> tuple[int, str, list[str]]:
+        """Exit status, stdout and the lines after the progress bar (what it said it kept)."""
+        assert self.proc.stdout is not None
+        out = self.proc.stdout.read()  # stderr is the reader's (communicate() would take from it)
+        self.proc.wait(timeout=WAIT_S)
+        self.reader.join(timeout=10)
+        lines = [line.strip() for line in self.stderr.replace("\r", "\n").splitlines()]
+        return self.proc.returncode, out, [line for line in lines if line.startswith(("interrupted:", "error:"))]
+
+
+def strictly_valid(root: Path) -> None:
+    report = validate(Store(root), strict=True)  # what `sgmorph store validate --strict` runs
+    assert report.ok, report.problems + [str(p) for p in report.leftovers]
+
+
+@pytest.fixture
+def small_store(tmp_path: Path) -> Path:
+    """A store of three short random-action episodes of hc2."""
+    root = tmp_path / "store"
+    morph = get_morphology("halfcheetah", "hc2")
+    collect(Store(root), morph, [0.4, 0.4], 3, RandomPolicy(morph.dof, 0), seed=0, max_steps=30)
+    return root
+
+
+def test_ctrl_c_in_collect_commits_the_finished_episodes_and_says_how_many(tmp_path: Path) -> None:
+    root = tmp_path / "store"
+    run = Running("collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "100000",
+                  "--max-steps", "40", "--flush-every", "3", "--seed", "1", "--store", str(root))
+    run.wait_for(r"committed 3 episodes")
+    run.interrupt()
+    status, out, said = run.finish()
+    assert status == 130 and out == ""
+    (line,) = said
+    match = re.fullmatch(r"interrupted: collect stopped after (\d+) of 100000 episodes: committed (\d+) finished "
+                         rf"episodes? to the store {re.escape(str(root))} \(the episode being run is dropped\)", line)
+    assert match and match[1] == match[2], line
+    kept = int(match[1])
+    assert kept >= 3  # the committed batch and every episode finished after it
+    store = Store(root)
+    assert store.query("SELECT count(*) AS n FROM episodes")[0]["n"] == kept
+    assert store.query("SELECT count(DISTINCT seed) AS n FROM episodes")[0]["n"] == kept  # none twice
+    strictly_valid(root)
+
+
+def test_ctrl_c_in_train_generalist_registers_the_network_marked_interrupted_and_resume_continues_it(
+        small_store: Path, runner: CliRunner) -> None:
+    run = Running("train-generalist", "--iterations", "1000000", "--seed", "0", "--set", "graph_sac.compile=never",
+                  "--store", str(small_store))
+    run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
+    run.interrupt()
+    status, out, said = run.finish()
+    assert status == 130 and out == ""
+    (line,) = said
+    match = re.fullmatch(r"interrupted: train-generalist halfcheetah: stopped after (\d+) of 1000000 updates; "
+                         r"saved and registered the generalist (\S+) as it stands \(marked interrupted\); "
+                         r"`sgmorph train-generalist --env halfcheetah --resume` continues it", line)
+    assert match, line
+    done, model_id = int(match[1]), match[2]
+    (record,) = Store(small_store).models()
+    assert record["model_id"] == model_id and json.loads(record["extra"])["interrupted"] is True
+    meta = json.loads((small_store / record["path"] / "model.json").read_text())
+    assert meta["interrupted"] is True and meta["iterations"] == meta["iterations_total"] == done >= 1
+    strictly_valid(small_store)
+
+    resumed = runner.invoke(app, ["train-generalist", "--resume", "--iterations", "2", "--json",
+                                  "--store", str(small_store)])
+    assert resumed.exit_code == 0, resumed.output
+    (result,) = json.loads(resumed.stdout)
+    assert result["parent"] == model_id and result["iterations_total"] == done + 2
+
+
+def test_ctrl_c_in_distill_says_a_rerun_distills_again(small_store: Path) -> None:
+    train_generalist(Store(small_store), "halfcheetah", iterations=2, seed=0)
+    run = Running("distill", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3,0.5",
+                  "--iterations", "1000000", "--dataset-size", "60", "--store", str(small_store))
+    run.wait_for(r"distill halfcheetah/hc2")
+    time.sleep(0.5)
+    run.interrupt()
+    status, out, said = run.finish()
+    assert status == 130 and out == ""
+    (line,) = said
+    # "distill stopped after N of 1000000 transfer updates; " if it came in the transfer updates
+    assert re.fullmatch(r"interrupted: (distill stopped after \d+ of 1000000 transfer updates; )?no specialist was "
+                        r"saved; the same command distills it again from the start", line), line
+    assert [r["kind"] for r in Store(small_store).models()] == ["generalist"]
+    strictly_valid(small_store)
+
+
+def test_ctrl_c_in_coadapt_says_where_the_same_command_resumes(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    run = Running("coadapt", "--env", "halfcheetah", "--scale", "tiny", "--initial-episodes", "9999",
+                  "--max-steps", "30", "--runs", str(runs))
+    run.wait_for(r"episodes\s+[1-9]\d*/9999")
+    run.interrupt()
+    status, out, said = run.finish()
+    assert status == 130 and out == ""
+    (line,) = said
+    (folder,) = runs.iterdir()
+    match = re.search(rf"coadapt run {folder.name} keeps its (\d+) committed episodes and the checkpoints saved so "
+                      rf"far in {re.escape(str(folder))}; the same command resumes it at cycle 1 of \d+, episode (\d+) "
+                      r"\(redoing the updates made since the last checkpoint\)$", line)
+    assert match and line.startswith("interrupted: "), line
+    kept = int(match[1])
+    assert kept >= 1 and int(match[2]) == kept + 1
+    assert Store(folder).query("SELECT count(*) AS n FROM episodes")[0]["n"] == kept
+    strictly_valid(folder)
+
+
+def test_a_second_ctrl_c_aborts_at_once(small_store: Path) -> None:
+    # updates of large batches: the first Ctrl-C waits for the update under way, the second does not
+    run = Running("train-generalist", "--iterations", "1000000", "--set", "graph_sac.compile=never",
+                  "--set", "graph_sac.batch_per_graph=20000", "--store", str(small_store))
+    run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
+    run.interrupt()
+    time.sleep(0.3)
+    run.interrupt()
+    status, out, said = run.finish()
+    assert status == 130 and out == ""
+    assert said == ["interrupted: aborted by a second Ctrl-C; only what was already committed or saved is kept"]
+    assert Store(small_store).models() == []  # the save the first Ctrl-C asked for never started
+    strictly_valid(small_store)
