@@ -186,7 +186,8 @@ def run(action: Callable[[], Any]) -> Any:
             raise
         fail(str(exc))
     except KeyboardInterrupt as exc:
-        err_console.print(f"[bold yellow]interrupted:[/] {str(exc) or 'stopped; nothing half-written is kept'}", highlight=False, soft_wrap=True)
+        said = str(exc) or "stopped; nothing half-written is kept"  # a run that keeps nothing says nothing itself
+        err_console.print(f"[bold yellow]interrupted:[/] {said}", highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
 
 
