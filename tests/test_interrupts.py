@@ -175,7 +175,7 @@ def test_ctrl_c_in_coadapt_says_where_the_same_command_resumes(tmp_path: Path) -
 def test_a_second_ctrl_c_aborts_at_once(small_store: Path) -> None:
     # updates of large batches: the first Ctrl-C waits for the update under way, the second does not
     run = Running("train-generalist", "--iterations", "1000000", "--set", "graph_sac.compile=never",
-                  "--set", "graph_sac.batch_per_graph=20000", "--store", str(small_store))
+                  "--set", "graph_sac.batch_per_graph=5000", "--store", str(small_store))
     run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
     run.interrupt()
     time.sleep(0.3)
