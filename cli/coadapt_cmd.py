@@ -16,9 +16,10 @@ from sgmorph_cli import common
 RunsOption = typer.Option(None, "--runs", help="Folder of run stores (default: $SGMORPH_RUNS or ./sgmorph-runs).")
 
 
-def runs_path(runs: Path | None) -> Path:
-    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs."""
-    return runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs"))
+def runs_path(runs: Path | None, write: bool = False) -> Path:
+    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs; checked before any work (common.store_path)."""
+    return common.checked_folder(runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs")),
+                                 "folder of runs", write)
 
 
 def _print_run(result: dict[str, Any]) -> None:
@@ -65,6 +66,7 @@ def register(app: typer.Typer) -> None:
         common.set_threads(threads)
 
         def work() -> dict[str, Any]:
+            root = runs_path(runs, write=True)
             family = find_family(env, Store(common.store_path(store)))
             spec = RunSpec(family.name, method, scale, chosen, seed, gnn_prior, precision, family)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
@@ -83,7 +85,7 @@ def register(app: typer.Typer) -> None:
                     else:
                         bar.update(episodes, completed=event["episode"], info=f"return {event['return']:.3f}")
 
-                result = coadapt(runs_path(runs), spec, show, device=chosen_device)
+                result = coadapt(root, spec, show, device=chosen_device)
                 bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 
@@ -103,7 +105,7 @@ def register(app: typer.Typer) -> None:
         """Plots of co-adaptation runs (best-so-far per method, per graph, episodic returns) and a summary."""
         from sgmorph.report.coadapt import write_report
 
-        result = common.run(lambda: write_report(runs_path(runs), out))
+        result = common.run(lambda: write_report(runs_path(runs), common.checked_folder(out, "report folder", write=True)))
         if json_out:
             common.print_json(result)
         else:

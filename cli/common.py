@@ -26,7 +26,9 @@ from typer._click.core import Context
 from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
 from typer.core import TyperGroup, TyperOption
 
+from sgmorph import interrupts
 from sgmorph.errors import SgmorphError
+from sgmorph.outputs import check_folder
 
 console = Console()
 err_console = Console(stderr=True)
@@ -46,11 +48,17 @@ DeviceOption = typer.Option("auto", "--device", help="Where the networks compute
 Command = TypeVar("Command", bound=Callable[..., Any])
 
 
-def store_path(store: Path | None) -> Path:
-    """The store root: --store, else $SGMORPH_STORE, else ./sgmorph-store (DESIGN.md)."""
-    if store is not None:
-        return store
-    return Path(os.environ.get("SGMORPH_STORE", "sgmorph-store"))
+def store_path(store: Path | None, write: bool = False) -> Path:
+    """The store root: --store, else $SGMORPH_STORE, else ./sgmorph-store (DESIGN.md), checked
+    before any work (one line, exit 1): a folder we can read (`write`: and write) in, or a
+    missing one that can be created."""
+    root = store if store is not None else Path(os.environ.get("SGMORPH_STORE", "sgmorph-store"))
+    return run(lambda: check_folder(root, "store", write))
+
+
+def checked_folder(path: Path, what: str, write: bool = False) -> Path:
+    """An output or input folder (--runs, --out), checked like the store root (store_path)."""
+    return run(lambda: check_folder(path, what, write))
 
 
 def fail(message: str) -> NoReturn:
@@ -62,13 +70,16 @@ def fail(message: str) -> NoReturn:
 class OneLineErrors(TyperGroup):
     """The command group: a usage error (a bad option or argument) is one line on stderr, like
     every other bad input, with exit status 2 (DESIGN.md); typer's own handler draws a box.
-    Its help shows flags as flags and `--debug` in every command's help (tidy_help)."""
+    Its help shows flags as flags and `--debug` in every command's help (tidy_help).
+    Every float option of every command refuses NaN and infinity (finite_floats)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         tidy_help(self, next((p for p in self.params if p.name == "debug"), None))
+        finite_floats(self)
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> NoReturn:
+        interrupts.install()  # a second Ctrl-C aborts the first one's clean-up at once
         try:
             rv = super().main(*args, standalone_mode=False, **kwargs)
         except NoArgsIsHelpError as exc:  # a bare `sgmorph` or `sgmorph store`: the help, as before
@@ -106,6 +117,35 @@ def tidy_help(command: ClickCommand, debug: Any | None) -> None:
             flag.expose_value = False
             sub.params.append(flag)
         tidy_help(sub, debug)
+
+
+def finite_floats(command: Any) -> None:
+    """Make every float option of `command` and its subcommands (those from field_options too)
+    a usage error for nan and inf: click's float type takes them, and they would then run as
+    settings ("coadapt --gnn-prior nan" made a run "sgmorph+priornan")."""
+    for sub in getattr(command, "commands", {}).values():
+        finite_floats(sub)
+    for param in command.params:
+        descriptor = getattr(param, "type_descriptor", None)
+        if descriptor is not None and _is_float(descriptor.annotation) and not getattr(param.callback, "finite", False):
+            param.callback = _finite_callback(param.callback)
+
+
+def _is_float(annotation: Any) -> bool:
+    """float, float | None, list[float] and the like."""
+    return annotation is float or float in typing.get_args(annotation)
+
+
+def _finite_callback(then: Callable[..., Any] | None) -> Callable[..., Any]:
+    def check(ctx: Any, param: Any, value: Any) -> Any:
+        values = value if isinstance(value, (list, tuple)) else [value]
+        bad = next((v for v in values if isinstance(v, float) and not math.isfinite(v)), None)
+        if bad is not None:
+            raise typer.BadParameter(f"must be a finite number, not {bad}", ctx=ctx, param=param)
+        return then(ctx, param, value) if then is not None else value
+
+    check.finite = True  # type: ignore[attr-defined]
+    return check
 
 
 def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> None:
@@ -213,13 +253,18 @@ def print_device(device: Any) -> None:
 
 
 def run(action: Callable[[], Any]) -> Any:
-    """Run a library call; turn our own errors into one line and exit 1 (traceback with --debug)."""
+    """Run a library call; turn our own errors into one line and exit 1 (traceback with --debug),
+    and Ctrl-C into the line(s) saying what the run kept, exit 130."""
     try:
         return action()
     except SgmorphError as exc:
         if DEBUG["on"]:
             raise
         fail(str(exc))
+    except KeyboardInterrupt as exc:
+        said = str(exc) or "stopped; nothing half-written is kept"  # a run that keeps nothing says nothing itself
+        err_console.print(f"[bold yellow]interrupted:[/] {said}", highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
 
 
 def sample_path(path: Path) -> Path:

@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
 
         def work() -> list[dict[str, Any]]:
             _config(config_file, overrides, threads)  # checked before the store is touched
-            st = Store(common.store_path(store), must_exist=True)
+            st = Store(common.store_path(store, write=True), must_exist=True)
             with _progress(json_out) as bar:
                 tasks: dict[str, Any] = {}
 
@@ -110,7 +110,7 @@ def register(app: typer.Typer) -> None:
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
             config = _config(config_file, (overrides or []) + extra, threads)
-            st = Store(common.store_path(store))
+            st = Store(common.store_path(store, write=True))
             morph = find_family(env, st).morphology(morphology)
             parsed = common.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)

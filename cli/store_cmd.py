@@ -186,11 +186,12 @@ def register(app: typer.Typer) -> None:
             from sgmorph.rl.specialist_policy import save_collected, stored_design, stored_specialist_policy
             from sgmorph.sim.render import film_episode, video_path
 
-            morph = find_family(env, Store(common.store_path(store))).morphology(morphology)
+            root = common.store_path(store, write=True)  # before any episode is simulated
+            morph = find_family(env, Store(root)).morphology(morphology)
             if video is not None:
                 video_path(video)  # a bad suffix fails before the episodes run
             if policy == "specialist" and design is None:
-                chosen = stored_design(Store(common.store_path(store), must_exist=True), model)
+                chosen = stored_design(Store(root, must_exist=True), model)
             else:
                 chosen = common.parse_design(design or "random")
             if chosen != "random":
@@ -220,23 +221,23 @@ def register(app: typer.Typer) -> None:
                             distill_task = bar.add_task("distill", total=config.distill.iterations, info="")
                         bar.update(distill_task, completed=iteration)
 
-                    acting = specialist_policy(Store(common.store_path(store)), morph, np.asarray(chosen), config,
+                    acting = specialist_policy(Store(root), morph, np.asarray(chosen), config,
                                                train_iters=train_iters, from_generalist=from_generalist, seed=seed,
                                                distill_progress=distilling, device=chosen_device)
                 elif policy == "specialist":
-                    acting = stored_specialist_policy(Store(common.store_path(store), must_exist=True), morph, model,
+                    acting = stored_specialist_policy(Store(root, must_exist=True), morph, model,
                                                       deterministic, seed)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
-                result = collect(Store(common.store_path(store)), morph, chosen, episodes,
+                result = collect(Store(root), morph, chosen, episodes,
                                  acting, seed, progress=show,
                                  flush_every=flush_every, max_steps=max_steps)
                 if policy == "sac" and save:
-                    result["model_id"] = save_collected(Store(common.store_path(store)), acting, morph,
+                    result["model_id"] = save_collected(Store(root), acting, morph,
                                                         np.asarray(result["design"]), config, result, seed)
                 if video is not None and result["episode_ids"]:
                     film = bar.add_task("film", total=None, info="")
-                    result["video"] = str(film_episode(Store(common.store_path(store)), result["episode_ids"][-1], video,
+                    result["video"] = str(film_episode(Store(root), result["episode_ids"][-1], video,
                                                        lambda k, n: bar.update(film, completed=k, total=n)))
                 return result
 

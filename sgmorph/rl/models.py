@@ -69,6 +69,8 @@ def save_model(
         "morphologies": meta.get("morphologies", []),
         "device": full["device"],
     }
+    if meta.get("interrupted"):  # stopped by Ctrl-C (train-generalist): in the record's `extra`
+        record["interrupted"] = True
     store.register_model(record)
     return model_id
 

@@ -13,6 +13,7 @@ import torch
 
 from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
+from sgmorph.interrupts import Interrupted, explain, stop_requests
 from sgmorph.morphology import Morphology, design_id, find_family
 from sgmorph.nn.device import CPU, generator_on, to_device
 from sgmorph.nn.graph_batch import design_features
@@ -132,6 +133,10 @@ def train_generalist(
     (build one with load_config(..., base=resumed_config(store, family)) to change settings);
     the architecture cannot change. Returns {"model_id", "family", "iterations", "morphologies",
     "metrics", "parent", "iterations_total"}.
+
+    Ctrl-C stops after the update under way: the generalist as it stands is saved and registered
+    (its model.json and registry record marked "interrupted") and Interrupted says so; --resume
+    continues it.
     """
     fam = find_family(family, store)  # an unknown family is named as such, not as one without data
     family = fam.name
@@ -156,24 +161,38 @@ def train_generalist(
         gen.compile()
     rng, generator = random.Random(seed), generator_on(device, seed)
     metrics: dict[str, float] = {}
-    for it in range(1, n + 1):
-        stats = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng, generator=generator))
-        if it % LOG_EVERY == 0 or it == n:
-            metrics = to_floats(stats)
-        if progress is not None:
-            progress(it, metrics)
+    done = 0
+    try:
+        with stop_requests() as stop:  # Ctrl-C stops after a whole update, never inside one
+            for it in range(1, n + 1):
+                stats = gen.update(replay.sample(c.batch_per_graph, c.graphs_per_batch, rng=rng, generator=generator))
+                done, stop.keeping = it, True
+                if it % LOG_EVERY == 0 or it == n or stop.requested:
+                    metrics = to_floats(stats)
+                if progress is not None:
+                    progress(it, metrics)
+                if stop.requested:
+                    break
+    except KeyboardInterrupt as exc:  # in the first update (compiling, say): nothing to keep yet
+        raise explain(exc, f"train-generalist {family}: stopped in the first update; nothing was saved") from None
     meta = {
         "family": family,
         "morphologies": morphologies,
         "buckets": [b.key for b in replay.buckets],
         "transitions": len(replay),
-        "iterations": n,
-        "iterations_total": done_before + n,
+        "iterations": done,
+        "iterations_total": done_before + done,
         "parent": parent,
         "seed": seed,
         "store_snapshot": snapshot,
+        **({"interrupted": True, "iterations_planned": n} if stop.requested else {}),
     }
-    model_id = save_model(store, "generalist", gen, meta, config, metrics)
+    model_id = save_model(store, "generalist", gen, meta, config, metrics)  # a second Ctrl-C here aborts
+    if stop.requested:
+        raise Interrupted(
+            f"train-generalist {family}: stopped after {done} of {n} updates; saved and registered the generalist "
+            f"{model_id} as it stands (marked interrupted); `sgmorph train-generalist --env {family} --resume` "
+            "continues it")
     return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics,
             "parent": parent, "iterations_total": done_before + n}
 
@@ -197,13 +216,16 @@ def distill_specialist(
     generator = generator_on(device, seed)
     if seed is not None:
         torch.manual_seed(seed)
-    record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
-    gen, _ = load_generalist(model_folder(store, record), device=device)
-    snapshot = store.snapshot()
-    transitions = store.load_transitions(morphology.family, morphology.id)
-    transitions = Transitions(**{k: to_device(v, device) for k, v in vars(transitions).items()})
-    states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
-    specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
+    try:
+        record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
+        gen, _ = load_generalist(model_folder(store, record), device=device)
+        snapshot = store.snapshot()
+        transitions = store.load_transitions(morphology.family, morphology.id)
+        transitions = Transitions(**{k: to_device(v, device) for k, v in vars(transitions).items()})
+        states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
+        specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
+    except KeyboardInterrupt as exc:  # nothing is saved before the end: a rerun starts again
+        raise explain(exc, "no specialist was saved; the same command distills it again from the start") from None
     meta = {
         "family": morphology.family,
         "morphology": morphology.id,
