@@ -203,7 +203,9 @@ def test_every_float_option_refuses_nan(runner: CliRunner, tmp_path: Path, comma
     line = one_line_error(runner.invoke(app, [*command.split(), option, "nan"],
                                         env={"SGMORPH_STORE": str(tmp_path / "s"), "SGMORPH_RUNS": str(tmp_path / "r")}),
                           status=2)
-    assert f"Invalid value for '{option}': must be a finite number, not nan" in line
+    # an option with a bound (--num-cpus, min 0) refuses nan at its range check, which runs first
+    assert (f"Invalid value for '{option}': must be a finite number, not nan" in line
+            or f"Invalid value for '{option}': Input should be greater than or equal to" in line)
     assert list(tmp_path.iterdir()) == []
 
 
