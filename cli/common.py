@@ -39,8 +39,8 @@ DEBUG = {"on": False}
 StoreOption = typer.Option(None, "--store", help="Store root (default: $SGMORPH_STORE or ./sgmorph-store).")
 JsonOption = typer.Option(False, "--json", help="Print JSON instead of a table.")
 ThreadsOption = typer.Option(None, "--threads", min=0, show_default=False,
-                             help="torch threads (default: the config's num_threads, else one per core this "
-                                  "process may use; 0: torch's default).")
+                             help="torch threads (default: the config's num_threads, else 1; "
+                                  "0: torch's default, all cores).")
 DeviceOption = typer.Option("auto", "--device", help="Where the networks compute: auto (the first CUDA GPU torch "
                             "sees, else the CPU), cpu, cuda or cuda:N.")
 
@@ -205,8 +205,11 @@ def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[P
 
 
 def default_threads() -> int:
-    """torch threads of a command without --threads: one per core this process may use."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    """torch threads of a command without --threads: one. These networks are small, so a
+    second thread buys little on an idle machine and loses much beside a busy core (on the
+    quiet 2-core Xeon host 1 thread was within x1.6 of the best setting idle and the best
+    beside a busy core; 2 passive threads x2.6 idle: docs/benchmarks.md, "Threads under load")."""
+    return 1
 
 
 def set_threads(threads: int | None, config_threads: int = 0) -> None:
@@ -214,10 +217,10 @@ def set_threads(threads: int | None, config_threads: int = 0) -> None:
     else default_threads(); 0 keeps torch's default. Every command that runs torch calls
     this, once, before its work.
 
-    All cores hold up under load because sgmorph_cli sets OMP_WAIT_POLICY=PASSIVE before
-    torch loads OpenMP: with OpenMP's spinning default, 2 threads beside a busy core were
-    8-100x slower than the best setting on the 2-core host; passive, they were the best
-    setting or within the noise of it (docs/benchmarks.md, "Threads under load")."""
+    More threads (--threads N) hold up under load because sgmorph_cli sets
+    OMP_WAIT_POLICY=PASSIVE before torch loads OpenMP: with OpenMP's spinning default, 2
+    threads beside a busy core were 7-9x slower than the best setting on the 2-core host,
+    passive x1.0-1.2 (docs/benchmarks.md, "Threads under load")."""
     import torch
 
     chosen = threads if threads is not None else (config_threads or default_threads())

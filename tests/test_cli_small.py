@@ -93,7 +93,7 @@ def failing_args(command: str, tmp_path: Path) -> list[str]:
 def test_threads_reach_torch(runner: CliRunner, tmp_path: Path, torch_threads: None, command: str) -> None:
     torch.set_num_threads(1)
     assert runner.invoke(app, failing_args(command, tmp_path)).exit_code == 1
-    assert torch.get_num_threads() == len(os.sched_getaffinity(0)), "the default is one thread per core"
+    assert torch.get_num_threads() == 1, "the default is one thread"
     assert runner.invoke(app, [*failing_args(command, tmp_path), "--threads", "3"]).exit_code == 1
     assert torch.get_num_threads() == 3
 
