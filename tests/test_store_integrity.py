@@ -237,3 +237,16 @@ def test_a_folder_in_place_of_a_file_is_one_line(root: Path, runner: CliRunner, 
     assert runner.invoke(app, ["store", "validate", "--fix", "--store", str(root)]).exit_code == 0
     assert (root / "quarantine" / path.relative_to(root)).is_dir()
     assert runner.invoke(app, ["store", "validate", "--strict", "--store", str(root)]).exit_code == 0
+
+
+def test_compact_refuses_a_store_with_damage_even_where_it_has_nothing_to_merge(tmp_path: Path,
+                                                                                runner: CliRunner) -> None:
+    """One batch per morphology: nothing to merge, and still compact must not say `ok` over damage."""
+    rng = np.random.default_rng(1)
+    store = Store(tmp_path / "store")
+    store.write_episodes(CR3, CR3.design_space.sample(seed=0), [_episode(300, rng) for _ in range(3)])
+    (path,) = _steps(store.root)
+    _flip_middle(path)
+    before = _tree(store.root)
+    _one_line(runner.invoke(app, ["store", "compact", "--store", str(store.root)]), f"error: {path}: {CRC}; {HINT}")
+    assert _tree(store.root) == before

@@ -32,6 +32,7 @@ from sgmorph.store.files import (
     read_parquet,
     steps_hash_error,
     supersedes,
+    verify_file,
     verify_steps,
     write_parquet_atomic,
     writers_lock,
@@ -274,13 +275,18 @@ def _merge(part: Partition, group: list[int], dof: int) -> str:
 
 def compact(store: Store, target_rows: int = COMPACT_TARGET_ROWS) -> Report:
     """Merge consecutive small batch files of each morphology into files of about `target_rows`
-    steps (each merge commits like a write), then remove leftovers. A damaged file (one whose
-    page checksums fail, say) stops it (DamagedFileError) before its group is written; merges committed before stay. StoreError if
-    there is no store at the root."""
+    steps (each merge commits like a write), then remove leftovers. A damaged committed file
+    anywhere in the store (page checksums or recorded sha256 failing) stops it before it writes
+    anything (DamagedFileError: `store validate --fix` quarantines it), so that no merge
+    carries damage into a new file and none hides it. StoreError if there is no store at the root."""
     store.check_exists()  # before the locks, which would create the folder
     report = Report()
     with compact_lock(store.root):
         listing = list_store(store.root)
+        for part in listing.partitions.values():
+            for episodes, steps in zip(part.episodes, part.steps):
+                verify_file(episodes)
+                verify_steps(episodes, steps)
         for key in sorted(listing.partitions):
             part = listing.partitions[key]
             if len(part.batches) < 2:
