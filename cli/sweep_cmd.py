@@ -61,6 +61,7 @@ def register(app: typer.Typer) -> None:
         num_cpus: float | None = typer.Option(None, "--num-cpus", min=0, help="CPUs per run as a Ray task (default 1; with --ray)."),
         num_gpus: float | None = typer.Option(None, "--num-gpus", min=0, help="GPUs per run as a Ray task (default 0; with --ray)."),
         runs: Path = RunsOption,
+        store: Path = typer.Option(None, "--store", help="The store a family given by name was collected into, as coadapt's --store (default: $SGMORPH_STORE or ./sgmorph-store)."),
         json_out: bool = common.JsonOption,
     ) -> None:
         """Co-adapt every family × method × seed as separate runs; run again with the same command to resume."""
@@ -69,6 +70,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.coadapt.scales import SCALES, ScaleError
         from sgmorph.coadapt.sweep import summary_results, sweep, sweep_specs
         from sgmorph.report.summary import summary_markdown
+        from sgmorph.store import Store
 
         method_list = common.parse_ids(methods, "--methods")
         for method in method_list:
@@ -96,7 +98,7 @@ def register(app: typer.Typer) -> None:
         folder = runs_path(runs)
 
         def work() -> list[Any]:
-            specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision)
+            specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision, Store(common.store_path(store)))
             where = f"Ray ({ray})" if ray is not None else "local pool"
             live = Live(console=common.err_console, transient=True, auto_refresh=False)
 

@@ -168,3 +168,15 @@ def test_a_family_imported_from_its_file_is_known_by_name(lab: Path) -> None:
     assert [m.id for m in find_family("labcrawler", Store("st")).morphologies] == ["lc2", "lc3"]
     (listed,) = cli("envs", "--env", "labcrawler", "--store", "st", "--json")  # type: ignore[misc]
     assert [m["id"] for m in listed["morphologies"]] == ["lc2", "lc3"]
+
+
+def test_a_sweep_knows_the_family_by_path_and_by_the_name_its_store_holds(lab: Path) -> None:
+    rows = cli("sweep", "--env", "lab/labcrawler.json", "--methods", "random", *MICRO, "--runs", "runs", "--json")
+    assert [(r["run_id"], r["state"]) for r in rows] == [(p.name, "finished") for p in Path("runs").iterdir()]  # type: ignore[union-attr]
+    assert rows[0]["run_id"].startswith("labcrawler-random-")  # type: ignore[index]
+    cli("collect", "--env", "lab/labcrawler.json", "--morphology", "lc2", "--episodes", "1", "--max-steps", "5",
+        "--store", "st", "--json")
+    Path("lab/labcrawler.json").unlink()  # from now on only the store knows it
+    rows = cli("sweep", "--env", "labcrawler", "--methods", "random", *MICRO, "--seeds", "1", "--runs", "runs", "--store", "st",
+               "--json")
+    assert rows[0]["state"] == "finished" and rows[0]["run_id"].endswith("-s1")  # type: ignore[index]

@@ -31,6 +31,7 @@ from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, num_cycles
 from sgmorph.coadapt.results import run_results
 from sgmorph.coadapt.scales import Scale
 from sgmorph.errors import SgmorphError
+from sgmorph.morphology.resolve import FamilyStore, find_family
 
 RAY_INSTALL = "--ray needs Ray, an optional extra: pip install 'sgmorph[ray]'"
 
@@ -44,10 +45,13 @@ class SweepError(SgmorphError):
 
 
 def sweep_specs(envs: Sequence[str], methods: Sequence[str], seeds: Sequence[int], scale_name: str, scale: Scale,
-                precision: str = "auto") -> list[RunSpec]:
-    """The runs of a sweep: every family × method × seed, in that order (RunError for a bad one)."""
-    specs = [RunSpec(env, method, scale_name, scale, seed, 0.0, precision)
-             for env, method, seed in itertools.product(envs, methods, seeds)]
+                precision: str = "auto", store: FamilyStore | None = None) -> list[RunSpec]:
+    """The runs of a sweep: every family × method × seed, in that order (RunError for a bad one).
+    A family is what `--env` names for every command (sgmorph.morphology.find_family: a name,
+    one `store` holds, or the path of a family .json); its runs are named after it."""
+    families = [find_family(env, store) for env in envs]
+    specs = [RunSpec(family.name, method, scale_name, scale, seed, 0.0, precision, family)
+             for family, method, seed in itertools.product(families, methods, seeds)]
     seen: set[str] = set()
     for spec in specs:
         if spec.run_id in seen:
