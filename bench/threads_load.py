@@ -168,7 +168,7 @@ def report(results: dict[str, dict[str, dict[str, list[float]]]], load_before: t
             worst = max(worst, med["default"] / best)
     from sgmorph_cli import common
 
-    return {"cpus": os.cpu_count(), "default_threads": common.default_threads(),
+    return {"cpus": os.cpu_count(), "default_threads": common.DEFAULT_THREADS,
             "load_average_before_after": [round(load_before[0], 2), round(load_after[0], 2)],
             "results": table, "default_worst_ratio_to_best": round(worst, 2)}
 

@@ -204,17 +204,16 @@ def progress(*columns: ProgressColumn | str, hidden: bool = False) -> Iterator[P
             raise
 
 
-def default_threads() -> int:
-    """torch threads of a command without --threads: one. These networks are small, so a
-    second thread buys little on an idle machine and loses much beside a busy core (on the
-    quiet 2-core Xeon host 1 thread was within x1.6 of the best setting idle and the best
-    beside a busy core; 2 passive threads x2.6 idle: docs/benchmarks.md, "Threads under load")."""
-    return 1
+DEFAULT_THREADS = 1
+"""torch threads of a command without --threads. These networks are small, so a second thread
+buys little on an idle machine and loses much beside a busy core (on the quiet 2-core Xeon
+host 1 thread was within x1.65 of the best setting idle and within x1.01 beside a busy core:
+docs/benchmarks.md, "Threads under load")."""
 
 
 def set_threads(threads: int | None, config_threads: int = 0) -> None:
     """Give torch the threads of --threads, else of the config's num_threads (when above 0),
-    else default_threads(); 0 keeps torch's default. Every command that runs torch calls
+    else DEFAULT_THREADS; 0 keeps torch's default. Every command that runs torch calls
     this, once, before its work.
 
     More threads (--threads N) hold up under load because sgmorph_cli sets
@@ -223,7 +222,7 @@ def set_threads(threads: int | None, config_threads: int = 0) -> None:
     passive x1.0-1.2 (docs/benchmarks.md, "Threads under load")."""
     import torch
 
-    chosen = threads if threads is not None else (config_threads or default_threads())
+    chosen = threads if threads is not None else (config_threads or DEFAULT_THREADS)
     if chosen:
         torch.set_num_threads(chosen)
 
