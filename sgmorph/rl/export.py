@@ -22,12 +22,7 @@ import torch
 
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, find_family
-from sgmorph.morphology.task import (
-    ANGULAR_VELOCITY_SCALE,
-    CONTROL_DT,
-    JOINT_VELOCITY_SCALE,
-    LINEAR_VELOCITY_SCALE,
-)
+from sgmorph.morphology.task import CONTROL_DT, GLOBAL_SCALE, JOINT_VELOCITY_SCALE
 from sgmorph.outputs import OutputError, write_atomic, write_text_atomic
 from sgmorph.rl.models import load_specialist, model_folder
 from sgmorph.rl.sac import Specialist
@@ -90,35 +85,38 @@ def actor_graph(specialist: Specialist, name: str) -> Any:
 
 def observation_layout(morphology: Morphology) -> list[dict[str, Any]]:
     """One entry per observation element: its index, name, the raw quantity and the scale it is
-    multiplied by (observation = scale * raw; sgmorph.morphology.task)."""
+    multiplied by (observation = scale * raw): the scales of global_state and node_states
+    (sgmorph.morphology.task), which build the env's observation."""
+    layout = list(zip(
+        ("torso.height", "torso.x_velocity", "torso.pitch", "torso.pitch_rate", "torso.z_velocity"),
+        ("torso height minus its start height (m)", "torso velocity along x, forward (m/s)",
+         "torso pitch about y (rad)", "torso pitch rate (rad/s)", "torso velocity along z, up (m/s)"),
+        GLOBAL_SCALE.tolist(),
+    ))
     motor_range = float(morphology.motor["range"])
-    layout = [
-        ("torso.height", "torso height minus its start height (m)", 1.0),
-        ("torso.x_velocity", "torso velocity along x, forward (m/s)", LINEAR_VELOCITY_SCALE),
-        ("torso.pitch", "torso pitch about y (rad)", 1.0),
-        ("torso.pitch_rate", "torso pitch rate (rad/s)", ANGULAR_VELOCITY_SCALE),
-        ("torso.z_velocity", "torso velocity along z, up (m/s)", LINEAR_VELOCITY_SCALE),
-    ]
     for node in morphology.graph.nodes:
         layout += [(f"{node}.position", f"{node} joint angle from its rest angle (rad)", 1.0 / motor_range),
                    (f"{node}.velocity", f"{node} joint velocity (rad/s)", JOINT_VELOCITY_SCALE)]
     return [{"index": i, "name": name, "raw": raw, "scale": scale} for i, (name, raw, scale) in enumerate(layout)]
 
 
-def sidecar(morphology: Morphology, design: np.ndarray, meta: dict[str, Any], onnx_file: Path,
+def sidecar(morphology: Morphology, design: np.ndarray, model_id: str, onnx_file: Path,
             digest: str) -> dict[str, Any]:
     """The sidecar JSON: the robot, the observation layout and normalisation, the action scaling."""
     from sgmorph.sim.builder import limbs_for_design
     from sgmorph.sim.env import MorphEnv
 
     motor = morphology.motor
-    env = MorphEnv(morphology, design)
-    start_height = float(env.start_height)
-    env.close()
+    env = MorphEnv(morphology, design)  # the start height and observation size are the env's
+    try:
+        start_height = float(env.start_height)
+        observation_size = int(env.observation_space.shape[0])
+    finally:
+        env.close()
     limbs = limbs_for_design(morphology, design)
     return {
         "format": SIDECAR_FORMAT,
-        "model_id": meta["model_id"],
+        "model_id": model_id,
         "onnx": {"file": onnx_file.name, "sha256": digest, "opset": OPSET, "input": "observation",
                  "output": "action", "deterministic": True},
         "family": morphology.family,
@@ -127,7 +125,7 @@ def sidecar(morphology: Morphology, design: np.ndarray, meta: dict[str, Any], on
         "params": morphology.design_space.as_dict(design),
         "control_dt": CONTROL_DT,
         "observation": {
-            "size": 5 + 2 * morphology.dof,
+            "size": observation_size,
             "formula": "observation[i] = scale[i] * raw[i], float32; raw quantities in SI units",
             "start_height": start_height,
             "layout": observation_layout(morphology),
@@ -166,7 +164,7 @@ def export_onnx(store: Store, model_id: str, path: str | Path | None = None) -> 
     design = morphology.validate_design(meta["design"])
     data = actor_graph(specialist, model_id).SerializeToString()
     written = write_atomic(target, lambda tmp: tmp.write_bytes(data))
-    side = sidecar(morphology, design, {"model_id": model_id}, written, hashlib.sha256(data).hexdigest())
+    side = sidecar(morphology, design, model_id, written, hashlib.sha256(data).hexdigest())
     side_file = write_text_atomic(sidecar_path(written), json.dumps(side, indent=2) + "\n")
     return {"model_id": model_id, "onnx": str(written), "sidecar": str(side_file), "family": morphology.family,
             "morphology": morphology.id, "design": side["design"]}
