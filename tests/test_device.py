@@ -8,6 +8,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -150,9 +151,14 @@ def test_checkpoints_round_trip_through_device_aware_loading(store: Path) -> Non
     again, _ = load_specialist(folder, device=CPU)
     for name, t in spec.tensors().items():  # weights, targets and Adam moments and steps
         torch.testing.assert_close(again.tensors()[name], t, rtol=0, atol=0)
-    for group in again.optimizer.param_groups:
-        for p in group["params"]:
-            assert all(v.device == p.device for v in again.optimizer.state[p].values())
+    elsewhere = Specialist(11, 3, config.sac, torch.device("meta"))  # a device other than the one that saved it
+    with warnings.catch_warnings():  # weights copied onto meta parameters are no-ops; the Adam state is moved
+        warnings.simplefilter("ignore", UserWarning)
+        elsewhere.load_tensors(spec.tensors())
+    for model in (again, elsewhere):
+        params = [p for group in model.optimizer.param_groups for p in group["params"]]
+        assert all(model.optimizer.state[p] for p in params)  # every parameter has its Adam state back
+        assert all(v.device == p.device for p in params for v in model.optimizer.state[p].values())
     batch = buf.sample(16, torch.Generator().manual_seed(1))
     torch.manual_seed(5)
     first = to_floats(spec.update(batch))
