@@ -171,8 +171,10 @@ def test_export_errors_are_one_line(trained, tmp_path: Path, monkeypatch: pytest
     root, shown = trained
     base = ["export", "--model", shown["model_id"], "--store", str(root)]
     assert "must end in .onnx" in invoke(*base, "-o", str(tmp_path / "p.pt")).output
-    assert invoke(*base, "--format", "tflite").exit_code == 2
-    assert "no model 'nope'" in invoke("export", "--model", "nope", "--store", str(root)).output
+    # each with -o in tmp_path, so that the last assertion sees a file any of them wrote
+    assert invoke(*base, "--format", "tflite", "-o", str(tmp_path / "p.onnx")).exit_code == 2
+    assert "no model 'nope'" in invoke("export", "--model", "nope", "-o", str(tmp_path / "p.onnx"),
+                                       "--store", str(root)).output
     monkeypatch.setitem(sys.modules, "onnx", None)  # as if the onnx extra were not installed
     result = invoke(*base, "-o", str(tmp_path / "p.onnx"))
     assert result.exit_code == 1 and "pip install 'sgmorph[onnx]'" in result.output

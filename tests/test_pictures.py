@@ -112,7 +112,6 @@ def test_render_episode_writes_a_real_time_gif_of_the_robot(filmed, tmp_path: Pa
     assert len(frames) == 21  # every third of 61 states, the last included
     with Image.open(out) as image:
         assert image.info["duration"] == 50  # 3 steps of 16.5 ms: real time
-    Image.fromarray(frames[10]).save(tmp_path / "frame.png")
     for frame in frames:
         assert robot_pixels(frame).sum() > 500  # the robot is in every frame
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 1.0  # and it moves
