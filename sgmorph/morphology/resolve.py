@@ -69,14 +69,14 @@ def stored_family(name: str, rows: list[dict[str, Any]], root: str) -> Family:
             "give --env the path of its .json file"
         )
     families = [family_from_spec(spec, f"{root}: family {name!r}") for spec in specs.values()]
-    morphologies: dict[str, Morphology] = {}
-    for fam in families:
-        for m in fam.morphologies:
-            morphologies.setdefault(m.id, m)
-    stored_ids = {row["morphology"] for row in rows}
     newest = families[0]
-    extra = [m for mid, m in morphologies.items() if mid in stored_ids and mid not in {x.id for x in newest.morphologies}]
-    return Family(newest.name, newest.description, f"{root} (stored)", newest.morphologies + tuple(extra))
+    stored_ids = {row["morphology"] for row in rows} - {m.id for m in newest.morphologies}
+    extra: dict[str, Morphology] = {}  # each stored graph the newest spec lacks, from the newest older spec with it
+    for fam in families[1:]:
+        for m in fam.morphologies:
+            if m.id in stored_ids:
+                extra.setdefault(m.id, m)
+    return Family(newest.name, newest.description, f"{root} (stored)", newest.morphologies + tuple(extra.values()))
 
 
 def check_stored(family: Family, rows: list[dict[str, Any]], root: str) -> None:
