@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, num_cycles
+from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, cycle_at, num_cycles
 from sgmorph.coadapt.results import run_results
 from sgmorph.coadapt.scales import Scale
 from sgmorph.errors import SgmorphError
@@ -99,8 +99,6 @@ class RunStatus:
 
     def episodes_before(self, cycle: int) -> int:
         """Episodes of the cycles before `cycle` (0-based), as planned: they are committed once it starts."""
-        from sgmorph.coadapt.plan import cycle_at
-
         return sum(cycle_at(self.spec, i).episodes for i in range(cycle))
 
     def take(self, result: dict[str, Any]) -> None:
