@@ -14,7 +14,7 @@ import torch
 from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
 from sgmorph.interrupts import Interrupted, explain, stop_requests
-from sgmorph.morphology import Morphology, design_id, find_family
+from sgmorph.morphology import Family, Morphology, design_id, find_family
 from sgmorph.nn.device import CPU, generator_on, to_device
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
@@ -65,10 +65,15 @@ def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU)
             for k, d in enumerate(designs)]
 
 
-def family_replay(store: Store, family: str, morphology_ids: Sequence[str] | None = None,
+def resolve_family(family: str | Family, store: Store) -> Family:
+    """`family` as find_family knows it; a Family already resolved is not looked up again."""
+    return family if isinstance(family, Family) else find_family(family, store)
+
+
+def family_replay(store: Store, family: str | Family, morphology_ids: Sequence[str] | None = None,
                   device: torch.device = CPU) -> tuple[GraphReplay, list[str]]:
     """The generalist's replay over every stored morphology of `family` (or only those listed), on `device`."""
-    fam = find_family(family, store)
+    fam = resolve_family(family, store)
     family = fam.name
     stored = [r["morphology"] for r in store.morphologies(family)]
     chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
@@ -116,7 +121,7 @@ def check_architecture(parent: GraphSACConfig, wanted: GraphSACConfig) -> None:
 
 def train_generalist(
     store: Store,
-    family: str,
+    family: str | Family,
     config: LearningConfig | None = None,
     iterations: int | None = None,
     resume: bool = False,
@@ -138,13 +143,13 @@ def train_generalist(
     (its model.json and registry record marked "interrupted") and Interrupted says so; --resume
     continues it.
     """
-    fam = find_family(family, store)  # an unknown family is named as such, not as one without data
+    fam = resolve_family(family, store)  # an unknown family is named as such, not as one without data
     family = fam.name
     config = config or (resumed_config(store, family) if resume else LearningConfig())
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
-    replay, morphologies = family_replay(store, family, morphology_ids, device)
+    replay, morphologies = family_replay(store, fam, morphology_ids, device)
     params_per_node = fam.morphology(morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
     if resume:
@@ -220,8 +225,7 @@ def distill_specialist(
         record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
         gen, _ = load_generalist(model_folder(store, record), device=device)
         snapshot = store.snapshot()
-        transitions = store.load_transitions(morphology.family, morphology.id)
-        transitions = Transitions(**{k: to_device(v, device) for k, v in vars(transitions).items()})
+        transitions = store.load_transitions(morphology.family, morphology.id).to(device)
         states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
         specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
     except KeyboardInterrupt as exc:  # nothing is saved before the end: a rerun starts again

@@ -19,6 +19,7 @@ import pyarrow.compute as pc
 import torch
 
 from sgmorph.errors import StoreError
+from sgmorph.nn.device import to_device
 from sgmorph.store.episode import GLOBAL_DIM, NODE_DIM
 from sgmorph.store.files import open_parquet, reading
 from sgmorph.store.listing import Partition
@@ -58,7 +59,9 @@ class Transitions:
         return Transitions(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
     def to(self, device: torch.device | str) -> "Transitions":
-        return Transitions(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        """These transitions on `device` (a GPU's copy through pinned memory, see to_device)."""
+        device = torch.device(device)
+        return Transitions(**{f.name: to_device(getattr(self, f.name), device) for f in fields(self)})
 
 
 def _tensor(column: pa.ChunkedArray, shape: tuple[int, ...]) -> torch.Tensor:
