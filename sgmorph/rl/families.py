@@ -11,6 +11,7 @@ import torch
 from sgmorph.config import LearningConfig, load_config
 from sgmorph.interrupts import explain
 from sgmorph.morphology import find_family
+from sgmorph.nn.device import CPU
 from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
 from sgmorph.store import Store
 
@@ -37,11 +38,12 @@ def train_generalists(
     morphology_ids: Sequence[str] | None = None,
     seed: int | None = None,
     progress: FamilyProgress | None = None,
-    device: torch.device = torch.device("cpu"),
+    device: torch.device = CPU,
 ) -> list[dict[str, Any]]:
     """train_generalist for `family`, else for every family in the store (in name order), each
     with its run_config, on `device`; one result dict per family. NoDataError if the store holds no episodes."""
-    families = [find_family(family, store).name] if family else sorted({r["family"] for r in store.morphologies()})
+    resolved = find_family(family, store) if family else None  # a path names its family once, here
+    families = [resolved.name] if resolved is not None else sorted({r["family"] for r in store.morphologies()})
     if not families:
         raise NoDataError(f"the store {store.root} holds no episodes; run `sgmorph collect` first")
     results = []
@@ -53,7 +55,7 @@ def train_generalists(
             progress(name, it, total, metrics)  # type: ignore[misc]  # only passed when given
 
         try:
-            results.append(train_generalist(store, name, config, iterations, resume, morphology_ids, seed,
+            results.append(train_generalist(store, resolved or name, config, iterations, resume, morphology_ids, seed,
                                             show if progress is not None else None, device))
         except KeyboardInterrupt as exc:
             if not results:
