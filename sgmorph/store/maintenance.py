@@ -250,10 +250,9 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
 
 
 def _merge(part: Partition, group: list[int], dof: int) -> str:
-    """Write the batches at positions `group` as one compacted pair of files; return its batch."""
+    """Write the batches at positions `group` (verified by compact before) as one compacted pair
+    of files; return its batch."""
     e_schema, s_schema = table_schema("episodes").arrow_schema(), table_schema("steps").arrow_schema(dof)
-    for i in group:  # as written (sha256), before anything of the merge is written
-        verify_steps(part.episodes[i], part.steps[i])
     meta = pa.concat_tables([read_parquet(part.episodes[i]).cast(e_schema) for i in group])
     steps = pa.concat_tables([read_parquet(part.steps[i]).cast(s_schema) for i in group])
     gone = set()
