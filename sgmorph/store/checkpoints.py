@@ -15,7 +15,6 @@ from typing import Any
 
 from safetensors import SafetensorError, safe_open
 
-
 from sgmorph.store.files import file_sha256
 
 HASH_KEY = "checkpoint_sha256"

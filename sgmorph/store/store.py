@@ -233,9 +233,9 @@ class Store:
                     self._con = open_catalog(self.listing)
                 return run_query(self._con, self.listing, sql, consume, timeout)
             except (duckdb.IOException, FileNotFoundError) as exc:
-                if attempt == 2 and isinstance(exc, FileNotFoundError):
-                    raise StoreError(f"{exc.filename}: removed while the query read the store; run it again") from None
                 if attempt == 2:  # not a compaction then: a file that cannot be read, or bad SQL
+                    if isinstance(exc, FileNotFoundError):
+                        raise StoreError(f"{exc.filename}: removed while the query read the store; run it again") from None
                     raise query_error(exc, self.listing) from None
                 self.refresh()  # a compaction removed files of our listing
         raise AssertionError("unreachable")
