@@ -34,7 +34,7 @@ from sgmorph.coadapt.scales import SCALES
 from sgmorph.collect import RandomPolicy, collect, run_episode
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import get_morphology
-from sgmorph.nn.device import CPU, describe_device, resolve_device, to_device
+from sgmorph.nn.device import CPU, describe_device, generator_on, resolve_device, to_device
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
@@ -95,7 +95,7 @@ def time_device(device: torch.device, store: Store, runs: int, mlp_iters: int, g
     g = torch.Generator().manual_seed(0)
     buffer.add(*(torch.randn(10_000, d, generator=g) for d in (spec.obs_dim, spec.action_dim)),
                torch.randn(10_000, generator=g), torch.randn(10_000, spec.obs_dim, generator=g), torch.zeros(10_000))
-    generator = torch.Generator(device=device).manual_seed(0)
+    generator = generator_on(device, 0)
     mlp_s = per_call(lambda: spec.update(buffer.sample(256, generator)), 50, device, runs)
     note(f"{device}: MLP SAC update {1e3 * mlp_s:.2f} ms")
 
