@@ -232,14 +232,14 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
     store.check_exists()
     report = _check(store)
     if fix and report.damaged:
-        moved = Report()
+        quarantined: list[str] = []
         for _ in range(10):  # a quarantined compacted file can reveal the batches it superseded
             _quarantine(store, report)
-            moved.quarantined += report.quarantined
+            quarantined += report.quarantined
             report = _check(store)
             if not report.damaged:
                 break
-        report.quarantined = moved.quarantined
+        report.quarantined = quarantined
     if fix and report.leftovers:
         _remove_leftovers(store, report)
         report.leftovers = []
