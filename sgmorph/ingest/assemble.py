@@ -222,7 +222,7 @@ class EpisodeBuilder:
         one error with how many rows are outside and the worst value."""
         morph, m = self.morphology, self.mapping
         r = float(morph.motor["range"])
-        counts: dict[str, str] = {}
+        counts: list[str] = []
         worst = (0.0, "", 0, 0, 0.0)
         for spec, s in zip(morph.node_specs, q):
             if m.values == "observation":  # already a fraction of the range
@@ -232,7 +232,7 @@ class EpisodeBuilder:
                 fraction = angle / r
             outside = np.abs(fraction) > 1.0 + RANGE_SLACK
             if outside.any():
-                counts[spec.name] = f"{spec.name} in {int(outside.sum())} of {len(outside)} rows"
+                counts.append(f"{spec.name} in {int(outside.sum())} of {len(outside)} rows")
                 i = int(np.argmax(np.abs(fraction)))
                 if abs(fraction[i]) > abs(worst[0]):
                     worst = (float(fraction[i]), spec.name, s.row0 + i, int(s.t[i]), float(angle[i]))
@@ -241,7 +241,7 @@ class EpisodeBuilder:
             value = f"{fraction:.3g} of the range" if m.values == "observation" else f"{angle:.4g} rad ({fraction:.2f} of the range)"
             raise ImportDataError(
                 f"{segment.where}: episode {episode}: joint angles outside the motor range (±{r:g} rad from the rest pose): "
-                f"{', '.join(counts.values())}; worst: {node} at row "
+                f"{', '.join(counts)}; worst: {node} at row "
                 f"{row} (t={(t - t0) / 1e9:.3f} s), {value}; check joints.unit, zero and scale (sgmorph envs --detail), "
                 "or set joints.allow_out_of_range: true"
             )

@@ -25,11 +25,14 @@ class Place:
     episode: int
     t0_ns: int
 
+    def where_at(self, row: int, t_ns: int) -> str:
+        """The file, episode, row and time of a sample."""
+        return f"{self.segment.where}: episode {self.episode}, row {row} (t={(t_ns - self.t0_ns) / 1e9:.3f} s)"
+
     def at(self, row: int, t_ns: int) -> str:
-        return (
-            f"{self.segment.where}: episode {self.episode}, row {row} (t={(t_ns - self.t0_ns) / 1e9:.3f} s): "
-            f"{f'topic {self.topic} field' if self.topic else 'column'} '{self.field}' ({self.sig.where})"
-        )
+        """`where_at`, and the field the sample is of."""
+        return (f"{self.where_at(row, t_ns)}: "
+                f"{f'topic {self.topic} field' if self.topic else 'column'} '{self.field}' ({self.sig.where})")
 
 
 def time_source(mapping: Mapping, topic: str) -> str:
@@ -47,9 +50,7 @@ def check_times(place: Place, t: np.ndarray, first_row: int, source: str) -> Non
     if back.size:
         i = int(back[0]) + 1
         raise ImportDataError(
-            f"{place.segment.where}: episode {place.episode}, row {first_row + i} "
-            f"(t={(int(t[i]) - place.t0_ns) / 1e9:.3f} s): {source}: timestamp goes backwards by "
-            f"{(t[i - 1] - t[i]) / 1e9:.6f} s"
+            f"{place.where_at(first_row + i, int(t[i]))}: {source}: timestamp goes backwards by {(t[i - 1] - t[i]) / 1e9:.6f} s"
         )
 
 
