@@ -147,8 +147,9 @@ def test_a_gpu_checkpoint_loads_on_the_cpu_and_back(store: Store) -> None:
         torch.testing.assert_close(back.tensors()[name], value, rtol=0, atol=0)
     for group in back.optimizer.param_groups:
         for p in group["params"]:
-            assert p.device == GPU and all(v.device == GPU for v in back.optimizer.state[p].values())
-    batch = policy.replay.sample(32, torch.Generator(GPU).manual_seed(2))
+            state = back.optimizer.state[p]  # a defaultdict: an empty state would pass all() unseen
+            assert p.device == GPU and state and all(v.device == GPU for v in state.values())
+    batch = policy.replay.sample(32, generator_on(GPU, 2))
     torch.manual_seed(3)
     expected = to_floats(policy.specialist.update(batch))
     torch.manual_seed(3)
