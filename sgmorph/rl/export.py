@@ -3,8 +3,8 @@
 The ONNX graph is the specialist's actor evaluated deterministically, a = tanh(mean(s)):
 Gemm + Relu per hidden layer, a last Gemm, the first N outputs (the means), Tanh. It is
 written with the `onnx` package's helper API rather than torch.onnx: torch 2.13's exporter
-needs onnxscript as well, and an MLP is six kinds of node. Input "observation" [batch,
-5 + 2N] float32, output "action" [batch, N] in [-1, 1].
+needs onnxscript as well, and the graph has four kinds of node (Gemm, Relu, Slice, Tanh).
+Input "observation" [batch, 5 + 2N] float32, output "action" [batch, N] in [-1, 1].
 
 Beside it, a sidecar JSON says how to build the observation from the robot's sensors, how to
 turn the action into joint torques, and which robot (G, ξ) the policy was trained for.
