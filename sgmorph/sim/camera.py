@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sgmorph.sim.builder import ROOT_JOINTS
 from sgmorph.sim.bullet import pybullet as p
 
 WIDTH, HEIGHT = 640, 400
@@ -23,8 +24,8 @@ FIELD_OF_VIEW = 10.0
 """Vertical field of view (degrees) of the long lens."""
 ELEVATION = 3.0
 """Degrees the camera looks down from the horizontal."""
-TORSO_LINK = 2
-"""The link of the torso: it hangs from the last of the three virtual root joints."""
+TORSO_LINK = ROOT_JOINTS - 1
+"""The link of the torso: it hangs from the last of the virtual root joints."""
 
 
 @dataclass(frozen=True)
