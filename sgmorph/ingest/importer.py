@@ -26,6 +26,7 @@ from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.spec import is_family_path
 from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store
+from sgmorph.store.files import file_sha256
 
 FORMATS = ("rosbag2", "mcap", "csv", "parquet", "hdf5")
 READERS: dict[str, Callable[..., list[Segment]]] = {
@@ -118,21 +119,12 @@ def data_files(path: Path, fmt: str) -> list[Path]:
     return source_files(path, fmt)
 
 
-def file_hash(path: Path) -> str:
-    """sha256 over the bytes of one file (its name is not part of it)."""
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return "sha256:" + digest.hexdigest()
-
-
 def content_hashes(path: Path, fmt: str) -> tuple[str, list[str]]:
     """(content hash, per-file hashes) of a recording, over the recorded data only: no file or
     folder name is part of them, so a renamed copy, or the .mcap/.db3 file of a bag folder
     imported before, hashes as the data it holds. One data file: its own hash (what
     `sha256sum` prints); several: the hash of their sorted hashes."""
-    files = sorted(file_hash(f) for f in data_files(path, fmt))
+    files = sorted("sha256:" + file_sha256(f) for f in data_files(path, fmt))
     if len(files) == 1:
         return files[0], files
     return "sha256:" + hashlib.sha256("\n".join(files).encode()).hexdigest(), files

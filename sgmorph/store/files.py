@@ -193,6 +193,7 @@ def verify_file(path: Path) -> None:
 
 
 def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes, hex (what `sha256sum` prints), read 1 MiB at a time."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(1 << 20):
