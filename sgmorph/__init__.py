@@ -2,4 +2,6 @@
 
 __version__ = "0.1.0"
 
-import sgmorph.sim  # noqa: E402  registers the shipped families with gymnasium (sgmorph.sim.registration)
+from sgmorph.gymnasium_envs import register_envs  # noqa: E402
+
+register_envs()  # sgmorph/<family>-v0 for gymnasium.make

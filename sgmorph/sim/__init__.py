@@ -2,8 +2,5 @@
 
 from sgmorph.sim.env import EPISODE_STEPS, MorphEnv, make_env
 from sgmorph.morphology.task import locomotion_reward
-from sgmorph.sim.registration import register_envs
-
-register_envs()
 
 __all__ = ["EPISODE_STEPS", "MorphEnv", "locomotion_reward", "make_env"]

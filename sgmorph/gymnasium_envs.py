@@ -3,16 +3,19 @@
 
 Gymnasium (1.x) loads no plugins through package entry points; `gymnasium.make` imports the
 module named before a colon instead, so `gymnasium.make("sgmorph:sgmorph/halfcheetah-v0", ...)`
-works without importing sgmorph first."""
+works without importing sgmorph first. Registering imports gymnasium only: PyBullet and the
+env load when an env is first made."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import gymnasium as gym
 
 from sgmorph.morphology.spec import BUILTIN_FAMILIES
-from sgmorph.sim.env import MorphEnv, make_env
+
+if TYPE_CHECKING:
+    from sgmorph.sim.env import MorphEnv
 
 NAMESPACE = "sgmorph"
 
@@ -26,6 +29,8 @@ def make(family: str, morphology: str, design: Sequence[float] | str, seed: int 
          render_mode: str | None = None) -> MorphEnv:
     """gymnasium's entry point: the env of one graph (`morphology`, its id) of `family` with
     `design` (values in the order of the design parameters, or 'random', drawn with `seed`)."""
+    from sgmorph.sim.env import make_env
+
     return make_env(family, morphology, design, seed, render_mode)
 
 
