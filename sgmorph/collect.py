@@ -10,7 +10,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
-from sgmorph.interrupts import Aborted, Interrupted
+from sgmorph.interrupts import Aborted, Interrupted, whole
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv
 from sgmorph.store import Episode, Store
@@ -112,8 +112,9 @@ def collect(
             stats = policy.observe(ep) or {}
             committed: list[str] = []
             if len(pending) >= flush_every or k == episodes - 1:
-                committed, pending = store.write_episodes(morphology, x, pending), []
-                ids += committed
+                with whole():  # a Ctrl-C here comes after the commit, not between its two files
+                    committed, pending = store.write_episodes(morphology, x, pending), []
+                    ids += committed
             if progress is not None:
                 progress({"episode": k + 1, "episodes": episodes, "steps": len(ep), "return": ep.episode_return,
                           "committed": committed, **stats})

@@ -95,6 +95,18 @@ def stop_requests() -> Iterator[StopRequest]:
             signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def whole() -> Iterator[None]:
+    """A block that the first Ctrl-C does not cut in two (a batch's commit: its steps file
+    written, its episodes file not yet): that Ctrl-C is raised as KeyboardInterrupt when the
+    block ends; a second one still aborts at once."""
+    with stop_requests() as stop:
+        stop.keeping = True
+        yield
+    if stop.requested:
+        raise KeyboardInterrupt()
+
+
 def explain(exc: KeyboardInterrupt, what: str) -> KeyboardInterrupt:
     """The exception to raise for a Ctrl-C caught around a run: an Aborted as it is, else an
     Interrupted whose message is the caught one's (if it has one) followed by `what`."""

@@ -185,3 +185,34 @@ def test_a_second_ctrl_c_aborts_at_once(small_store: Path) -> None:
     assert said == ["interrupted: aborted by a second Ctrl-C; only what was already committed or saved is kept"]
     assert Store(small_store).models() == []  # the save the first Ctrl-C asked for never started
     strictly_valid(small_store)
+
+
+def test_a_ctrl_c_between_a_batchs_two_files_waits_for_its_commit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Ctrl-C arrives right after a batch's steps file is written, before its episodes file:
+    the batch still commits whole, the store holds no leftover, and collect says so."""
+    import sgmorph.store.store as store_module
+    from sgmorph import interrupts
+    from sgmorph.interrupts import Interrupted
+
+    real, pressed = store_module.write_parquet_atomic, []
+
+    def write_then_ctrl_c(path: Path, *args: object, **kwargs: object) -> None:
+        real(path, *args, **kwargs)
+        if "steps" in path.parts and not pressed:  # once: the first batch's steps file
+            pressed.append(path)
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(store_module, "write_parquet_atomic", write_then_ctrl_c)
+    before = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupts.install()
+    store = Store(tmp_path / "store")
+    m = get_morphology("halfcheetah", "hc2")
+    try:
+        with pytest.raises(Interrupted, match="committed 2 finished episodes"):
+            collect(store, m, "random", 4, RandomPolicy(m.dof, seed=0), seed=0, flush_every=2, max_steps=5)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    report = validate(Store(store.root), strict=True)
+    assert report.ok, report.problems
+    assert report.episodes == 2
