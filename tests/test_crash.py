@@ -11,6 +11,7 @@ import os
 import random
 import signal
 import subprocess
+import tempfile
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -50,8 +51,9 @@ def _committed(text: str) -> set[str]:
 def _kill_at_random(cmd: list[str], marker: str, delay: float, stream: str) -> tuple[str, int]:
     """Start `cmd`, wait for its first line starting with `marker` on `stream`, then SIGKILL it
     after `delay` seconds; return everything it wrote on `stream` and its exit status."""
-    pipe, null = subprocess.PIPE, subprocess.DEVNULL
-    proc = subprocess.Popen(cmd, stdout=pipe if stream == "stdout" else null, stderr=pipe if stream == "stderr" else null,
+    pipe = subprocess.PIPE
+    other = tempfile.TemporaryFile("w+")  # the stream not read: kept, so that a failure shows it
+    proc = subprocess.Popen(cmd, stdout=pipe if stream == "stdout" else other, stderr=pipe if stream == "stderr" else other,
                             text=True, env={**os.environ, "COLUMNS": "4000"})
     source = proc.stdout if stream == "stdout" else proc.stderr
     assert source is not None
@@ -64,7 +66,8 @@ def _kill_at_random(cmd: list[str], marker: str, delay: float, stream: str) -> t
     proc.send_signal(signal.SIGKILL)
     rest = source.read()
     proc.wait(timeout=30)
-    return "".join(seen) + rest, proc.returncode
+    other.seek(0)
+    return "".join(seen) + rest + other.read(), proc.returncode
 
 
 def _check_after_kill(root: Path, reported: set[str]) -> int:
