@@ -14,6 +14,7 @@ from sgmorph_cli import quickstart_cmd
 from sgmorph_cli import sim_cmd
 from sgmorph_cli import store_cmd
 from sgmorph_cli import sweep_cmd
+from sgmorph_cli import verify_cmd
 
 app = typer.Typer(
     name="sgmorph",
@@ -50,6 +51,7 @@ learn_cmd.register(app)
 coadapt_cmd.register(app)
 sweep_cmd.register(app)
 export_cmd.register(app)
+verify_cmd.register(app)
 
 
 def main() -> None:

@@ -18,22 +18,17 @@ others go on.
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import os
-import queue as queue_module
-import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Sequence
 
 from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, cycle_at, num_cycles
 from sgmorph.coadapt.results import run_results
 from sgmorph.coadapt.scales import Scale
 from sgmorph.errors import SgmorphError
+from sgmorph.jobs import JobError, one_line, run_jobs
 from sgmorph.morphology.resolve import FamilyStore, find_family
-
-RAY_INSTALL = "--ray needs Ray, an optional extra: pip install 'sgmorph[ray]'"
 
 Event = dict[str, Any]
 """{"run": run id, "event": "start" | "pretrain" | "cycle" | "episode" | "end", ...}; "end" has
@@ -137,135 +132,35 @@ def brief(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if k != "cycles"}
 
 
-def one_line(exc: BaseException) -> str:
-    """An error as one line: our own errors by their message, others with their type."""
-    text = " ".join(str(exc).split())
-    return text if isinstance(exc, SgmorphError) else f"{type(exc).__name__}: {text}"
+@dataclass(frozen=True)
+class RunJob:
+    """One run of the sweep as a job of sgmorph.jobs."""
+
+    runs: str
+    spec: RunSpec
+    threads: int
+    device: str
+
+    @property
+    def key(self) -> str:
+        return self.spec.run_id
 
 
-def execute_run(runs: str, spec: RunSpec, threads: int, device: str, report: Callable[[Event], None]) -> Event:
-    """Run (or resume) one run with `coadapt` on `device` (a --device setting, resolved where the
-    run runs: `auto` is that node's GPU), sending its progress to `report`; return its end
-    event. Any exception fails this run only: the sweep goes on with the others."""
+def execute_run(job: RunJob, report: Callable[[Event], None]) -> Event:
+    """Run (or resume) one run with `coadapt` on the job's device (a --device setting, resolved
+    where the run runs: `auto` is that node's GPU), sending its progress to `report`; return its
+    end event. Any exception fails this run only: the sweep goes on with the others."""
     from sgmorph.coadapt.loop import coadapt
     from sgmorph.nn.device import resolve_device
 
+    spec = job.spec
     report({"run": spec.run_id, "event": "start", "pid": os.getpid()})
     try:
-        result = coadapt(runs, spec, lambda event: report({"run": spec.run_id, **event}), threads,
-                         resolve_device(device))
+        result = coadapt(job.runs, spec, lambda event: report({"run": spec.run_id, **event}), job.threads,
+                         resolve_device(job.device))
     except Exception as exc:  # a run's failure, whatever it is, is its row's reason
         return {"run": spec.run_id, "event": "end", "state": "failed", "error": one_line(exc)}
     return {"run": spec.run_id, "event": "end", "state": "finished", "result": brief(result)}
-
-
-def default_workers() -> int:
-    """One run per usable core (each run uses one torch thread)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def _exit_with_parent(parent: int) -> None:
-    """End this process when the sweep that started it is gone (killed with SIGKILL, say): an
-    orphaned run would go on writing episodes that the sweep's rerun also collects."""
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.1)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
-def _pool_process(runs: str, spec: RunSpec, threads: int, device: str, events: Any, parent: int) -> None:
-    """A pool process: one run, its events and its end on the queue."""
-    _exit_with_parent(parent)
-    events.put(execute_run(runs, spec, threads, device, events.put))
-
-
-def run_pool(runs: Path, specs: Sequence[RunSpec], threads: int, device: str, workers: int) -> Iterator[Event]:
-    """The runs in at most `workers` processes at a time, one fresh process per run; yields their
-    events. A process that dies without its end event (a crash, a kill) fails its run only."""
-    context = multiprocessing.get_context("spawn")  # no inherited torch or DuckDB state
-    events = context.Queue()
-    pending, running, ended = list(specs), {}, set()
-    try:
-        while pending or running:
-            while pending and len(running) < workers:
-                spec = pending.pop(0)
-                process = context.Process(target=_pool_process, args=(str(runs), spec, threads, device, events, os.getpid()),
-                                          name=f"sgmorph-run-{spec.run_id}", daemon=True)
-                process.start()
-                running[spec.run_id] = process
-            exited = [run for run, p in running.items() if p.exitcode is not None]
-            try:  # an exited process has flushed its events: they are read before its exit is judged
-                event = events.get(timeout=0.3)
-                while True:
-                    ended.update([event["run"]] if event["event"] == "end" else [])
-                    yield event
-                    event = events.get_nowait()
-            except queue_module.Empty:
-                pass
-            for run in exited:
-                process = running.pop(run)
-                process.join()
-                if run not in ended:
-                    yield {"run": run, "event": "end", "state": "failed",
-                           "error": f"its process ended without a result (exit status {process.exitcode})"}
-    finally:
-        for process in running.values():
-            process.kill()
-            process.join()
-
-
-def _ray_task(runs: str, spec: RunSpec, threads: int, device: str, events: Any) -> Event:
-    """A Ray task: one run, its events to the Ray queue. They are sent without waiting for the
-    queue (`Queue.put` would): Ray lends the CPU of a task that waits on another to a further
-    task, so a run waiting on its events would let more runs start than there are CPUs."""
-    return execute_run(runs, spec, threads, device, events.actor.put_nowait.remote)
-
-
-def connect_ray(address: str) -> bool:
-    """Join Ray: `auto` starts a local instance or joins the one `ray start` made on this machine,
-    anything else is a cluster address. True when this call connected (and should disconnect)."""
-    try:
-        import ray
-    except ImportError:
-        raise SweepError(RAY_INSTALL) from None
-    if ray.is_initialized():
-        return False
-    try:
-        ray.init(address=None if address == "auto" else address, log_to_driver=False, logging_level="warning")
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise SweepError(f"--ray {address}: cannot join Ray ({one_line(exc)})") from None
-    return True
-
-
-def run_ray(runs: Path, specs: Sequence[RunSpec], threads: int, device: str, num_cpus: float,
-            num_gpus: float) -> Iterator[Event]:
-    """Each run as one Ray task of `num_cpus` CPUs and `num_gpus` GPUs; yields their events."""
-    import ray
-    from ray.exceptions import RayError
-    from ray.util.queue import Empty, Queue
-
-    events = Queue()
-    task = ray.remote(_ray_task).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0)
-    refs = {task.remote(str(runs), spec, threads, device, events): spec.run_id for spec in specs}
-    try:
-        while refs:
-            ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.3, fetch_local=False)
-            for ref in ready:  # ends first: a run's events still queued say no more than its end
-                run = refs.pop(ref)
-                try:
-                    yield ray.get(ref)
-                except RayError as exc:  # the worker died or the task could not run
-                    yield {"run": run, "event": "end", "state": "failed", "error": one_line(exc)}
-            try:
-                yield from events.get_nowait_batch(events.size())
-            except Empty:  # taken by no one else: the size only grows
-                pass
-    finally:
-        for ref in refs:
-            ray.cancel(ref, force=True)
-        events.shutdown()
 
 
 def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = None, ray: str | None = None,
@@ -284,20 +179,14 @@ def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = N
     todo = [spec for spec in specs if statuses[spec.run_id].state != "finished"]
     if on_change is not None:
         on_change(list(statuses.values()))
-    if todo:
-        disconnect = ray is not None and connect_ray(ray)
-        try:
-            events = (run_ray(root, todo, threads, device, num_cpus, num_gpus) if ray is not None
-                      else run_pool(root, todo, threads, device, min(workers or default_workers(), len(todo))))
-            for event in events:
-                statuses[event["run"]].apply(event)
-                if on_change is not None:
-                    on_change(list(statuses.values()))
-        finally:
-            if disconnect:
-                import ray as ray_module
-
-                ray_module.shutdown()
+    jobs = [RunJob(str(root), spec, threads, device) for spec in todo]
+    try:
+        for event in run_jobs(jobs, execute_run, workers=workers, ray=ray, num_cpus=num_cpus, num_gpus=num_gpus):
+            statuses[event["run"]].apply(event)
+            if on_change is not None:
+                on_change(list(statuses.values()))
+    except JobError as exc:
+        raise SweepError(str(exc)) from None
     return list(statuses.values())
 
 

@@ -1,0 +1,109 @@
+"""`verify`: train proposed designs and random designs of the same graphs from scratch, under
+one budget, and say how often the advice won (docs/advisor.md, "verify")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich import box
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sgmorph.design.verify import Budget
+from sgmorph_cli import common
+from sgmorph_cli.sweep_cmd import parse_seeds
+
+_DEFAULT = Budget()
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def _interval(pair: list[float | None]) -> str:
+    low, high = pair
+    return "–" if low is None or high is None else f"[{low:.2f}, {high:.2f}]"
+
+
+def print_result(result: dict[str, Any], plot: Path | None) -> None:
+    """The verdict table: pairs, wins, win rate, paired test, ratio, rank correlations."""
+    table = Table(title=f"verify {result['verify_id']}: proposals against random designs of the same graph",
+                  title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    table.add_column("95 % interval", justify="right")
+    table.add_row("pairs (proposal, control, seed)", str(result["pairs"]), "")
+    table.add_row("proposal wins", str(result["wins"]), "")
+    table.add_row("win rate", _fmt(result["win_rate"], 2), _interval(result["win_rate_interval"]))
+    table.add_row("paired test p (Wilcoxon, one-sided)", _fmt(result["p_value"], 4), "")
+    table.add_row("mean achieved, proposals", _fmt(result["proposed_mean"]), "")
+    table.add_row("mean achieved, controls", _fmt(result["control_mean"]), "")
+    table.add_row("ratio proposals / controls", _fmt(result["ratio"], 2), "")
+    table.add_row("Spearman ρ score vs achieved", _fmt(result["spearman"], 2), _interval(result["spearman_interval"]))
+    table.add_row("  within graphs", _fmt(result["spearman_within_graph"], 2),
+                  _interval(result["spearman_within_graph_interval"]))
+    common.console.print(table)
+    b = result["budget"]
+    common.console.print(
+        f"achieved = evaluation return: mean of {b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
+        f"after {b['episodes']} training episodes with {b['updates']} SAC updates each, from scratch"
+        + (f"; plot: {plot}" if plot is not None else ""), highlight=False, soft_wrap=True)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("verify")
+    def verify_cmd(
+        proposals: str | None = typer.Option(None, "--proposals", help="Proposal set id (default: the latest `propose` recorded)."),
+        env: str | None = typer.Option(None, "--env", help="Family (needed with --design)."),
+        morphology: str | None = typer.Option(None, "--morphology", help="Graph of the --design values."),
+        designs: list[str] = typer.Option([], "--design", help="Design values v1,v2,... to check instead of a proposal set (repeatable)."),
+        controls: int = typer.Option(2, "--controls", min=1, help="Random designs of the same graph per proposal."),
+        control_seed: int = typer.Option(0, "--control-seed", min=0, help="Seed of the controls' draw (recorded)."),
+        seeds: str = typer.Option("0,1", "--seeds", help="Training seeds, comma-separated: every design is trained once per seed."),
+        episodes: int = typer.Option(_DEFAULT.episodes, "--episodes", min=1, help="Training episodes per design."),
+        updates: int = typer.Option(_DEFAULT.updates, "--updates", min=1, help="SAC updates after each training episode."),
+        max_steps: int = typer.Option(_DEFAULT.max_steps, "--max-steps", min=1, help="Steps per episode (training and evaluation)."),
+        eval_episodes: int = typer.Option(_DEFAULT.eval_episodes, "--eval-episodes", min=1, help="Deterministic evaluation episodes per trained design."),
+        plot: Path | None = typer.Option(None, "--plot", "-o", help="PNG of score against achieved (default: <store>/verify/<id>.png)."),
+        workers: int | None = typer.Option(None, "--workers", min=1, help="Trainings at a time in the local pool (default: one per core)."),
+        ray: str | None = typer.Option(None, "--ray", help="Run the trainings on Ray: auto or a cluster address."),
+        threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each training."),
+        store: Path = typer.Option(None, "--store", help="Store (default: $SGMORPH_STORE or ./sgmorph-store)."),
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Check advice before building: train each proposal and random controls from scratch, compare."""
+        from sgmorph.design.verify import VerifyRequest, plot_verify, prepare, run_verify
+        from sgmorph.store import Store
+
+        if plot is not None:
+            from sgmorph.outputs import png_path
+
+            plot = common.run(lambda: png_path(plot))
+        parsed = []
+        for text in designs:
+            value = common.parse_design(text)
+            if isinstance(value, str):
+                common.usage_error("--design random is what the controls are; give the values to check")
+            parsed.append(value)
+        seed_list = parse_seeds(seeds)
+        root = common.store_path(store)
+        s = common.run(lambda: Store(root, must_exist=True))
+        request = VerifyRequest(env, proposals, morphology, parsed, controls, seed_list, control_seed,
+                                common.run(lambda: Budget(episodes, updates, max_steps, eval_episodes)))
+        plan = common.run(lambda: prepare(s, request))
+        columns = (TextColumn("trainings"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        with common.progress(*columns, hidden=json_out) as bar:
+            task = bar.add_task("verify", total=len(plan.jobs()))
+
+            def show(event: dict[str, Any], done: int, total: int) -> None:
+                bar.update(task, completed=done)
+
+            result = common.run(lambda: run_verify(plan, workers=workers, ray=ray, threads=threads, on_event=show))
+        out = common.run(lambda: plot_verify(result, plot or root / "verify" / f"{result['verify_id']}.png"))
+        result["plot"] = str(out)
+        if json_out:
+            common.print_json(result)
+        else:
+            print_result(result, out)

@@ -1,0 +1,56 @@
+"""The two measures of how well a design did, each defined once.
+
+- A design's *evaluation return* (`evaluation_return`) is the mean return of deterministic
+  evaluation episodes (the mean action of its trained controller, no exploration noise), all
+  of one stated length. `verify`, the advisor's calibration and `store info` use it: it
+  measures the robot, not the luck of one noisy training episode.
+- The paper's *best episodic return* (`best_episodic_return`) is the best return of any
+  training episode of the design, the statistic of the paper's Fig. 3. It stays where the
+  paper's results are reproduced (`report`, the co-adaptation results, the GNN predictor's
+  dataset).
+
+Evaluation episodes are stored with the purpose "evaluation" in their provenance
+(`EVALUATION`); training skips them unless asked.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Sequence
+
+import numpy as np
+
+EVALUATION = "evaluation"
+"""The purpose of deterministic evaluation episodes (the provenance key `purpose`)."""
+TRAINING = "training"
+"""The purpose of every other episode (also of episodes stored without a purpose)."""
+
+
+def evaluation_return(returns: Sequence[float]) -> float:
+    """A design's evaluation return: the mean return of its deterministic evaluation episodes."""
+    if len(returns) == 0:
+        raise ValueError("an evaluation return needs at least one evaluation episode")
+    return float(np.mean(np.asarray(returns, dtype=np.float64)))
+
+
+def best_episodic_return(returns: Sequence[float]) -> float:
+    """The paper's best episodic return (its Fig. 3): the best return of a design's episodes."""
+    if len(returns) == 0:
+        raise ValueError("a best episodic return needs at least one episode")
+    return float(np.max(np.asarray(returns, dtype=np.float64)))
+
+
+def purpose_of(provenance: str | dict[str, Any] | None) -> str:
+    """The purpose recorded in an episode's provenance (JSON text or dict); TRAINING if none."""
+    if isinstance(provenance, str):
+        try:
+            provenance = json.loads(provenance)
+        except json.JSONDecodeError:
+            return TRAINING
+    if not isinstance(provenance, dict):
+        return TRAINING
+    return str(provenance.get("purpose") or TRAINING)
+
+
+PURPOSE_SQL = "coalesce(json_extract_string(provenance, '$.purpose'), 'training')"
+"""The purpose of an episode in SQL over the store's `episodes` view."""
