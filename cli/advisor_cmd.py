@@ -13,12 +13,48 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES, PRECISIONS
+from sgmorph.config import (
+    DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES, DEFAULT_PARTICLES,
+    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, OBJECTIVE_STATES, PRECISIONS,
+    PSO_BOUNDARIES, TWIN_REDUCTIONS,
+)
 from sgmorph_cli import common
 
 StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
-                            help="What the objective averages over: start (step-0 states), trajectory "
+                            help="What the objective averages over: start (step-0 states, the paper's), trajectory "
                                  "(states along stored episodes) or both.")
+StartStatesOption = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective.")
+TwinOption = typer.Option(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
+GapPenaltyOption = typer.Option(DEFAULT_GAP_PENALTY, "--gap-penalty", min=0,
+                                help="Conservatism: the score subtracts this many twin gaps.")
+TrustRadiusOption = typer.Option(DEFAULT_TRUST_RADIUS, "--trust-radius",
+                                 help="Search within this distance of a stored design (RMS, [-1, 1] units; 0: anywhere).")
+BoundaryOption = typer.Option(DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest.")
+ParticlesOption = typer.Option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
+SeedOption = typer.Option(0, "--seed", min=0, help="Seed of PSO, the state subset and selection.")
+ModelOption = typer.Option(None, "--model", help="Generalist model id (default: latest for the family).")
+PrecisionOption = typer.Option(None, "--precision", help="Objective precision in the search: auto, float32 or "
+                               "bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively).")
+
+
+def search_settings(states: str, start_states: int, twin: str, gap_penalty: float, trust_radius: float,
+                    boundary: str, seed: int, precision: str | None = None, particles: int = DEFAULT_PARTICLES,
+                    pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS) -> Any:
+    """The SearchSettings of the options (a value outside a choice is a usage error)."""
+    from sgmorph.design.advisor import SearchSettings
+
+    common.check_choice(states, OBJECTIVE_STATES, "--states")
+    common.check_choice(twin, TWIN_REDUCTIONS, "--twin")
+    common.check_choice(boundary, PSO_BOUNDARIES, "--boundary")
+    common.check_choice(precision, PRECISIONS, "--precision")
+    return common.run(lambda: SearchSettings(particles, pso_iters, start_states, states, twin, gap_penalty,
+                                             trust_radius, boundary, seed, precision, min_episodes))
+
+
+def print_warnings(lines: list[str]) -> None:
+    """The generalist's warnings (interrupted, far from converged) on stderr."""
+    for line in lines:
+        common.err_console.print(f"[bold yellow]warning:[/] {escape(line)}", highlight=False, soft_wrap=True)
 
 
 @contextlib.contextmanager
@@ -55,18 +91,36 @@ def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -
             f"{r['score']:.4g}",
             f"{r['uncertainty']:.3g}",
             str(r["experience"]["episodes"]),
-            "-" if nearest is None else f"{nearest['distance']:.2f}",
+            "-" if nearest is None else f"{nearest['distance']:.2f}{'!' if r.get('far_from_data') else ''}",
         )
     common.console.print(table)
 
 
 def calibration_line(calibration: dict[str, Any]) -> str:
-    """The footer of propose: how well o(ξ, G) orders the stored designs by their performance."""
-    def rho(value: float | None) -> str:
-        return "n/a" if value is None else f"{value:+.2f}"
+    """The footer of propose: how well the score orders the evaluated stored designs (in-sample),
+    with its intervals and verdict, and the latest verify result of the generalist."""
+    def rho(value: float | None, interval: list[float | None]) -> str:
+        if value is None:
+            return "n/a"
+        low, high = interval
+        return f"{value:+.2f}" + ("" if low is None or high is None else f" [{low:+.2f}, {high:+.2f}]")
 
-    return (f"calibration: Spearman ρ(score, best return) {rho(calibration['spearman'])} overall, "
-            f"{rho(calibration['spearman_within_graph'])} within graphs; {calibration['note']}")
+    line = (f"calibration (in-sample): Spearman ρ(score, evaluation return) "
+            f"{rho(calibration['spearman'], calibration['spearman_interval'])} overall, "
+            f"{rho(calibration['spearman_within_graph'], calibration['spearman_within_graph_interval'])} within graphs "
+            f"(95 % bootstrap); {calibration['note']}")
+    verified = calibration.get("verify")
+    if verified is None:
+        return line + "\nnot verified: `sgmorph verify` trains the proposals and random designs of their graphs to check"
+    low, high = verified["win_rate_interval"]
+    ratio = "–" if verified.get("ratio") is None else f"{verified['ratio']:.2f}"
+    return line + (f"\nverified ({verified['verify_id']}): proposals won {verified['wins']} of {verified['pairs']} pairs "
+                   f"against random designs of their graphs ({verified['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), "
+                   f"achieved ratio {ratio}")
+
+
+FAR_CAPTION = ("! nearest stored design farther than {far} (RMS over parameters in [-1, 1] units, a quarter of each "
+               "range): an extrapolation of the generalist")
 
 
 def register(app: typer.Typer) -> None:
@@ -78,16 +132,19 @@ def register(app: typer.Typer) -> None:
         select: str = typer.Option("greedy", "--select", help="greedy, or rank: p(r) ∝ log(k+2) − log(r)."),
         fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
         graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
-        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        particles: int = typer.Option(80, "--particles", min=1, help="PSO particles per graph."),
-        pso_iters: int = typer.Option(50, "--pso-iters", min=1, help="PSO iterations per graph."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States per graph in the objective."),
+        model: str = ModelOption,
+        particles: int = ParticlesOption,
+        pso_iters: int = typer.Option(DEFAULT_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations per graph."),
+        start_states: int = StartStatesOption,
         states: str = StatesOption,
-        min_episodes: int = typer.Option(3, "--min-episodes", min=1,
-                                         help="Episodes a stored design needs to count in the calibration."),
-        seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
-        precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
+        twin: str = TwinOption,
+        gap_penalty: float = GapPenaltyOption,
+        trust_radius: float = TrustRadiusOption,
+        boundary: str = BoundaryOption,
+        min_episodes: int = typer.Option(DEFAULT_MIN_EVALUATIONS, "--min-episodes", min=1,
+                                         help="Evaluation episodes a stored design needs to count in the calibration."),
+        seed: int = SeedOption,
+        precision: str = PrecisionOption,
         threads: int = common.ThreadsOption,
         device: str = common.DeviceOption,
         store: Path = common.StoreOption,
@@ -99,8 +156,8 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store import Store
 
         common.check_choice(select, ("greedy", "rank"), "--select")
-        common.check_choice(precision, PRECISIONS, "--precision")
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
+        settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
+                                   particles, pso_iters, min_episodes)
         common.set_threads(threads)
         chosen_device = common.use_device(device)
 
@@ -112,52 +169,45 @@ def register(app: typer.Typer) -> None:
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
-                return run_propose(
-                    Store(common.store_path(store), must_exist=True),
-                    env,
-                    top=top,
-                    select=select,  # type: ignore[arg-type]
-                    fixes=fixes,
-                    graphs=graph_ids,
-                    model_id=model,
-                    particles=particles,
-                    pso_iters=pso_iters,
-                    start_states=start_states,
-                    seed=seed,
-                    precision=precision,
-                    progress=show,
-                    states=states,
-                    min_episodes=min_episodes,
-                    device=chosen_device,
-                )
+                return run_propose(Store(common.store_path(store), must_exist=True), env, top=top,
+                                   select=select, fixes=fixes, graphs=graph_ids, model_id=model,  # type: ignore[arg-type]
+                                   settings=settings, progress=show, device=chosen_device)
 
         proposal = common.run(action)
         common.print_device(chosen_device)
+        print_warnings(proposal.generalist.warnings(proposal.family))
         calibration = proposal.calibration.to_json()
-        rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
+        rows = [{**r, "calibration": calibration, "generalist": proposal.generalist.to_json(),
+                 "proposal_set": proposal.proposal_set} for r in proposal.rows(top)]
         shortfall = proposal.shortfall(top, graph_ids is not None)
         if json_out:
             common.print_json(rows)
             if shortfall:
                 common.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
             return
-        ties = any(r["within_twin_gap"] for r in rows)
-        print_designs(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})",
-                      "* selected to build next" + ("; ≈ score within the twin gap of the next rank's: "
-                                                    "their order is not resolved" if ties else ""))
+        captions = ["* selected to build next"]
+        if any(r["within_twin_gap"] for r in rows):
+            captions.append("≈ score within the twin gap of the next rank's: their order is not resolved")
+        if any(r["far_from_data"] for r in rows):
+            captions.append(FAR_CAPTION.format(far=_far()))
+        print_designs(rows, f"{proposal.family}: candidates ranked by the advisor's score (model {proposal.model_id})",
+                      "\n".join(captions))
         if shortfall:
             common.console.print(shortfall, highlight=False)
-        common.console.print(calibration_line(calibration), highlight=False)
-        common.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
+        common.console.print(calibration_line(calibration), highlight=False, soft_wrap=True)
+        common.console.print(f"recorded as proposal set {proposal.proposal_set} "
+                             f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
 
     @app.command("score")
     def score(
         env: str = typer.Option(..., "--env", help="Family."),
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) of the designs."),
         design: list[str] = typer.Option(..., "--design", help="A design v1,v2,... (repeatable)."),
-        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        model: str = ModelOption,
+        start_states: int = StartStatesOption,
         states: str = StatesOption,
+        twin: str = TwinOption,
+        gap_penalty: float = GapPenaltyOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
         threads: int = common.ThreadsOption,
         device: str = common.DeviceOption,
@@ -168,7 +218,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import score_designs
         from sgmorph.store import Store
 
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
+        settings = search_settings(states, start_states, twin, gap_penalty, DEFAULT_TRUST_RADIUS, DEFAULT_BOUNDARY, seed)
         common.set_threads(threads)
         designs = []
         for text in design:
@@ -179,30 +229,40 @@ def register(app: typer.Typer) -> None:
         chosen_device = common.use_device(device)
 
         rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
-                                                designs, model, start_states, seed, states, chosen_device))
+                                                designs, model, settings, chosen_device))
         common.print_device(chosen_device)
+        print_warnings(_generalist_warnings(rows[0]["generalist"], env))
         if json_out:
             common.print_json(rows)
             return
         order = sorted(range(len(rows)), key=lambda k: -rows[k]["score"])
         shown = [{**rows[k], "rank": rank, "experience": rows[k]["support"], "nearest_stored": rows[k]["support"]["nearest"]}
                  for rank, k in enumerate(order, start=1)]
-        print_designs(shown, f"{env}/{morphology}: o(ξ, G) of the given designs (model {rows[0]['model']})", None)
+        captions = []
+        if any(r["within_twin_gap"] for r in rows):
+            captions.append("≈ score within the twin gap of another design's: the generalist does not resolve their order")
+        if any(r["far_from_data"] for r in rows):
+            captions.append(FAR_CAPTION.format(far=_far()))
+        print_designs(shown, f"{env}/{morphology}: the advisor's score of the given designs (model {rows[0]['model']})",
+                      "\n".join(captions) or None)
 
     @app.command("landscape")
     def landscape(
         env: str = typer.Option(..., "--env", help="Family."),
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) to map."),
         out: Path = typer.Option(Path("landscape.png"), "-o", "--out", help="PNG file to write."),
-        model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        particles: int = typer.Option(80, "--particles", min=1, help="PSO particles (their designs are mapped too)."),
+        model: str = ModelOption,
+        particles: int = ParticlesOption,
         pso_iters: int = typer.Option(10, "--pso-iters", min=1, help="PSO iterations."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        start_states: int = StartStatesOption,
         states: str = StatesOption,
+        twin: str = TwinOption,
+        gap_penalty: float = GapPenaltyOption,
+        trust_radius: float = TrustRadiusOption,
+        boundary: str = BoundaryOption,
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
-        seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),
-        precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
-                                      "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
+        seed: int = SeedOption,
+        precision: str = PrecisionOption,
         threads: int = common.ThreadsOption,
         device: str = common.DeviceOption,
         store: Path = common.StoreOption,
@@ -213,26 +273,43 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
-        common.check_choice(precision, PRECISIONS, "--precision")
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
+        settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
+                                   particles, pso_iters)
         common.set_threads(threads)
         chosen_device = common.use_device(device)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
-                return map_design_space(
-                    Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
-                    start_states, resolution, seed, precision, progress=show, states=states, device=chosen_device,
-                )
+                return map_design_space(Store(common.store_path(store), must_exist=True), env, morphology, out, model,
+                                        settings, resolution, progress=show, device=chosen_device)
 
         path, land = common.run(action)
         common.print_device(chosen_device)
         if json_out:
-            common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json()})
+            common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json(),
+                               "within_twin_gap_above": land.tie_level})
         else:
             common.console.print(f"wrote {path}", highlight=False)
             for axis, label in zip("xy", land.labels):
                 common.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
+            if land.tie_level is not None:
+                common.console.print(f"dashed red line: scores above {land.tie_level:.4g} are within the twin gap "
+                                     "of the best design's (not resolved)", highlight=False, soft_wrap=True)
+
+
+def _far() -> float:
+    from sgmorph.design.trust import FAR_FROM_DATA
+
+    return FAR_FROM_DATA
+
+
+def _generalist_warnings(info: dict[str, Any], family: str) -> list[str]:
+    """GeneralistInfo.warnings of a generalist described as JSON (score's rows carry it)."""
+    from sgmorph.design.advisor import GeneralistInfo
+    from sgmorph.design.trust import Convergence
+
+    c = info["convergence"]
+    return GeneralistInfo(info["model_id"], info["interrupted"], Convergence(c["updates"], c["tau"], c["gamma"])).warnings(family)
 
 
 __all__ = ["register"]

@@ -31,10 +31,31 @@ PRECISIONS = ("auto", "float32", "bfloat16")
 """Values of the `precision` settings (sgmorph.nn.precision); "auto" is bfloat16 where the CPU has it natively."""
 OBJECTIVE_STATES = ("start", "trajectory", "both")
 """What the design objective o(ξ, G) averages over: step-0 states of stored episodes (the
-paper's s0), states along stored trajectories (any step, any design of the graph: the
-paper's "states reused from previously seen morphologies"), or half of each
-(sgmorph.design.advisor.objective_states; docs/advisor.md says why the default is what it is)."""
-DEFAULT_OBJECTIVE_STATES = "both"
+paper's start states s0, "for an unbiased objective"), states along stored trajectories (any
+step, any design of the graph), or half of each (sgmorph.design.advisor.objective_states)."""
+DEFAULT_OBJECTIVE_STATES = "start"
+"""The paper's choice; docs/advisor.md has the measurement against the others."""
+TWIN_REDUCTIONS = ("min", "mean")
+"""How a design's score combines the generalist's two Q heads: the pessimistic min (as
+Graph-SAC's policy loss) or their mean."""
+DEFAULT_TWIN = "min"
+DEFAULT_GAP_PENALTY = 0.0
+"""Conservatism: the score subtracts this many twin gaps (max_k Q_k - min_k Q_k)."""
+DEFAULT_TRUST_RADIUS = 0.25
+"""Trust region: the design search stays within this distance of a stored design of the graph
+(RMS over parameters in normalised [-1, 1] units; 0 or below: no trust region)."""
+PSO_BOUNDARIES = ("reflective", "periodic", "nearest")
+"""What PSO does with a particle that leaves [-1, 1]: bounce back, wrap around to the other
+bound, or stop at the bound (pyswarms' boundary strategies)."""
+DEFAULT_BOUNDARY = "reflective"
+DEFAULT_PARTICLES = 80
+"""PSO particles per graph (paper, Appendix "Continuous Design Optimization")."""
+DEFAULT_PSO_ITERS = 50
+"""PSO iterations per graph (paper)."""
+DEFAULT_START_STATES = 32
+"""States per graph the objective averages over (a seeded random subset of the stored ones)."""
+DEFAULT_MIN_EVALUATIONS = 1
+"""Evaluation episodes a stored design needs to count in the advisor's calibration."""
 COMPILE_CHOICES = ("auto", "always", "never")
 """Values of `graph_sac.compile`."""
 GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")

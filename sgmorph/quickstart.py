@@ -15,7 +15,7 @@ import numpy as np
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
-from sgmorph.design.advisor import Proposal, propose
+from sgmorph.design.advisor import Proposal, SearchSettings, propose
 from sgmorph.morphology import design_id, load_family
 from sgmorph.rl.training import train_generalist
 from sgmorph.store import Store
@@ -72,8 +72,6 @@ def run_quickstart(store: Store, plan: QuickstartPlan = QuickstartPlan(), step: 
         store,
         plan.family,
         top=plan.top,
-        particles=plan.particles,
-        pso_iters=plan.pso_iters,
-        seed=plan.seed,
+        settings=SearchSettings(particles=plan.particles, pso_iters=plan.pso_iters, seed=plan.seed),
         progress=lambda morphology, done, total: notify("propose", {"morphology": morphology, "done": done, "total": total}),
     )

@@ -40,7 +40,7 @@ from sgmorph.coadapt.scales import Scale
 from sgmorph.coadapt.specialists import cycle_specialist, save_specialist, specialist_collector
 from sgmorph.collect import Policy, collect
 from sgmorph.config import LearningConfig
-from sgmorph.design.advisor import propose
+from sgmorph.design.advisor import SearchSettings, propose
 from sgmorph.interrupts import explain
 from sgmorph.morphology import Morphology
 from sgmorph.nn.device import CPU, describe_device
@@ -188,14 +188,12 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
                      "params": c["morphology"].design_space.as_dict(c["design"]), "score": c["score"],
                      "model_id": "gnn-predictor"} for r, c in enumerate(ranked, start=1)]
         else:
+            settings = SearchSettings(particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
+                                      seed=seed, precision=spec.precision)
             proposal = propose(store, spec.env, top=len(graphs), select="rank", graphs=[g.id for g in graphs],
-                               particles=s.particles, pso_iters=s.pso_iters, start_states=s.start_states,
-                               seed=seed, precision=spec.precision, record=False, device=device)
+                               settings=settings, record=False, device=device)
             selected = proposal.selected
-            rows = []
-            for r in proposal.rows():
-                r["family"], r["model_id"] = r.pop("env"), r.pop("model")
-                rows.append(r)
+            rows = proposal.record_rows()
         snapshot = store.snapshot()
         for r in rows:
             r.update(snapshot=snapshot, selection="rank", run=spec.run_id, cycle=cycle.index,

@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from sgmorph.design.calibration import stored_performance
+from sgmorph.design.measures import PURPOSE_SQL, TRAINING, best_episodic_return
+from sgmorph.store.catalog import sql_str
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import optimise_design
 from sgmorph.design.selection import rank_order, select_rank
@@ -75,9 +76,16 @@ def fit_predictor(data: Sequence[tuple[Morphology, np.ndarray, float]], seed: in
 
 
 def best_returns(store: Store, graphs: Sequence[Morphology]) -> list[tuple[Morphology, np.ndarray, float]]:
-    """The predictor's dataset: one (G, ξ, performance) per stored design (design.calibration.performance)."""
-    return [(m, np.asarray(r["design"], dtype=np.float64), r["performance"])
-            for m in graphs for r in stored_performance(store, m, min_episodes=1)]
+    """The predictor's dataset: one (G, ξ, performance) per stored design, its performance the
+    paper's best episodic return over its training episodes."""
+    data = []
+    for m in graphs:
+        rows = store.query(
+            'SELECT any_value(design) AS design, list("return") AS returns FROM episodes '
+            f"WHERE family = {sql_str(m.family)} AND morphology = {sql_str(m.id)} AND {PURPOSE_SQL} = {sql_str(TRAINING)} "
+            "GROUP BY design_id ORDER BY design_id")
+        data += [(m, np.asarray(r["design"], dtype=np.float64), best_episodic_return(r["returns"])) for r in rows]
+    return data
 
 
 def predictor_ranking(store: Store, graphs: Sequence[Morphology], particles: int, pso_iters: int,

@@ -1,6 +1,6 @@
 """What a co-adaptation run found, read from its store: per cycle the design built, its
-episodic returns in order, and its performance (sgmorph.design.calibration.performance: the
-best episodic return, as the paper's GNN-predictor dataset and Fig. 3 use it)."""
+episodic returns in order, and its performance: the paper's best episodic return
+(sgmorph.design.measures.best_episodic_return, as its GNN-predictor dataset and Fig. 3 use it)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from sgmorph.coadapt.plan import (
     EPISODE_STRIDE, RUN_DEVICES, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
     recorded_choices,
 )
-from sgmorph.design.calibration import performance
+from sgmorph.design.measures import best_episodic_return
 from sgmorph.errors import UnknownMorphologyError
 from sgmorph.morphology import find_family
 from sgmorph.outputs import write_text_atomic
@@ -69,7 +69,7 @@ def run_results(root: str | Path) -> dict[str, Any]:
             "cycle": i, "kind": cycle_at(spec, i).kind, "morphology": eps[0]["morphology"],
             "design_id": eps[0]["design_id"], "design": [float(v) for v in eps[0]["design"]],
             "episodes": len(eps), "planned_episodes": cycle_at(spec, i).episodes,
-            "best_return": performance(returns), "mean_return": sum(returns) / len(returns), "returns": returns,
+            "best_return": best_episodic_return(returns), "mean_return": sum(returns) / len(returns), "returns": returns,
             "episode_index": [int(e["seed"]) % EPISODE_STRIDE for e in eps],
             "predicted_score": chosen.get(i),
         })

@@ -2,47 +2,101 @@
 (paper, section "Morphology Optimization" and Algorithm 1, line "Find design parameters").
 
     proposal = propose(store, "halfcheetah", top=3)      # latest generalist of the family
-    proposal.rows()                                      # JSON rows, best first (DESIGN.md)
+    proposal.rows()                                      # the rows of `propose --json`, best first
 
 For each graph G of the pool: the states the objective averages over, from the stored
-episodes of G (a seeded random subset of at most `start_states`; `states` says which:
-step-0 states, states along stored trajectories, or both), PSO of o(ξ, G) (Eq. mopt) over
-the free design parameters, then the best design's score and twin disagreement. The
-triples (G, ξ, o) are ranked best first and one is selected, greedily or by rank. The
-ranking comes with its in-sample calibration (sgmorph.design.calibration). `score` scores
-given designs the same way, without a search.
+training episodes of G (a seeded random subset; `SearchSettings.states` says which: step-0
+states, states along stored trajectories, or both), PSO of the advisor's score over the
+free design parameters, then the best design's score and twin gap. The score is o(ξ, G) of
+Eq. mopt made conservative (sgmorph.design.objective.conservative_score), and the search
+stays within a trust region around the stored designs of the graph (`trust_penalty`): a
+learned critic is trusted near its data, not in the corners it extrapolates to. The
+triples (G, ξ, score) are ranked best first and one is selected, greedily or by rank. The
+ranking comes with its in-sample calibration (sgmorph.design.calibration), the latest
+`verify` result of the generalist, and an estimate of how converged its critic is
+(sgmorph.design.trust). `score` scores given designs the same way, without a search.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 import torch
 
-from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES
-from sgmorph.design.calibration import DEFAULT_MIN_EPISODES, Calibration, calibrate
+from sgmorph.config import (
+    DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES, DEFAULT_PARTICLES,
+    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, OBJECTIVE_STATES, PSO_BOUNDARIES,
+    TWIN_REDUCTIONS,
+)
+from sgmorph.design.calibration import Calibration, calibrate
 from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOResult, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
+from sgmorph.design.trust import FAR_FROM_DATA, Convergence, convergence_of
+from sgmorph.design.verify import latest_verify
 from sgmorph.errors import AdvisorError, StoreError
-from sgmorph.morphology import Morphology, find_family
+from sgmorph.morphology import DesignSpace, Morphology, find_family
 from sgmorph.nn.device import CPU, to_device
 from sgmorph.rl.models import load_generalist, model_folder
+from sgmorph.store import Store
 
 if TYPE_CHECKING:
     from sgmorph.report.landscape import Landscape
 
-DEFAULT_START_STATES = 32
-"""States per graph in the objective (a seeded random subset of the stored ones)."""
-
 Progress = Callable[[str, int, int], None]
 """progress(morphology id, PSO iterations done, PSO iterations in all) after every iteration."""
+
+TRUST_PENALTY = 100.0
+"""Score lost per unit of distance beyond the trust radius: far more than scores differ within
+a graph, so the search keeps inside the region unless no stored design is near."""
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """How the advisor scores and searches designs (propose, score, landscape, coadapt)."""
+
+    particles: int = DEFAULT_PARTICLES
+    pso_iters: int = DEFAULT_PSO_ITERS
+    start_states: int = DEFAULT_START_STATES
+    """States per graph in the objective (a seeded random subset of the stored ones)."""
+    states: str = DEFAULT_OBJECTIVE_STATES
+    twin: str = DEFAULT_TWIN
+    gap_penalty: float = DEFAULT_GAP_PENALTY
+    trust_radius: float = DEFAULT_TRUST_RADIUS
+    """0 or below: search the whole design space."""
+    boundary: str = DEFAULT_BOUNDARY
+    seed: int = 0
+    """Seed of PSO (graph k uses seed + k), of the state subset and of rank selection."""
+    precision: str | None = None
+    """Hidden products of the search (sgmorph.design.objective.search_precision); scores are float32."""
+    min_episodes: int = DEFAULT_MIN_EVALUATIONS
+    """Evaluation episodes a stored design needs to count in the calibration."""
+
+    def __post_init__(self) -> None:
+        if min(self.particles, self.pso_iters, self.start_states, self.min_episodes) < 1:
+            raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
+        for value, allowed, option in ((self.states, OBJECTIVE_STATES, "--states"), (self.twin, TWIN_REDUCTIONS, "--twin"),
+                                       (self.boundary, PSO_BOUNDARIES, "--boundary")):
+            if value not in allowed:
+                raise AdvisorError(f"{option} must be one of {', '.join(allowed)}, not {value!r}")
+        if not self.gap_penalty >= 0 or not math.isfinite(self.gap_penalty):
+            raise AdvisorError(f"--gap-penalty must be a finite number ≥ 0, got {self.gap_penalty}")
+
+    @property
+    def trust_region(self) -> bool:
+        return self.trust_radius > 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"states": self.states, "start_states": self.start_states, "twin": self.twin,
+                "gap_penalty": self.gap_penalty, "trust_radius": self.trust_radius if self.trust_region else None,
+                "boundary": self.boundary, "particles": self.particles, "pso_iters": self.pso_iters, "seed": self.seed}
 
 
 @dataclass(frozen=True)
@@ -59,7 +113,7 @@ class Candidate:
     search: PSOResult
 
     def row(self, rank: int) -> dict[str, Any]:
-        """The JSON row of DESIGN.md (`propose --json`), without the model."""
+        """The JSON row of `propose --json`, without the model and the calibration."""
         m = self.morphology
         return {
             "rank": rank,
@@ -72,20 +126,55 @@ class Candidate:
             "uncertainty": float(self.uncertainty),
             "experience": {"episodes": self.support["episodes"], "designs": self.support["designs"]},
             "nearest_stored": self.support["nearest"],
+            "far_from_data": far_from_data(self.support),
         }
+
+
+def far_from_data(support: dict[str, Any]) -> bool:
+    """Whether a design is farther than FAR_FROM_DATA from every stored design of its graph."""
+    nearest = support.get("nearest")
+    return nearest is None or nearest["distance"] > FAR_FROM_DATA
+
+
+@dataclass(frozen=True)
+class GeneralistInfo:
+    """The generalist that scored: its id, whether its training was interrupted, its convergence."""
+
+    model_id: str
+    interrupted: bool
+    convergence: Convergence
+
+    def warnings(self, family: str) -> list[str]:
+        """Plain lines on what limits this generalist's advice (empty when nothing does)."""
+        lines = []
+        if self.interrupted:
+            lines.append(f"the generalist {self.model_id} was interrupted before its planned updates "
+                         f"(`sgmorph train-generalist --env {family} --resume` continues it)")
+        advice = self.convergence.advice(family)
+        if advice is not None:
+            lines.append(advice)
+        return lines
+
+    def to_json(self) -> dict[str, Any]:
+        return {"model_id": self.model_id, "interrupted": self.interrupted, "convergence": self.convergence.to_json()}
 
 
 @dataclass(frozen=True)
 class Proposal:
-    """The ranked candidates (best first), the selected rank, the model that scored them and
+    """The ranked candidates (best first), the selected rank, the generalist that scored them and
     the objective's in-sample calibration."""
 
     family: str
-    model_id: str | None
+    generalist: GeneralistInfo
     ranking: list[Candidate]
     selected: int
+    settings: SearchSettings = field(default_factory=SearchSettings)
     proposal_set: str | None = None
     calibration: Calibration | None = None
+
+    @property
+    def model_id(self) -> str:
+        return self.generalist.model_id
 
     def rows(self, top: int | None = None) -> list[dict[str, Any]]:
         """JSON rows of the best `top` candidates (all by default), best first; the selected one
@@ -100,6 +189,16 @@ class Proposal:
             {**self.ranking[r - 1].row(r), "model": self.model_id, "selected": r == self.selected,
              "margin_to_next": margins[r - 1], "within_twin_gap": ties[r - 1]} for r in ranks
         ]
+
+    def record_rows(self, top: int | None = None, **extra: Any) -> list[dict[str, Any]]:
+        """The rows of the store's `proposals` table for the best `top` candidates (all by
+        default): the JSON rows with family and model_id named as the table names them, plus
+        the search settings and `extra`."""
+        out = []
+        for row in self.rows(top):
+            row["family"], row["model_id"] = row.pop("env"), row.pop("model")
+            out.append({**row, "search": self.settings.to_json(), **extra})
+        return out
 
     def shortfall(self, top: int, graphs_given: bool = False) -> str | None:
         """One line when fewer than `top` candidates could be ranked (one per graph with stored
@@ -129,6 +228,15 @@ def twin_gap_ties(ranking: Sequence[Candidate]) -> tuple[list[float | None], lis
     return margins, ties
 
 
+def score_ties(scores: Sequence[float], gaps: Sequence[float]) -> list[bool]:
+    """Per design: whether its score is within the twin gap (its own or the other's) of another
+    design's score, so that the generalist does not resolve their order (`score`, `landscape`)."""
+    s, g = np.asarray(scores, dtype=np.float64), np.asarray(gaps, dtype=np.float64)
+    close = np.abs(s[:, None] - s[None, :]) < np.maximum(g[:, None], g[None, :])
+    np.fill_diagonal(close, False)
+    return [bool(v) for v in close.any(axis=1)]
+
+
 def parse_fixes(items: Sequence[str]) -> dict[str, float]:
     """`NAME=VALUE` strings (e.g. bthigh.length=0.4) -> {name: value}."""
     fixes: dict[str, float] = {}
@@ -143,7 +251,7 @@ def parse_fixes(items: Sequence[str]) -> dict[str, float]:
     return fixes
 
 
-def candidate_pool(store: Any, family: str, graphs: Sequence[str] | None) -> list[Morphology]:
+def candidate_pool(store: Store, family: str, graphs: Sequence[str] | None) -> list[Morphology]:
     """The graphs to rank: those named (each must have stored episodes), else every graph of
     the family with stored episodes."""
     fam = find_family(family, store)
@@ -175,7 +283,7 @@ def pinned_spaces(pool: Sequence[Morphology], fixes: dict[str, float]) -> list[P
 
 
 def objective_states(
-    store: Any, morphology: Morphology, limit: int, seed: int, kind: str = DEFAULT_OBJECTIVE_STATES,
+    store: Store, morphology: Morphology, limit: int, seed: int, kind: str = DEFAULT_OBJECTIVE_STATES,
     design_ids: Sequence[str] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """At most `limit` stored states of the graph (a seeded random subset) to average o(ξ, G)
@@ -210,172 +318,194 @@ def _subset(obs_global: torch.Tensor, obs_nodes: torch.Tensor, limit: int, rng: 
 
 def pool_objectives(
     generalist: GeneralistNets,
-    store: Any,
+    store: Store,
     pool: Sequence[Morphology],
-    start_states: int = DEFAULT_START_STATES,
-    seed: int = 0,
-    states: str = DEFAULT_OBJECTIVE_STATES,
+    settings: SearchSettings = SearchSettings(),
     device: torch.device = CPU,
 ) -> list[Objective]:
-    """The float32 objective o(ξ, G) of every graph of the pool, over its stored states
+    """The float32 advisor score of every graph of the pool, over its stored states
     (objective_states; graph k's drawn with seed + k), on `device` (the generalist's)."""
     objectives = []
     for k, m in enumerate(pool):
-        start_global, start_nodes = objective_states(store, m, start_states, seed + k, states)
-        objectives.append(Objective(generalist, m, to_device(start_global, device), to_device(start_nodes, device)))
+        start_global, start_nodes = objective_states(store, m, settings.start_states, settings.seed + k, settings.states)
+        objectives.append(Objective(generalist, m, to_device(start_global, device), to_device(start_nodes, device),
+                                    twin=settings.twin, gap_penalty=settings.gap_penalty))
     return objectives
 
 
-def data_support(store: Any, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
+def nearest_distance(space: DesignSpace, designs: np.ndarray, stored: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For designs [P, dim] (raw values): the distance to the nearest of the stored designs
+    [M, dim] and its index, the distance the RMS over parameters in normalised [-1, 1] units."""
+    unit = space.normalise(np.asarray(designs, dtype=np.float64).reshape(-1, space.dim))
+    known = space.normalise(np.asarray(stored, dtype=np.float64).reshape(-1, space.dim))
+    distance = np.sqrt(np.mean((unit[:, None, :] - known[None, :, :]) ** 2, axis=-1))
+    return distance.min(axis=1), distance.argmin(axis=1)
+
+
+def trust_penalty(distance: np.ndarray, radius: float) -> np.ndarray:
+    """What the search subtracts from a design's score for leaving the trust region: TRUST_PENALTY
+    per unit of distance beyond `radius` to the nearest stored design (0 inside)."""
+    return TRUST_PENALTY * np.maximum(0.0, np.asarray(distance) - radius)
+
+
+def stored_designs(store: Store, morphology: Morphology) -> list[dict[str, Any]]:
+    """The graph's stored designs (Store.designs): design_id, design, episodes, ..."""
+    return store.designs(morphology.family, morphology.id)
+
+
+def data_support(store: Store, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
     """How much stored experience backs a design: episodes and designs of its graph, and the
     nearest stored design of the graph (distance: RMS over parameters in [-1, 1] units)."""
-    stored = store.designs(morphology.family, morphology.id)
+    stored = stored_designs(store, morphology)
     support: dict[str, Any] = {"episodes": sum(int(r["episodes"]) for r in stored), "designs": len(stored),
                                "nearest": None}
     if stored:
-        space = morphology.design_space
-        unit = space.normalise(np.array([r["design"] for r in stored], dtype=np.float64))
-        distance = np.sqrt(np.mean((unit - space.normalise(np.asarray(design, dtype=np.float64))) ** 2, axis=-1))
-        k = int(np.argmin(distance))
-        support["nearest"] = {"design_id": stored[k]["design_id"], "distance": float(distance[k]),
-                              "episodes": int(stored[k]["episodes"])}
+        distance, k = nearest_distance(morphology.design_space, np.asarray(design)[None],
+                                       np.array([r["design"] for r in stored]))
+        support["nearest"] = {"design_id": stored[int(k[0])]["design_id"], "distance": float(distance[0]),
+                              "episodes": int(stored[int(k[0])]["episodes"])}
     return support
+
+
+def swarm_start(pinned: PinnedSpace, stored: np.ndarray, particles: int, radius: float, seed: int) -> np.ndarray | None:
+    """The initial swarm of a trust-region search: the stored designs' free parameters (in
+    turn) plus uniform noise of up to `radius`, so that the search starts inside the region."""
+    if len(stored) == 0 or pinned.num_free == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    centres = pinned.unit(stored)[np.arange(particles) % len(stored)]
+    return np.clip(centres + rng.uniform(-radius, radius, centres.shape), -1.0, 1.0)
 
 
 def optimise_pool(
     objectives: Sequence[Objective],
-    store: Any,
+    store: Store,
     fixes: dict[str, float] | None = None,
-    particles: int = 80,
-    pso_iters: int = 50,
-    seed: int = 0,
-    precision: str | None = None,
+    settings: SearchSettings = SearchSettings(),
     progress: Progress | None = None,
 ) -> list[Candidate]:
-    """PSO per graph of the objectives' graphs (search in `precision` as search_precision()
-    resolves it on the objectives' device); the candidates, scored in float32, ranked best first."""
+    """PSO per graph of the objectives' graphs (search in `settings.precision` as search_precision()
+    resolves it on the objectives' device), within the trust region if one is set; the
+    candidates, scored in float32, ranked best first."""
     pool = [o.morphology for o in objectives]
+    s = settings
     candidates = []
     for k, (objective, pinned) in enumerate(zip(objectives, pinned_spaces(pool, fixes or {}))):
         morphology = objective.morphology
 
         def tick(i: int, best: float, mid: str = morphology.id) -> None:
             if progress is not None:
-                progress(mid, i + 1, pso_iters)
+                progress(mid, i + 1, s.pso_iters)
 
-        searched = objective.with_precision(search_precision(precision, objective.device))
-        search = optimise_design(searched, pinned, particles, pso_iters, seed + k, tick)
+        searched = objective.with_precision(search_precision(s.precision, objective.device))
+        stored = np.array([r["design"] for r in stored_designs(store, morphology)], dtype=np.float64)
+        score: Callable[[np.ndarray], np.ndarray] = searched
+        start = None
+        if s.trust_region and len(stored):
+            def score(designs: np.ndarray, f: Objective = searched, known: np.ndarray = stored) -> np.ndarray:
+                distance, _ = nearest_distance(f.space, designs, known)
+                return f(designs) - trust_penalty(distance, s.trust_radius)
+
+            start = swarm_start(pinned, stored, s.particles, s.trust_radius, s.seed + k)
+        search = optimise_design(score, pinned, s.particles, s.pso_iters, s.seed + k, tick, s.boundary, start)
         values = objective.evaluate(search.design[None])
         candidates.append(Candidate(morphology, search.design, float(values.score[0]), float(values.uncertainty[0]),
                                     data_support(store, morphology, search.design), search))
     return [candidates[i] for i in rank_order([c.score for c in candidates])]
 
 
-def _generalist_for(store: Any, family: str | None, model_id: str | None, graphs: Sequence[str] | None,
-                    device: torch.device = CPU) -> tuple[dict[str, Any], list[Morphology], GeneralistNets]:
-    """The generalist's models row, the candidate pool and the generalist, loaded onto `device`."""
+def _generalist_for(store: Store, family: str | None, model_id: str | None, graphs: Sequence[str] | None,
+                    device: torch.device = CPU) -> tuple[GeneralistInfo, list[Morphology], GeneralistNets]:
+    """The generalist's description, the candidate pool and the generalist, loaded onto `device`."""
     if family is not None:
         family = find_family(family, store).name  # an unknown family is named as such, not as one without a generalist
     model = find_generalist(store, family, model_id)
     pool = candidate_pool(store, family or str(model["family"]), graphs)
-    generalist, _ = load_generalist(model_folder(store, model), morphology=pool[0], device=device)
-    return model, pool, generalist
+    generalist, meta = load_generalist(model_folder(store, model), morphology=pool[0], device=device)
+    info = GeneralistInfo(str(model["model_id"]), bool(meta.get("interrupted")), convergence_of(meta))
+    return info, pool, generalist
 
 
 def propose(
-    store: Any,
+    store: Store,
     family: str | None = None,
     top: int = 1,
     select: SelectMode = "greedy",
     fixes: dict[str, float] | None = None,
     graphs: Sequence[str] | None = None,
     model_id: str | None = None,
-    particles: int = 80,
-    pso_iters: int = 50,
-    start_states: int = DEFAULT_START_STATES,
-    seed: int = 0,
-    precision: str | None = None,
+    settings: SearchSettings = SearchSettings(),
     record: bool = True,
     progress: Progress | None = None,
-    states: str = DEFAULT_OBJECTIVE_STATES,
-    min_episodes: int = DEFAULT_MIN_EPISODES,
     device: torch.device = CPU,
 ) -> Proposal:
-    """Rank the candidate graphs of a family by their PSO-optimised objective and select one.
+    """Rank the candidate graphs of a family by their PSO-optimised score and select one.
 
     The generalist is the latest registered for the family (or `model_id`); with record=True
     the rows of the best `top` candidates are appended to the store's `proposals`. The
-    proposal carries the objective's in-sample calibration over the stored designs of the
-    pool with at least `min_episodes` episodes. The networks run on `device`.
+    proposal carries the in-sample calibration over the evaluated stored designs of the pool
+    and the generalist's latest `verify` result. The networks run on `device`.
     """
     if top < 1:
         raise AdvisorError("--top must be at least 1")
-    if particles < 1 or pso_iters < 1 or start_states < 1 or min_episodes < 1:
-        raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
-    model, pool, generalist = _generalist_for(store, family, model_id, graphs, device)
+    info, pool, generalist = _generalist_for(store, family, model_id, graphs, device)
     family = pool[0].family
-    objectives = pool_objectives(generalist, store, pool, start_states, seed, states, device)
-    ranking = optimise_pool(objectives, store, fixes, particles, pso_iters, seed, precision, progress)
+    objectives = pool_objectives(generalist, store, pool, settings, device)
+    ranking = optimise_pool(objectives, store, fixes, settings, progress)
     by_graph = {o.morphology.id: o for o in objectives}
-    calibration = calibrate(store, pool, lambda m, designs: by_graph[m.id](designs), min_episodes)
-    selected = select_rank(len(ranking), select, np.random.default_rng(seed))
-    proposal = Proposal(family, str(model["model_id"]), ranking, selected, calibration=calibration)
+    calibration = calibrate(store, pool, lambda m, designs: by_graph[m.id](designs), settings.min_episodes,
+                            latest_verify(store, info.model_id))
+    selected = select_rank(len(ranking), select, np.random.default_rng(settings.seed))
+    proposal = Proposal(family, info, ranking, selected, settings, calibration=calibration)
     if not record:
         return proposal
-    snapshot = store.snapshot()
-    rows = []
-    for row in proposal.rows(top):
-        row["family"], row["model_id"] = row.pop("env"), row.pop("model")
-        rows.append({**row, "snapshot": snapshot, "selection": select, "precision": search_precision(precision, device)})
-    return Proposal(family, proposal.model_id, ranking, selected, store.append_proposals(rows), calibration)
+    rows = proposal.record_rows(top, snapshot=store.snapshot(), selection=select,
+                                precision=search_precision(settings.precision, device))
+    return Proposal(family, info, ranking, selected, settings, store.append_proposals(rows), calibration)
 
 
 def score_designs(
-    store: Any,
+    store: Store,
     family: str,
     morphology_id: str,
     designs: Sequence[np.ndarray],
     model_id: str | None = None,
-    start_states: int = DEFAULT_START_STATES,
-    seed: int = 0,
-    states: str = DEFAULT_OBJECTIVE_STATES,
+    settings: SearchSettings = SearchSettings(),
     device: torch.device = CPU,
 ) -> list[dict[str, Any]]:
-    """`score`: the objective, twin gap and data support of given designs of one graph, with the
-    objective propose ranks with (no search), on `device`. Rows in the order of the designs."""
+    """`score`: the advisor's score, twin gap and data support of given designs of one graph, as
+    propose scores (no search), on `device`. Rows in the order of the designs; `within_twin_gap`
+    marks a design whose score is within the twin gap of another's (score_ties)."""
     if not designs:
         raise AdvisorError("give at least one design to score")
-    if start_states < 1:
-        raise AdvisorError("--start-states must be at least 1")
-    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
+    info, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
     checked = np.array([morphology.validate_design(d) for d in designs])
-    (objective,) = pool_objectives(generalist, store, [morphology], start_states, seed, states, device)
+    (objective,) = pool_objectives(generalist, store, [morphology], settings, device)
     values = objective.evaluate(checked)
-    return [
-        {"env": morphology.family, "morphology": morphology.id, "dof": morphology.dof, "design": [float(v) for v in d],
-         "params": morphology.design_space.as_dict(d), "score": float(score), "uncertainty": float(gap),
-         "support": data_support(store, morphology, d), "model": str(model["model_id"]), "states": states}
-        for d, score, gap in zip(checked, values.score, values.uncertainty)
-    ]
+    ties = score_ties(values.score, values.uncertainty)
+    rows = []
+    for d, score, gap, tie in zip(checked, values.score, values.uncertainty, ties):
+        support = data_support(store, morphology, d)
+        rows.append({"env": morphology.family, "morphology": morphology.id, "dof": morphology.dof,
+                     "design": [float(v) for v in d], "params": morphology.design_space.as_dict(d),
+                     "score": float(score), "uncertainty": float(gap), "within_twin_gap": tie,
+                     "support": support, "far_from_data": far_from_data(support), "model": info.model_id,
+                     "states": settings.states, "generalist": info.to_json()})
+    return rows
 
 
 def map_design_space(
-    store: Any,
+    store: Store,
     family: str,
     morphology_id: str,
     out: str | Path,
     model_id: str | None = None,
-    particles: int = 80,
-    pso_iters: int = 10,
-    start_states: int = DEFAULT_START_STATES,
+    settings: SearchSettings = SearchSettings(pso_iters=10),
     resolution: int = 60,
-    seed: int = 0,
-    precision: str | None = None,
     progress: Progress | None = None,
-    states: str = DEFAULT_OBJECTIVE_STATES,
     device: torch.device = CPU,
 ) -> tuple[Path, Landscape]:
-    """`landscape`: the objective of one graph over its design space (2 parameters: their own
+    """`landscape`: the advisor's score of one graph over its design space (2 parameters: their own
     values as axes) or over the PCA plane of its stored designs and the particles of a PSO run,
     written as a PNG (paper, Appendix "Visualizing the Performance of the Design Space");
     the path and the map. The networks run on `device`."""
@@ -383,16 +513,17 @@ def map_design_space(
     from sgmorph.report.landscape import design_landscape, plot_landscape
 
     out = png_path(out)  # a bad file name fails before the search
-    model, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
-    objectives = pool_objectives(generalist, store, [morphology], start_states, seed, states, device)
-    (best,) = optimise_pool(objectives, store, None, particles, pso_iters, seed, precision, progress)
-    stored = np.array([r["design"] for r in store.designs(morphology.family, morphology_id)], dtype=np.float64)
+    info, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
+    objectives = pool_objectives(generalist, store, [morphology], settings, device)
+    (best,) = optimise_pool(objectives, store, None, settings, progress)
+    stored = np.array([r["design"] for r in stored_designs(store, morphology)], dtype=np.float64)
     land = design_landscape(
-        objectives[0].with_precision(search_precision(precision, device)),
+        objectives[0].with_precision(search_precision(settings.precision, device)),
         morphology.design_space,
         {"PSO particles": best.search.evaluated, "stored designs": stored},
         best.design,
-        f"{morphology.family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {model['model_id']}",
+        f"{morphology.family}/{morphology_id}: predicted performance o(ξ, G)\nmodel {info.model_id}",
         resolution,
     )
+    land = dataclasses.replace(land, tie_level=best.score - best.uncertainty)
     return plot_landscape(land, out), land

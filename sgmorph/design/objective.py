@@ -2,14 +2,19 @@
 
     o(ξ, G) = E_{s0} [ 1/N Σ_i Q_i(s0, a, ξ, G) ],   a_i = tanh(mean of π_i(s0, ξ, G))
 
-The expectation runs over start states s0: step-0 observations of stored episodes of the
-same graph, whatever their design (paper, Appendix "Continuous Design Optimization").
-`Objective` evaluates it for many designs at once: all designs x all start states go
-through the generalist's policy and twin critic in batched forward passes, chunked so
-that each pass stays small (about `chunk_transitions` transitions), without autograd.
-The score of a design is the objective under the pessimistic twin (min over the twin Q
-heads per start state, as Graph-SAC's own policy loss uses it); its uncertainty is the
-twin disagreement max_k Q_k - min_k Q_k averaged over the start states.
+The expectation runs over the states the objective is given: by default step-0
+observations of stored episodes of the same graph, whatever their design (paper, Appendix
+"Continuous Design Optimization"; sgmorph.design.advisor.objective_states can add states
+along stored trajectories). `Objective` evaluates it for many designs at once: all designs
+x all states go through the generalist's policy and twin critic in batched forward passes,
+chunked so that each pass stays small (about `chunk_transitions` transitions), without
+autograd.
+
+The twin Q heads are combined per state by `twin` ("min", the pessimistic twin as
+Graph-SAC's own policy loss uses it, or "mean"); a design's uncertainty is the twin gap,
+max_k Q_k - min_k Q_k averaged over the states. Its score is `conservative_score`: the
+objective less `gap_penalty` twin gaps, so that a design the two heads disagree on ranks
+below one they agree on.
 
 `Objective.differentiable` gives the same value with autograd, for gradient ascent on ξ.
 The objective computes on the device of its start states, which must be the generalist's.
@@ -24,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sgmorph.config import PRECISIONS
+from sgmorph.config import DEFAULT_GAP_PENALTY, DEFAULT_TWIN, PRECISIONS, TWIN_REDUCTIONS
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import Morphology
 from sgmorph.nn.device import CPU
@@ -60,7 +65,7 @@ class GeneralistNets(Protocol):
 
 @dataclass(frozen=True)
 class ObjectiveValues:
-    """Objective of P designs: score [P] (Eq. mopt, pessimistic twin) and uncertainty [P]."""
+    """P designs: score [P] (conservative_score of Eq. mopt) and uncertainty [P] (twin gap)."""
 
     score: np.ndarray
     uncertainty: np.ndarray
@@ -80,14 +85,22 @@ def node_averaged_q(
     return q.reshape(q.shape[0], features.shape[0], start_global.shape[0])
 
 
-def mopt(pair_q: Tensor) -> tuple[Tensor, Tensor]:
-    """Eq. mopt: o(ξ, G) = E_{s0}[node-averaged Q], the expectation as the mean over start states.
+def mopt(pair_q: Tensor, twin: str = "min") -> tuple[Tensor, Tensor]:
+    """Eq. mopt: o(ξ, G) = E_{s0}[node-averaged Q], the expectation as the mean over states.
 
-    pair_q [K, P, S] from node_averaged_q -> (score [P] with min over the twin heads per start
-    state, twin disagreement [P] = mean over start states of max_k Q_k - min_k Q_k).
+    pair_q [K, P, S] from node_averaged_q -> (o [P], with the twin heads combined per state by
+    `twin`: "min" or "mean"; twin gap [P] = mean over states of max_k Q_k - min_k Q_k).
     """
     low = pair_q.min(dim=0).values
-    return low.mean(dim=-1), (pair_q.max(dim=0).values - low).mean(dim=-1)
+    combined = low if twin == "min" else pair_q.mean(dim=0)
+    return combined.mean(dim=-1), (pair_q.max(dim=0).values - low).mean(dim=-1)
+
+
+def conservative_score(objective: Tensor, twin_gap: Tensor, gap_penalty: float) -> Tensor:
+    """The score the advisor ranks with: o(ξ, G) - gap_penalty * twin gap (not in the paper: a
+    penalty on where the generalist's two critics disagree, as conservative objective models
+    penalise leaving the data)."""
+    return objective - gap_penalty * twin_gap
 
 
 class Objective:
@@ -101,9 +114,15 @@ class Objective:
         start_nodes: Tensor,
         chunk_transitions: int = DEFAULT_CHUNK,
         precision: str = "float32",
+        twin: str = DEFAULT_TWIN,
+        gap_penalty: float = DEFAULT_GAP_PENALTY,
     ) -> None:
         self.device = start_global.device
         precision = search_precision(precision, self.device)
+        if twin not in TWIN_REDUCTIONS:
+            raise AdvisorError(f"twin must be one of {', '.join(TWIN_REDUCTIONS)}, not {twin!r}")
+        if not gap_penalty >= 0:
+            raise AdvisorError(f"the twin-gap penalty must be 0 or more, not {gap_penalty}")
         if start_global.shape[0] == 0:
             raise AdvisorError(f"{morphology.family}/{morphology.id} has no start states")
         if start_nodes.shape[1:] != (morphology.dof, 2):
@@ -118,11 +137,13 @@ class Objective:
         self.start_nodes = start_nodes.float()
         self.chunk_transitions = chunk_transitions
         self.precision = precision
+        self.twin = twin
+        self.gap_penalty = gap_penalty
 
     def with_precision(self, precision: str) -> "Objective":
         """The same objective (generalist, graph, states) with the hidden products in `precision`."""
         return Objective(self.generalist, self.morphology, self.start_global, self.start_nodes,
-                         self.chunk_transitions, precision)
+                         self.chunk_transitions, precision, self.twin, self.gap_penalty)
 
     @property
     def num_start_states(self) -> int:
@@ -134,7 +155,7 @@ class Objective:
         return max(1, min(num_designs, self.chunk_transitions // states)), states
 
     def _sums(self, features: Tensor) -> tuple[Tensor, Tensor]:
-        """Sums over start states of the min-twin Q and the twin disagreement, chunk by chunk -> [P], [P]."""
+        """Sums over states of the twin-combined Q and of the twin gap, chunk by chunk -> [P], [P]."""
         p = features.shape[0]
         p_step, s_step = self._chunks(p)
         score = features.new_zeros(p)
@@ -149,7 +170,7 @@ class Objective:
                         self.start_global[s0 : s0 + s_step],
                         self.start_nodes[s0 : s0 + s_step],
                     )
-                s, u = mopt(q.float())
+                s, u = mopt(q.float(), self.twin)
                 n = q.shape[-1]
                 score[p0 : p0 + p_step] += s * n
                 spread[p0 : p0 + p_step] += u * n
@@ -161,7 +182,9 @@ class Objective:
         with torch.inference_mode():
             score, spread = self._sums(design_features(self.space, designs.to(self.device)))
         n = self.num_start_states
-        return ObjectiveValues((score / n).double().cpu().numpy(), (spread / n).double().cpu().numpy())
+        value, gap = score / n, spread / n
+        return ObjectiveValues(conservative_score(value, gap, self.gap_penalty).double().cpu().numpy(),
+                               gap.double().cpu().numpy())
 
     def __call__(self, designs: np.ndarray | Tensor) -> np.ndarray:
         """Scores [P] of designs [P, dim]."""
@@ -173,5 +196,6 @@ class Objective:
         The generalist's weights are not changed; gradients to them are the caller's to ignore.
         The scores are on the device of `designs`.
         """
-        score, _ = self._sums(design_features(self.space, designs.to(self.device)))
-        return (score / self.num_start_states).to(designs.device)
+        score, spread = self._sums(design_features(self.space, designs.to(self.device)))
+        n = self.num_start_states
+        return conservative_score(score / n, spread / n, self.gap_penalty).to(designs.device)

@@ -2,8 +2,12 @@
 "Continuous Design Optimization": PSO, 80 particles, 50 iterations).
 
 The swarm lives in the normalised space [-1, 1]^free of the free design parameters and
-uses pyswarms' global-best PSO (Star topology, periodic boundary handling, the options of
-the authors' Coadaptation code: c1 0.5, c2 0.3, w 0.9). The loop is pyswarms' backend, run
+uses pyswarms' global-best PSO (Star topology, the options of the authors' Coadaptation
+code: c1 0.5, c2 0.3, w 0.9). A particle that leaves the box is handled by `boundary`:
+reflective (the default: it bounces back inside), periodic (the authors' code: it wraps to
+the other bound, so an overshoot past long limbs lands on short ones) or nearest (it stops
+at the bound). The swarm starts uniformly in the box, or at given positions (`start`: the
+advisor starts it around the stored designs when it searches a trust region). The loop is pyswarms' backend, run
 here rather than through `GlobalBestPSO.optimize` because that class (and importing
 pyswarms at all) configures the root logger and opens `report.log` in the working folder;
 `_pyswarms` keeps that from happening. Every iteration scores the whole swarm with one
@@ -20,6 +24,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from sgmorph.config import DEFAULT_BOUNDARY, PSO_BOUNDARIES
 from sgmorph.design.pinning import PinnedSpace
 
 PSO_OPTIONS = {"c1": 0.5, "c2": 0.3, "w": 0.9}
@@ -40,7 +45,7 @@ class PSOResult:
 
 
 @contextlib.contextmanager
-def _pyswarms() -> Iterator[dict[str, Any]]:
+def _pyswarms(boundary: str) -> Iterator[dict[str, Any]]:
     """pyswarms' backend pieces, imported and built while `logging.config.dictConfig` is a no-op
     (pyswarms' Reporter would otherwise reconfigure logging and create ./report.log)."""
     original = logging.config.dictConfig
@@ -55,7 +60,7 @@ def _pyswarms() -> Iterator[dict[str, Any]]:
             "operators": operators,
             "create_swarm": create_swarm,
             "topology": Star(),
-            "boundary": BoundaryHandler(strategy="periodic"),
+            "boundary": BoundaryHandler(strategy=boundary),
             "velocity": VelocityHandler(strategy="unmodified"),
         }
     finally:
@@ -80,21 +85,28 @@ def pso_maximise(
     iterations: int = 50,
     seed: int = 0,
     on_iteration: Callable[[int, float], None] | None = None,
+    boundary: str = DEFAULT_BOUNDARY,
+    start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Maximise f over [-1, 1]^dim; f maps positions [particles, dim] to values [particles].
+    `start` [particles, dim], if given, is the initial swarm (else uniform in the box).
 
     Returns (best position [dim], best value, positions [iterations, particles, dim],
     values [iterations, particles]). on_iteration(i, best) is called after each iteration.
     """
     if particles < 1 or iterations < 1:
         raise ValueError("PSO needs at least one particle and one iteration")
+    if boundary not in PSO_BOUNDARIES:
+        raise ValueError(f"PSO boundary must be one of {', '.join(PSO_BOUNDARIES)}, not {boundary!r}")
     bounds = (-np.ones(dim), np.ones(dim))
     positions = np.empty((iterations, particles, dim))
     values = np.empty((iterations, particles))
-    with _seeded_numpy(seed), _pyswarms() as ps:
+    with _seeded_numpy(seed), _pyswarms(boundary) as ps:
         ops = ps["operators"]
         top, bh, vh = ps["topology"], ps["boundary"], ps["velocity"]
-        swarm = ps["create_swarm"](n_particles=particles, dimensions=dim, options=dict(PSO_OPTIONS), bounds=bounds)
+        init = None if start is None else np.clip(np.asarray(start, dtype=np.float64).reshape(particles, dim), -1, 1)
+        swarm = ps["create_swarm"](n_particles=particles, dimensions=dim, options=dict(PSO_OPTIONS), bounds=bounds,
+                                   init_pos=init)
         bh.memory = vh.memory = swarm.position
         swarm.pbest_cost = np.full(particles, np.inf)
         for i in range(iterations):
@@ -118,8 +130,11 @@ def optimise_design(
     iterations: int = 50,
     seed: int = 0,
     on_iteration: Callable[[int, float], None] | None = None,
+    boundary: str = DEFAULT_BOUNDARY,
+    start: np.ndarray | None = None,
 ) -> PSOResult:
-    """PSO of objective(designs [P, dim]) -> scores [P] over the free parameters of `pinned`.
+    """PSO of objective(designs [P, dim]) -> scores [P] over the free parameters of `pinned`,
+    from `start` (free parameters in [-1, 1], [particles, free]) if given.
 
     With every parameter pinned there is nothing to search: the one design is scored.
     """
@@ -128,7 +143,8 @@ def optimise_design(
         score = np.asarray(objective(design), dtype=np.float64)
         return PSOResult(design[0], float(score[0]), design, score)
     best, score, positions, values = pso_maximise(
-        lambda unit: objective(pinned.designs(unit)), pinned.num_free, particles, iterations, seed, on_iteration
+        lambda unit: objective(pinned.designs(unit)), pinned.num_free, particles, iterations, seed, on_iteration,
+        boundary, start,
     )
     evaluated = pinned.designs(positions.reshape(-1, pinned.num_free))
     return PSOResult(pinned.designs(best[None])[0], score, evaluated, values.reshape(-1))

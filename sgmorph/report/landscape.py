@@ -48,6 +48,9 @@ class Landscape:
     """label -> [M, 2] plane coordinates of evaluated designs."""
     best: np.ndarray
     """[2] plane coordinates of the best design."""
+    tie_level: float | None = None
+    """The best design's score less its twin gap: above this level a design's score is within
+    the twin gap of the best's, and the generalist does not resolve which is better."""
 
     @property
     def labels(self) -> tuple[str, str]:
@@ -157,6 +160,10 @@ def plot_landscape(land: Landscape, path: str | Path) -> Path:
         extent = (land.grid_x[0], land.grid_x[-1], land.grid_y[0], land.grid_y[-1])
         image = ax.imshow(land.values, origin="lower", extent=extent, aspect="auto", cmap="viridis")
         ax.contour(land.grid_x, land.grid_y, land.values, levels=8, colors="white", linewidths=0.5, alpha=0.6)
+        if land.tie_level is not None and land.values.min() < land.tie_level < land.values.max():
+            ax.contour(land.grid_x, land.grid_y, land.values, levels=[land.tie_level], colors="red",
+                       linestyles="dashed", linewidths=1.2)
+            ax.plot([], [], color="red", linestyle="dashed", label="within the twin gap of the best (inside)")
         if not land.inside.all():
             ax.contour(land.grid_x, land.grid_y, land.inside.astype(float), levels=[0.5], colors="black",
                        linestyles="dotted", linewidths=1.0)

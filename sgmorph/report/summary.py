@@ -8,7 +8,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sgmorph.design.calibration import MIN_DESIGNS_PER_GRAPH, rank_agreement, spearman
+from sgmorph.design.calibration import MIN_DESIGNS_PER_GRAPH, rank_agreement
+from sgmorph.design.stats import rank_correlation
 
 
 def _ms(values: Sequence[float]) -> str:
@@ -71,13 +72,19 @@ def prospective_rho(pairs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     pooled with scores standardised per run (overall and within graphs), and ρ of the raw
     scores pooled."""
     runs = sorted({p["run"] for p in pairs})
-    per_run = [spearman([p["score"] for p in pairs if p["run"] == r], [p["performance"] for p in pairs if p["run"] == r])
-               for r in runs]
+    per_run = [rank_correlation([p["score"] for p in pairs if p["run"] == r],
+                                [p["performance"] for p in pairs if p["run"] == r]) for r in runs]
     known = [v for v in per_run if v is not None]
-    standard = rank_agreement(standardised_per_run(pairs), min_episodes=1)
+    standard = rank_agreement(_as_achieved(standardised_per_run(pairs)), min_episodes=1)
     return {"designs": len(pairs), "per_run": float(np.mean(known)) if known else None, "runs": len(known),
             "pooled": standard.spearman, "within_graph": standard.spearman_within_graph,
-            "graphs_within": standard.graphs_within, "pooled_raw": rank_agreement(pairs, min_episodes=1).spearman}
+            "graphs_within": standard.graphs_within,
+            "pooled_raw": rank_agreement(_as_achieved(pairs), min_episodes=1).spearman}
+
+
+def _as_achieved(pairs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Pairs with their performance (best episodic return) as the `achieved` of rank_agreement."""
+    return [{**p, "achieved": p["performance"]} for p in pairs]
 
 
 def paired_with_random(groups: dict[str, list[dict[str, Any]]]) -> list[str]:

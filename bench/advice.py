@@ -1,0 +1,74 @@
+"""Advice worth following: the store a lever table is measured on, built the way a lab would.
+
+    python -m bench.advice store --out out/advice/s0 --seed 0 [--designs-per-graph 4] [--episodes 32]
+
+`store` collects a store of random designs of every HalfCheetah graph, each trained from
+scratch by `collect --policy sac` (the experience a lab has before it asks for advice):
+`--episodes` episodes per graph spread evenly over `--designs-per-graph` designs, 150 steps
+each, 32 SAC updates after each episode. Then, with the sgmorph commands themselves:
+
+    sgmorph train-generalist --env halfcheetah --iterations 3000 --seed 0 --store out/advice/s0
+    sgmorph propose --env halfcheetah --top 7 --seed 0 --store out/advice/s0 --json
+    sgmorph verify --controls 2 --seeds 0 --store out/advice/s0 --json
+
+`table` prints the lever table from the results of the checks (`<store>/verify/*.json`) of
+several stores, one row per setting (the checks' `label` given with `--label`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sgmorph.collect import collect
+from sgmorph.config import LearningConfig
+from sgmorph.morphology import load_family
+from sgmorph.rl.specialist_policy import specialist_policy
+from sgmorph.store import Store
+
+MAX_STEPS = 150
+TRAIN_ITERS = 32
+
+
+def build_store(out: Path, seed: int, designs_per_graph: int, episodes: int, graphs: int) -> None:
+    """Random designs of each graph (seeded by (seed, graph, k)), each trained from scratch."""
+    torch.set_num_threads(1)
+    family = load_family("halfcheetah")
+    store = Store(out)
+    per_design = max(1, episodes // designs_per_graph)
+    config = LearningConfig.from_dict({"sac": {"train_iters": TRAIN_ITERS}})
+    pool = family.morphologies[:graphs] if graphs else family.morphologies
+    for g, morphology in enumerate(pool):
+        for k in range(designs_per_graph):
+            design = morphology.design_space.sample(seed=np.random.default_rng([seed, g, k]))
+            run_seed = (seed * 100 + g) * 100 + k
+            policy = specialist_policy(store, morphology, design, config, seed=run_seed)
+            t0 = time.time()
+            result = collect(store, morphology, design, per_design, policy, seed=run_seed * 1000,
+                             flush_every=per_design, max_steps=MAX_STEPS)
+            print(f"{morphology.id} design {k}: mean return {result['mean_return']:.3f} "
+                  f"({time.time() - t0:.0f} s)", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="what", required=True)
+    s = sub.add_parser("store")
+    s.add_argument("--out", type=Path, required=True)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--designs-per-graph", type=int, default=4)
+    s.add_argument("--episodes", type=int, default=32, help="episodes per graph")
+    s.add_argument("--graphs", type=int, default=0, help="the first N graphs (0: all)")
+    args = parser.parse_args()
+    if args.what == "store":
+        build_store(args.out, args.seed, args.designs_per_graph, args.episodes, args.graphs)
+        print(json.dumps({"store": str(args.out), "seed": args.seed, "designs_per_graph": args.designs_per_graph}))
+
+
+if __name__ == "__main__":
+    main()
