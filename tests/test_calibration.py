@@ -1,16 +1,21 @@
-"""The advisor's calibration: Spearman's ρ with ties, overall and within graphs, on real stores."""
+"""The advisor's in-sample calibration on evaluation returns, and the statistics behind it and
+behind `verify` (scipy.stats), on real stores."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import spearmanr
 
 from sgmorph.collect import RandomPolicy, collect
-from sgmorph.design.calibration import calibrate, performance, rank_agreement, spearman
+from sgmorph.design.calibration import calibrate, rank_agreement, stored_evaluations
+from sgmorph.design.measures import EVALUATION, best_episodic_return, evaluation_return, purpose_of
+from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
+                                  within_graph_correlation)
 from sgmorph.morphology import load_family
 from sgmorph.store import Store
 
@@ -18,51 +23,110 @@ from sgmorph.store import Store
 @pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 5), st.integers(0, 5)), min_size=3, max_size=30))
-def test_spearman_matches_scipy_with_ties(pairs):
+def test_rank_correlation_is_scipys_with_ties(pairs):
     x, y = [float(a) for a, _ in pairs], [float(b) for _, b in pairs]
     expected = spearmanr(x, y).statistic
-    got = spearman(x, y)
+    got = rank_correlation(x, y)
     if math.isnan(expected):  # one side without spread
         assert got is None
     else:
         assert got == pytest.approx(expected, abs=1e-12)
 
 
-def test_spearman_needs_three_pairs():
-    assert spearman([1.0, 2.0], [2.0, 1.0]) is None
-    assert spearman([1.0, 2.0, 3.0], [3.0, 2.0, 1.0]) == pytest.approx(-1.0)
+def test_the_two_measures_are_what_their_names_say():
+    assert evaluation_return([1.0, 2.0, 6.0]) == pytest.approx(3.0)
+    assert best_episodic_return([1.0, 2.0, 6.0]) == 6.0
+    with pytest.raises(ValueError):
+        evaluation_return([])
+    assert purpose_of('{"purpose": "evaluation"}') == EVALUATION
+    assert purpose_of('{"command": "collect"}') == "training" and purpose_of(None) == "training"
 
 
 def test_within_graph_rho_is_not_fooled_by_graph_offsets():
     """Scores that only order graphs (a better graph scores higher, designs within a graph in
-    reverse) look good overall and are caught within graphs."""
-    rows = [{"morphology": g, "score": base + 0.1 * k, "performance": 10 * base - k}
+    reverse) look good overall and are caught within graphs, and the verdict says weak."""
+    rows = [{"morphology": g, "score": base + 0.1 * k, "achieved": 10 * base - k}
             for base, g in ((0.0, "hc2"), (1.0, "hc4")) for k in range(4)]
     c = rank_agreement(rows, min_episodes=1)
     assert c.spearman > 0.5
     assert c.spearman_within_graph == pytest.approx(-1.0)
-    assert c.designs == 8 and c.graphs_within == 2 and "over 8 stored designs" in c.note
+    assert c.designs == 8 and c.graphs_within == 2
+    assert c.verdict == "weak" and "in-sample over 8" in c.note
+    low, high = c.spearman_within_graph_interval.low, c.spearman_within_graph_interval.high
+    assert low == pytest.approx(-1.0) and high == pytest.approx(-1.0)  # every resample is reversed too
+    json = c.to_json()
+    assert json["in_sample"] is True and json["spearman_interval"][0] < json["spearman_interval"][1]
 
 
-def test_calibrate_reads_performance_from_a_real_store(tmp_path):
-    """On a real store the score function sees every design with enough episodes, and a score
-    that is the best return itself gives ρ = 1."""
+def test_a_score_that_orders_designs_within_graphs_is_useful():
+    rng = np.random.default_rng(0)
+    rows = [{"morphology": g, "score": float(v + 0.05 * rng.normal()), "achieved": float(v)}
+            for g in ("hc2", "hc3b") for v in rng.uniform(0, 5, 8)]
+    c = rank_agreement(rows, min_episodes=1)
+    assert c.spearman_within_graph > 0.8 and c.spearman_within_graph_interval.low > 0
+    assert c.verdict == "useful"
+    assert rank_agreement(rows[:3], min_episodes=1).verdict == "too few designs to tell"
+
+
+def test_bootstrap_interval_covers_the_statistic_and_narrows_with_data():
+    rng = np.random.default_rng(1)
+
+    def width(n: int) -> float:
+        x = rng.normal(size=n)
+        y = x + rng.normal(size=n)
+        interval = bootstrap_interval(["g"] * n, x, y, lambda g, a, b: rank_correlation(a, b))
+        assert interval.low <= rank_correlation(x, y) <= interval.high
+        return interval.high - interval.low
+
+    assert width(200) < width(12)
+
+
+def test_win_rate_interval_and_paired_test_are_scipys():
+    from scipy.stats import binomtest, wilcoxon
+
+    interval = win_rate_interval(30, 40)
+    ci = binomtest(30, 40).proportion_ci(method="wilson")
+    assert (interval.low, interval.high) == pytest.approx((ci.low, ci.high))
+    assert interval.low > 0.5
+    proposed, control = [3.0, 2.5, 4.0, 1.0, 3.5], [1.0, 2.0, 3.0, 1.5, 0.5]
+    assert paired_p_value(proposed, control) == pytest.approx(
+        wilcoxon(np.subtract(proposed, control), alternative="greater", zero_method="zsplit").pvalue)
+    assert paired_p_value([1.0, 2.0], [1.0, 2.0]) is None
+
+
+def test_within_graph_correlation_skips_small_graphs():
+    graphs = ["a"] * 4 + ["b"] * 2
+    x = [1.0, 2.0, 3.0, 4.0, 1.0, 2.0]
+    y = [1.0, 2.0, 3.0, 4.0, 2.0, 1.0]
+    assert within_graph_correlation(graphs, x, y) == pytest.approx(1.0)  # b has 2 designs: not counted
+
+
+def test_calibrate_reads_evaluation_returns_from_a_real_store(tmp_path):
+    """On a real store only evaluation episodes count: a design's training episodes are not its
+    evaluation return, and a score that is the evaluation return itself gives ρ = 1."""
     store = Store(tmp_path / "store")
     m = load_family("halfcheetah").morphology("hc2")
-    designs = m.design_space.sample(5, seed=0)
+    designs = m.design_space.sample(6, seed=0)
     for k, d in enumerate(designs):
-        collect(store, m, d, episodes=2 if k else 1, policy=RandomPolicy(m.dof, seed=k), seed=k, max_steps=6)
-    best = {}
-    for r in store.query('SELECT design_id, "return" FROM episodes'):
-        best.setdefault(r["design_id"], []).append(r["return"])
-    by_design = {tuple(round(v, 6) for v in r["design"]): performance(best[r["design_id"]])
+        collect(store, m, d, episodes=2, policy=RandomPolicy(m.dof, seed=k), seed=k, max_steps=6)
+        evaluator = RandomPolicy(m.dof, seed=100 + k)
+        evaluator.provenance = {"purpose": EVALUATION}  # type: ignore[attr-defined]
+        collect(store, m, d, episodes=2 if k else 1, policy=evaluator, seed=100 + k, max_steps=6)
+    rows = store.query("SELECT design_id, \"return\", provenance FROM episodes")
+    evaluations: dict[str, list[float]] = {}
+    for r in rows:
+        if purpose_of(r["provenance"]) == EVALUATION:
+            evaluations.setdefault(r["design_id"], []).append(r["return"])
+    by_design = {tuple(round(v, 6) for v in r["design"]): evaluation_return(evaluations[r["design_id"]])
                  for r in store.designs("halfcheetah", "hc2")}
 
     def oracle(morphology, x):
         return [by_design[tuple(round(v, 6) for v in d)] for d in x]
 
+    stored = stored_evaluations(store, m, min_episodes=1)
+    assert len(stored) == 6 and all(r["achieved"] == by_design[tuple(round(v, 6) for v in r["design"])] for r in stored)
     c = calibrate(store, [m], oracle, min_episodes=2)
-    assert c.designs == 4  # the design with one episode does not count
-    assert c.spearman is None  # 4 designs: too few for the overall ρ
+    assert c.designs == 5  # the design with one evaluation episode does not count
+    assert c.spearman == pytest.approx(1.0)
     assert c.spearman_within_graph == pytest.approx(1.0) and c.graphs_within == 1
     assert all(r["episodes"] >= 2 for r in c.rows)
