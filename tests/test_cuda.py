@@ -20,7 +20,7 @@ from sgmorph.coadapt import coadapt  # noqa: E402
 from sgmorph.coadapt.plan import RUN_FILE  # noqa: E402
 from sgmorph.collect import RandomPolicy, collect  # noqa: E402
 from sgmorph.config import LearningConfig  # noqa: E402
-from sgmorph.design.advisor import pool_objectives  # noqa: E402
+from sgmorph.design.advisor import SearchSettings, pool_objectives  # noqa: E402
 from sgmorph.morphology import get_morphology  # noqa: E402
 from sgmorph.nn.device import CPU, describe_device, generator_on, resolve_device  # noqa: E402
 from sgmorph.nn.precision import resolve_precision  # noqa: E402
@@ -121,7 +121,7 @@ def test_the_objective_on_the_gpu_is_the_objective_on_the_cpu(store: Store, tmp_
     scores = {}
     for device in (CPU, GPU):
         gen, meta = load_generalist(folder, morphology=cr3, device=device)
-        (objective,) = pool_objectives(gen, store, [cr3], start_states=16, seed=0, device=device)
+        (objective,) = pool_objectives(gen, store, [cr3], SearchSettings(start_states=16, seed=0), device=device)
         assert objective.device == device and meta["device"].startswith("cuda:0")
         scores[device.type] = objective.evaluate(designs)
     torch.testing.assert_close(torch.as_tensor(scores["cuda"].score), torch.as_tensor(scores["cpu"].score),

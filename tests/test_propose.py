@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
-from sgmorph.design.advisor import propose
+from sgmorph.design.advisor import SearchSettings, propose
 from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import Objective
 from sgmorph.errors import AdvisorError
@@ -144,7 +144,8 @@ def test_propose_on_an_empty_store_is_an_error(tmp_path):
 def test_propose_without_recording_writes_nothing(stores):
     store = Store(stores["full"])
     before = len(store.query("SELECT * FROM proposals"))
-    proposal = propose(store, "halfcheetah", top=2, particles=4, pso_iters=2, start_states=4, record=False)
+    proposal = propose(store, "halfcheetah", top=2, settings=SearchSettings(particles=4, pso_iters=2, start_states=4),
+                       record=False)
     assert proposal.proposal_set is None and [c.morphology.id for c in proposal.ranking] != []
     assert len(Store(stores["full"]).query("SELECT * FROM proposals")) == before
 
@@ -156,12 +157,16 @@ def test_propose_reports_its_calibration_and_says_when_it_means_nothing(stores):
     (first, *_) = rows = json.loads(out)
     calibration = first["calibration"]
     assert all(r["calibration"] == calibration for r in rows)
-    # three stored designs of 3 episodes each: counted, but too few for a rank correlation
-    assert calibration["designs"] == 3 and calibration["min_episodes"] == 2
+    # the stored designs have training episodes only: no evaluation return to calibrate against
+    assert calibration["in_sample"] is True and calibration["designs"] == 0 and calibration["min_episodes"] == 2
     assert calibration["spearman"] is None and calibration["spearman_within_graph"] is None
-    assert "too few" in calibration["note"]
-    code, out, _ = invoke("propose", "--env", "halfcheetah", "--store", str(stores["full"]), *TINY)
-    assert code == 0 and "calibration: Spearman" in out and "too few" in out
+    assert calibration["spearman_interval"] == [None, None] and calibration["verdict"] == "too few designs to tell"
+    assert "no stored design has evaluation episodes" in calibration["note"] and calibration["verify"] is None
+    # a generalist of 0 updates is far from converged, and says so with what to do
+    assert first["generalist"]["convergence"]["converged"] is False
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--store", str(stores["full"]), *TINY)
+    assert code == 0 and "calibration (in-sample): Spearman" in out and "not verified" in out
+    assert "critic is about 0% converged" in err and "--resume --iterations" in err
 
 
 def test_all_pinned_propose_scores_the_pinned_design_like_score(stores):
@@ -183,7 +188,7 @@ def test_all_pinned_propose_scores_the_pinned_design_like_score(stores):
     assert scored[1]["support"]["nearest"]["distance"] > 0.1
     code, out, _ = invoke("score", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.3,0.5",
                           "--store", str(stores["full"]))
-    assert code == 0 and "o(ξ, G)" in out and "bthigh.length=0.300" in out
+    assert code == 0 and "advisor's score" in out and "bthigh.length=0.300" in out
 
 
 @pytest.mark.parametrize(
