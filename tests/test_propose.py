@@ -99,7 +99,10 @@ def test_propose_json_matches_design_md(stores):
 
 def test_propose_is_seeded_and_table_output(stores):
     args = ("propose", "--env", "halfcheetah", "--top", "1", "--json", "--store", str(stores["full"]), *TINY)
-    assert json.loads(invoke(*args)[1]) == json.loads(invoke(*args)[1])
+    first, again = json.loads(invoke(*args)[1]), json.loads(invoke(*args)[1])
+    assert first[0]["proposal_set"] != again[0]["proposal_set"]  # each run is recorded as its own set
+    assert [{k: v for k, v in r.items() if k != "proposal_set"} for r in first] == [
+        {k: v for k, v in r.items() if k != "proposal_set"} for r in again]
     code, out, _ = invoke("propose", "--top", "2", "--store", str(stores["full"]), *TINY)  # family of the model
     assert code == 0 and "hc2" in out and "hc3b" in out and "1*" in out and "bthigh.length=" in out
 
