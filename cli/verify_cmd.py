@@ -29,7 +29,7 @@ def _interval(pair: list[float | None]) -> str:
 
 def print_result(result: dict[str, Any], plot: Path | None) -> None:
     """The verdict table: pairs, wins, win rate, paired test, ratio, rank correlations."""
-    table = Table(title=f"verify {result['verify_id']}: proposals against random designs of the same graph",
+    table = Table(title=f"verify {result['verify_id']}: proposals against random designs of their graphs",
                   title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
     table.add_column("measure")
     table.add_column("value", justify="right")
