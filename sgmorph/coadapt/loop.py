@@ -23,6 +23,7 @@ import torch
 
 from sgmorph.coadapt.learner import GeneralistLearner
 from sgmorph.coadapt.plan import (
+    METHOD_TABLE,
     Cycle,
     RunSpec,
     committed_episodes,
@@ -98,13 +99,13 @@ def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: in
     """coadapt() without the Ctrl-C note."""
     if threads > 0:
         torch.set_num_threads(threads)
-    s, method = spec.scale, spec.method
+    s, method = spec.scale, METHOD_TABLE[spec.method]
     config = learning_config(s, spec.precision)
     graphs = pool_graphs(spec.family, s)
     store = open_run(runs, spec)  # after every check that needs no store: a refused run leaves no folder
     record_device(store.root, describe_device(device))
     params_per_node = graphs[0].design_space.params_per_node
-    uses_generalist = method != "random"
+    uses_generalist = method.learns_generalist
     learner = GeneralistLearner(store, spec.env, config, spec.run_id, spec.seed, device)
     gnn_from = generalist_start_cycle(spec)
     done = committed_episodes(store)
@@ -139,10 +140,10 @@ def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: in
         # (SG-MOrph, predictor); from scratch for the initial pool, random and no-transfer;
         # the generalist itself collects for GNN-only.
         specialist = None
-        if method == "gnn-only" and cycle.kind != "initial":
+        if method.generalist_acts and cycle.kind != "initial":
             policy: Policy = GeneralistPolicy(learner.ensure_generalist(params_per_node), morphology, design)
         else:
-            transfer = cycle.kind != "initial" and method in ("sgmorph", "predictor")
+            transfer = cycle.kind != "initial" and method.transfer
             specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed, device)
             policy = specialist_collector(store, morphology, design, specialist, config, cycle.seed,
                                           learner.generalist, spec.gnn_prior if cycle.kind != "initial" else 0.0)
@@ -181,7 +182,7 @@ def exploit_design(store: Store, spec: RunSpec, cycle: Cycle, graphs: list[Morph
     row = recorded_choice(store, spec.run_id, cycle.index)
     if row is None:
         s, seed = spec.scale, spec.seed * 1000 + cycle.index
-        if spec.method == "predictor":
+        if METHOD_TABLE[spec.method].advisor == "predictor":
             ranked, selected = predictor_ranking(store, graphs, s.particles, s.pso_iters, seed)
             rows = [{"rank": r, "family": c["morphology"].family, "morphology": c["morphology"].id,
                      "dof": c["morphology"].dof, "design": [float(v) for v in c["design"]],

@@ -27,8 +27,31 @@ from sgmorph.morphology import Family, Morphology, load_family
 from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 
-METHODS = ("sgmorph", "random", "predictor", "gnn-only", "no-transfer")
-"""The paper's method and the baselines of its ablation ("Comparisons and Ablation Study")."""
+@dataclass(frozen=True)
+class Method:
+    """What one method of the paper's ablation ("Comparisons and Ablation Study") does."""
+
+    name: str
+    advisor: str | None
+    """Who chooses the exploitation designs: "generalist" (PSO of Eq. mopt), "predictor" (PSO
+    of the GNN return predictor), or None (no exploitation: every cycle explores at random)."""
+    learns_generalist: bool
+    """Trains the GNN generalist on every episode."""
+    transfer: bool
+    """Specialists of designs after the initial pool start from the generalist (distillation)."""
+    generalist_acts: bool
+    """The generalist itself collects after the initial pool (no specialists)."""
+
+
+METHOD_TABLE: dict[str, Method] = {m.name: m for m in (
+    Method("sgmorph", "generalist", learns_generalist=True, transfer=True, generalist_acts=False),
+    Method("random", None, learns_generalist=False, transfer=False, generalist_acts=False),
+    Method("predictor", "predictor", learns_generalist=True, transfer=True, generalist_acts=False),
+    Method("gnn-only", "generalist", learns_generalist=True, transfer=False, generalist_acts=True),
+    Method("no-transfer", "generalist", learns_generalist=True, transfer=False, generalist_acts=False),
+)}
+METHODS = tuple(METHOD_TABLE)
+"""The paper's method and the baselines of its ablation, by name."""
 
 CycleKind = Literal["initial", "exploit", "explore"]
 
@@ -164,7 +187,7 @@ def cycle_at(spec: RunSpec, index: int) -> Cycle:
         morphology = graphs[index // 2]
         design = morphology.design_space.sample(seed=np.random.default_rng([spec.seed, 0, index]))
         return Cycle(index, "initial", spec.scale.initial_episodes, seed, morphology, design)
-    exploit = spec.method != "random" and (index - pool) % 2 == 0
+    exploit = METHOD_TABLE[spec.method].advisor is not None and (index - pool) % 2 == 0
     if exploit:
         return Cycle(index, "exploit", spec.scale.episodes_per_design, seed)
     rng = np.random.default_rng([spec.seed, 1, index])
