@@ -83,9 +83,9 @@ def worker(threads: int | None, seconds: float) -> None:
     first, before torch, then set_threads without --threads), warm up, print "ready", then for
     every line read print the seconds per call of each workload as one JSON line."""
     if threads is None:
-        from sgmorph_cli import common
+        from sgmorph_cli import options
 
-        common.set_threads(None)
+        options.set_threads(None)
     else:
         import torch
 
@@ -166,9 +166,9 @@ def report(results: dict[str, dict[str, dict[str, list[float]]]], load_before: t
             best = min(med.values())
             table[f"{load} / {work}"] = {s: {"s": round(t, 4), "ratio_to_best": round(t / best, 2)} for s, t in med.items()}
             worst = max(worst, med["default"] / best)
-    from sgmorph_cli import common
+    from sgmorph_cli import options
 
-    return {"cpus": os.cpu_count(), "default_threads": common.DEFAULT_THREADS,
+    return {"cpus": os.cpu_count(), "default_threads": options.DEFAULT_THREADS,
             "load_average_before_after": [round(load_before[0], 2), round(load_after[0], 2)],
             "results": table, "default_worst_ratio_to_best": round(worst, 2)}
 

@@ -14,7 +14,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES, PRECISIONS
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
                             help="What the objective averages over: start (step-0 states), trajectory "
@@ -25,7 +27,7 @@ StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
 def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
     """A rich progress bar per graph, fed by the advisor's progress(morphology, done, total)."""
     columns = (TextColumn("PSO {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with common.progress(*columns, hidden=hidden) as bar:
+    with output.progress(*columns, hidden=hidden) as bar:
         tasks: dict[str, Any] = {}
 
         def show(morphology: str, done: int, total: int) -> None:
@@ -57,7 +59,7 @@ def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -
             str(r["experience"]["episodes"]),
             "-" if nearest is None else f"{nearest['distance']:.2f}",
         )
-    common.console.print(table)
+    output.console.print(table)
 
 
 def calibration_line(calibration: dict[str, Any]) -> str:
@@ -74,7 +76,7 @@ def register(app: typer.Typer) -> None:
     def propose(
         env: str = typer.Option(None, "--env", help="Family (default: that of the latest generalist)."),
         top: int = typer.Option(3, "--top", min=1, help="Show and record the best K candidates."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
         select: str = typer.Option("greedy", "--select", help="greedy, or rank: p(r) ∝ log(k+2) − log(r)."),
         fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
         graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
@@ -88,9 +90,9 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
                                       "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
         from sgmorph.design.advisor import parse_fixes
@@ -98,22 +100,22 @@ def register(app: typer.Typer) -> None:
         from sgmorph.errors import AdvisorError
         from sgmorph.store import Store
 
-        common.check_choice(select, ("greedy", "rank"), "--select")
-        common.check_choice(precision, PRECISIONS, "--precision")
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
-        common.set_threads(threads)
-        chosen_device = common.use_device(device)
+        options.check_choice(select, ("greedy", "rank"), "--select")
+        options.check_choice(precision, PRECISIONS, "--precision")
+        options.check_choice(states, OBJECTIVE_STATES, "--states")
+        options.set_threads(threads)
+        chosen_device = options.use_device(device)
 
         try:
             fixes = parse_fixes(fix)  # a malformed pin is a usage error, before the store is looked at
         except AdvisorError as exc:
-            common.usage_error(str(exc))
-        graph_ids = common.parse_ids(graphs, "--graphs") if graphs else None
+            errors.usage_error(str(exc))
+        graph_ids = options.parse_ids(graphs, "--graphs") if graphs else None
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
                 return run_propose(
-                    Store(common.store_path(store), must_exist=True),
+                    Store(options.store_path(store), must_exist=True),
                     env,
                     top=top,
                     select=select,  # type: ignore[arg-type]
@@ -131,24 +133,24 @@ def register(app: typer.Typer) -> None:
                     device=chosen_device,
                 )
 
-        proposal = common.run(action)
-        common.print_device(chosen_device)
+        proposal = errors.run(action)
+        output.print_device(chosen_device)
         calibration = proposal.calibration.to_json()
         rows = [{**r, "calibration": calibration} for r in proposal.rows(top)]
         shortfall = proposal.shortfall(top, graph_ids is not None)
         if json_out:
-            common.print_json(rows)
+            output.print_json(rows)
             if shortfall:
-                common.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
+                output.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
             return
         ties = any(r["within_twin_gap"] for r in rows)
         print_designs(rows, f"{proposal.family}: candidates ranked by o(ξ, G) (model {proposal.model_id})",
                       "* selected to build next" + ("; ≈ score within the twin gap of the next rank's: "
                                                     "their order is not resolved" if ties else ""))
         if shortfall:
-            common.console.print(shortfall, highlight=False)
-        common.console.print(calibration_line(calibration), highlight=False)
-        common.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
+            output.console.print(shortfall, highlight=False)
+        output.console.print(calibration_line(calibration), highlight=False)
+        output.console.print(f"recorded as proposal set {proposal.proposal_set}", highlight=False)
 
     @app.command("score")
     def score(
@@ -159,30 +161,30 @@ def register(app: typer.Typer) -> None:
         start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
         states: str = StatesOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Score given designs with the generalist's objective, as propose would, without a search."""
         from sgmorph.design.advisor import score_designs
         from sgmorph.store import Store
 
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
-        common.set_threads(threads)
+        options.check_choice(states, OBJECTIVE_STATES, "--states")
+        options.set_threads(threads)
         designs = []
         for text in design:
-            parsed = common.parse_design(text)
+            parsed = options.parse_design(text)
             if parsed == "random":
-                common.usage_error("score --design wants the values of a design, not 'random'")
+                errors.usage_error("score --design wants the values of a design, not 'random'")
             designs.append(parsed)
-        chosen_device = common.use_device(device)
+        chosen_device = options.use_device(device)
 
-        rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
+        rows = errors.run(lambda: score_designs(Store(options.store_path(store), must_exist=True), env, morphology,
                                                 designs, model, start_states, seed, states, chosen_device))
-        common.print_device(chosen_device)
+        output.print_device(chosen_device)
         if json_out:
-            common.print_json(rows)
+            output.print_json(rows)
             return
         order = sorted(range(len(rows)), key=lambda k: -rows[k]["score"])
         shown = [{**rows[k], "rank": rank, "experience": rows[k]["support"], "nearest_stored": rows[k]["support"]["nearest"]}
@@ -203,36 +205,36 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),
         precision: str = typer.Option(None, "--precision", help="Objective precision of the map: auto, "
                                       "float32 or bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively)."),
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Map the predicted performance over a graph's design space (PNG): its two parameters as
         axes, or with more parameters a 2-D PCA plane with the loadings beside it."""
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
-        common.check_choice(precision, PRECISIONS, "--precision")
-        common.check_choice(states, OBJECTIVE_STATES, "--states")
-        common.set_threads(threads)
-        chosen_device = common.use_device(device)
+        options.check_choice(precision, PRECISIONS, "--precision")
+        options.check_choice(states, OBJECTIVE_STATES, "--states")
+        options.set_threads(threads)
+        chosen_device = options.use_device(device)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
                 return map_design_space(
-                    Store(common.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
+                    Store(options.store_path(store), must_exist=True), env, morphology, out, model, particles, pso_iters,
                     start_states, resolution, seed, precision, progress=show, states=states, device=chosen_device,
                 )
 
-        path, land = common.run(action)
-        common.print_device(chosen_device)
+        path, land = errors.run(action)
+        output.print_device(chosen_device)
         if json_out:
-            common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json()})
+            output.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json()})
         else:
-            common.console.print(f"wrote {path}", highlight=False)
+            output.console.print(f"wrote {path}", highlight=False)
             for axis, label in zip("xy", land.labels):
-                common.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
+                output.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
 
 
 __all__ = ["register"]

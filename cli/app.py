@@ -6,7 +6,9 @@ import typer
 
 from sgmorph_cli import advisor_cmd
 from sgmorph_cli import coadapt_cmd
-from sgmorph_cli import common
+from sgmorph_cli import collect_cmd
+from sgmorph_cli import errors
+from sgmorph_cli import output
 from sgmorph_cli import export_cmd
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
@@ -21,7 +23,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
-    cls=common.OneLineErrors,
+    cls=errors.OneLineErrors,
 )
 
 
@@ -29,7 +31,7 @@ def _version(shown: bool) -> None:
     if shown:
         from sgmorph import __version__
 
-        common.console.print(f"sgmorph {__version__}", highlight=False)
+        output.console.print(f"sgmorph {__version__}", highlight=False)
         raise typer.Exit()
 
 
@@ -38,11 +40,12 @@ def _global(
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
     version: bool = typer.Option(False, "--version", is_eager=True, callback=_version, help="Print the version and exit."),
 ) -> None:
-    common.DEBUG["on"] = debug
+    errors.DEBUG["on"] = debug
 
 
 sim_cmd.register(app)
 store_cmd.register(app)
+collect_cmd.register(app)
 quickstart_cmd.register(app)
 import_cmd.register(app)
 advisor_cmd.register(app)

@@ -11,42 +11,44 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 
 from sgmorph.coadapt.scales import Scale
 from sgmorph.config import PRECISIONS
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 RunsOption = typer.Option(None, "--runs", help="Folder of run stores (default: $SGMORPH_RUNS or ./sgmorph-runs).")
 
 
 def runs_path(runs: Path | None, write: bool = False) -> Path:
-    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs; checked before any work (common.store_path)."""
-    return common.checked_folder(runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs")),
+    """--runs, else $SGMORPH_RUNS, else ./sgmorph-runs; checked before any work (options.store_path)."""
+    return options.checked_folder(runs if runs is not None else Path(os.environ.get("SGMORPH_RUNS", "sgmorph-runs")),
                                  "folder of runs", write)
 
 
 def _print_run(result: dict[str, Any]) -> None:
     best = result["best"] or {}
-    common.console.print(
+    output.console.print(
         f"{result['run_id']}: {result['designs_built']}/{result['planned_cycles']} designs, {result['episodes']} episodes; "
         f"best {best.get('morphology')} {best.get('design')} return {best.get('best_return')}", highlight=False)
 
 
 def register(app: typer.Typer) -> None:
     @app.command("coadapt")
-    @common.field_options(Scale, "scale_values", "--scale paper: {}.")
+    @options.field_options(Scale, "scale_values", "--scale paper: {}.")
     def coadapt_cmd(
         env: str = typer.Option(..., "--env", help="Family (halfcheetah, crawler, multiped, multiped-stairs, one the store holds, or the path of a family .json)."),
         method: str = typer.Option("sgmorph", "--method", help="sgmorph | random | predictor | gnn-only | no-transfer."),
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Run seed: designs, resets and weights follow from it."),
-        gnn_prior: float = typer.Option(0.0, "--gnn-prior", help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
+        gnn_prior: float = typer.Option(0.0, "--gnn-prior", parser=options.finite_float, help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
         scale_values: dict[str, Any] | None = None,  # one option per field of Scale (--initial-episodes, ...)
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU or GPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
         runs: Path = RunsOption,
         store: Path = typer.Option(None, "--store", help="Store whose families --env may name (default: $SGMORPH_STORE or ./sgmorph-store); the run itself has its own store."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
         from sgmorph.coadapt import RunSpec, coadapt, make_scale
@@ -55,24 +57,24 @@ def register(app: typer.Typer) -> None:
         from sgmorph.morphology import find_family
         from sgmorph.store import Store
 
-        common.check_choice(method, METHODS, "--method")
-        common.check_choice(scale, tuple(SCALES), "--scale")
-        common.check_choice(precision, PRECISIONS, "--precision")
+        options.check_choice(method, METHODS, "--method")
+        options.check_choice(scale, tuple(SCALES), "--scale")
+        options.check_choice(precision, PRECISIONS, "--precision")
         try:
             chosen = make_scale(scale, **(scale_values or {}))
         except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
-            common.usage_error(str(exc))
-        chosen_device = common.use_device(device)
-        common.set_threads(threads)
+            errors.usage_error(str(exc))
+        chosen_device = options.use_device(device)
+        options.set_threads(threads)
 
         def work() -> dict[str, Any]:
             root = runs_path(runs, write=True)
-            family = find_family(env, Store(common.store_path(store)))
+            family = find_family(env, Store(options.store_path(store)))
             spec = RunSpec(family.name, method, scale, chosen, seed, gnn_prior, precision, family)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                        TextColumn("{task.fields[info]}"))
-            with common.progress(*columns, hidden=json_out) as bar:
-                designs = bar.add_task("designs", total=None, info=f"{spec.run_id} ({common.device_line(chosen_device)})")
+            with output.progress(*columns, hidden=json_out) as bar:
+                designs = bar.add_task("designs", total=None, info=f"{spec.run_id} ({output.device_line(chosen_device)})")
                 episodes = bar.add_task("episodes", total=None, info="")
 
                 def show(event: dict[str, Any]) -> None:
@@ -89,10 +91,10 @@ def register(app: typer.Typer) -> None:
                 bar.update(designs, completed=result["designs_built"], info=spec.run_id)
             return result
 
-        result = common.run(work)
-        common.print_device(chosen_device)
+        result = errors.run(work)
+        output.print_device(chosen_device)
         if json_out:
-            common.print_json(result)
+            output.print_json(result)
         else:
             _print_run(result)
 
@@ -100,14 +102,14 @@ def register(app: typer.Typer) -> None:
     def report_cmd(
         out: Path = typer.Option(Path("sgmorph-report"), "--out", help="Folder for the PNGs and summary.md."),
         runs: Path = RunsOption,
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Plots of co-adaptation runs (best-so-far per method, per graph, episodic returns) and a summary."""
         from sgmorph.report.coadapt import write_report
 
-        result = common.run(lambda: write_report(runs_path(runs), common.checked_folder(out, "report folder", write=True)))
+        result = errors.run(lambda: write_report(runs_path(runs), options.checked_folder(out, "report folder", write=True)))
         if json_out:
-            common.print_json(result)
+            output.print_json(result)
         else:
             for path in result["files"]:
-                common.console.print(str(path), highlight=False)
+                output.console.print(str(path), highlight=False)

@@ -10,12 +10,14 @@ from rich.table import Table
 
 from sgmorph.ingest import FORMATS, ImportReport, import_recording
 from sgmorph.store import Store
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 
 def _print(report: ImportReport) -> None:
     verb = "would import" if report.dry_run else "imported"
-    common.console.print(
+    output.console.print(
         f"{verb} {report.episodes} episodes, {report.steps} steps ({report.duration_s:.1f} s) of "
         f"{report.family}/{report.morphology} from {escape(report.path)} ({report.format})",
         highlight=False,
@@ -25,9 +27,9 @@ def _print(report: ImportReport) -> None:
         table.add_column(col, justify="left" if col == "field" else "right")
     for name, row in report.fields.items():
         table.add_row(name, *(f"{row[k]:.4g}" for k in ("min", "max", "mean")))
-    common.console.print(table)
+    output.console.print(table)
     for reason in report.skipped:
-        common.console.print(f"[yellow]skipped[/] {escape(reason)}", highlight=False)
+        output.console.print(f"[yellow]skipped[/] {escape(reason)}", highlight=False)
 
 
 def register(app: typer.Typer) -> None:
@@ -43,16 +45,16 @@ def register(app: typer.Typer) -> None:
         design: str = typer.Option(None, "--design", help="Design values v1,v2,... (default: the mapping's robot.design)."),
         dry_run: bool = typer.Option(False, "--dry-run", help="Check and report, write nothing."),
         force: bool = typer.Option(False, "--force", help="Import a recording that was imported before."),
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Import a lab recording into the store (checked completely before anything is written)."""
-        common.check_choice(fmt, ("auto", *FORMATS), "--format")
-        parsed = common.parse_design(design) if design is not None else None
-        report = common.run(lambda: import_recording(
-            common.sample_path(path), common.sample_path(mapping), Store(common.store_path(store)), fmt=fmt, env=env, morphology_id=morphology,
+        options.check_choice(fmt, ("auto", *FORMATS), "--format")
+        parsed = options.parse_design(design) if design is not None else None
+        report = errors.run(lambda: import_recording(
+            options.sample_path(path), options.sample_path(mapping), Store(options.store_path(store)), fmt=fmt, env=env, morphology_id=morphology,
             design=parsed, dry_run=dry_run, force=force))
         if json_out:
-            common.print_json(report.to_json())
+            output.print_json(report.to_json())
         else:
             _print(report)

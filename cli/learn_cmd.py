@@ -12,7 +12,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from sgmorph.config import LearningConfig, load_config
 from sgmorph.store import Store
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 ConfigOption = typer.Option(None, "--config", help="JSON or YAML file of hyperparameters (sections sac, graph_sac, distill).")
 SetOption = typer.Option(None, "--set", help="Override one hyperparameter, e.g. --set graph_sac.alpha=0.02 (repeatable).")
@@ -21,7 +23,7 @@ SetOption = typer.Option(None, "--set", help="Override one hyperparameter, e.g. 
 def _progress(json_out: bool) -> "contextlib.AbstractContextManager[Progress]":
     columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
                TextColumn("{task.fields[losses]}"))
-    return common.progress(*columns, hidden=json_out)
+    return output.progress(*columns, hidden=json_out)
 
 
 def _losses(metrics: dict[str, float]) -> str:
@@ -30,16 +32,16 @@ def _losses(metrics: dict[str, float]) -> str:
 
 def _config(config_file: Path | None, overrides: list[str] | None, threads: int | None) -> LearningConfig:
     config = load_config(config_file, overrides or [])
-    common.set_threads(threads, config.num_threads)
+    options.set_threads(threads, config.num_threads)
     return config
 
 
 def _print_result(result: dict[str, Any], json_out: bool) -> None:
     if json_out:
-        common.print_json(result)
+        output.print_json(result)
         return
     for key, value in result.items():
-        common.console.print(f"{key}: {_losses(value) if isinstance(value, dict) else value}", highlight=False)
+        output.console.print(f"{key}: {_losses(value) if isinstance(value, dict) else value}", highlight=False)
 
 
 def register(app: typer.Typer) -> None:
@@ -50,21 +52,21 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help="Graph-SAC updates (default graph_sac.iterations, 10000)."),
         resume: bool = typer.Option(False, "--resume", help="Continue the newest generalist of the family (weights and optimiser)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the batches and the initial weights."),
-        threads: int = common.ThreadsOption,
+        threads: int = options.ThreadsOption,
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
         from sgmorph.rl.families import train_generalists
 
-        chosen_device = common.use_device(device)
+        chosen_device = options.use_device(device)
 
         def work() -> list[dict[str, Any]]:
             _config(config_file, overrides, threads)  # checked before the store is touched
-            st = Store(common.store_path(store, write=True), must_exist=True)
+            st = Store(options.store_path(store, write=True), must_exist=True)
             with _progress(json_out) as bar:
                 tasks: dict[str, Any] = {}
 
@@ -76,10 +78,10 @@ def register(app: typer.Typer) -> None:
                 return train_generalists(st, env, config_file, overrides or [], iterations, resume, morphology, seed, show,
                                          chosen_device)
 
-        results = common.run(work)
-        common.print_device(chosen_device)
+        results = errors.run(work)
+        output.print_device(chosen_device)
         if json_out:
-            common.print_json(results)
+            output.print_json(results)
         else:
             for r in results:
                 _print_result(r, False)
@@ -93,26 +95,26 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help="Transfer updates (default distill.iterations, 20000)."),
         dataset_size: int = typer.Option(None, "--dataset-size", min=1, help="Imagined states (default 200000)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the imagined states and the weights."),
-        threads: int = common.ThreadsOption,
+        threads: int = options.ThreadsOption,
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Pre-train a specialist (MLP SAC) for a new (G, ξ) from the generalist (GNN-to-MLP transfer)."""
         from sgmorph.morphology import find_family
         from sgmorph.rl.training import distill_specialist
 
-        chosen_device = common.use_device(device)
+        chosen_device = options.use_device(device)
 
         def work() -> dict[str, Any]:
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
             config = _config(config_file, (overrides or []) + extra, threads)
-            st = Store(common.store_path(store, write=True))
+            st = Store(options.store_path(store, write=True))
             morph = find_family(env, st).morphology(morphology)
-            parsed = common.parse_design(design)
+            parsed = options.parse_design(design)
             x = morph.design_space.sample(seed=seed) if parsed == "random" else morph.validate_design(parsed)
             st.check_exists()
             with _progress(json_out) as bar:
@@ -124,6 +126,6 @@ def register(app: typer.Typer) -> None:
                 result = distill_specialist(st, morph, np.asarray(x), config, generalist, seed, show, chosen_device)
             return {"design": x.tolist(), **result}
 
-        result = common.run(work)
-        common.print_device(chosen_device)
+        result = errors.run(work)
+        output.print_device(chosen_device)
         _print_result(result, json_out)

@@ -8,7 +8,9 @@ from typing import Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 
 def register(app: typer.Typer) -> None:
@@ -22,20 +24,20 @@ def register(app: typer.Typer) -> None:
         particles: int = typer.Option(40, "--particles", min=1, help="PSO particles per graph."),
         pso_iters: int = typer.Option(20, "--pso-iters", min=1, help="PSO iterations per graph."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the designs, the episodes and the weights."),
-        threads: int = common.ThreadsOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        threads: int = options.ThreadsOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Build a small store, train a generalist on it and propose the best designs."""
         from sgmorph.quickstart import QuickstartPlan, run_quickstart
         from sgmorph.store import Store
         from sgmorph_cli.advisor_cmd import calibration_line, print_designs
 
-        common.set_threads(threads)
+        options.set_threads(threads)
         plan = QuickstartPlan(env, designs_per_graph, episodes, iterations, top, particles, pso_iters, seed)
-        root = common.store_path(store)
+        root = options.store_path(store)
         columns = (TextColumn("{task.description:<9}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[note]}"))
-        with common.progress(*columns, hidden=json_out) as bar:
+        with output.progress(*columns, hidden=json_out) as bar:
             tasks: dict[str, Any] = {}
 
             def step(stage: str, event: dict[str, Any]) -> None:
@@ -49,12 +51,12 @@ def register(app: typer.Typer) -> None:
                     tasks[key] = bar.add_task(stage, total=total, note="")
                 bar.update(tasks[key], completed=done, note=note)
 
-            proposal = common.run(lambda: run_quickstart(Store(root), plan, step))
+            proposal = errors.run(lambda: run_quickstart(Store(root), plan, step))
         rows = proposal.rows(top)
         if json_out:
-            common.print_json(rows)
+            output.print_json(rows)
             return
         print_designs(rows, f"Which {env} to build next (generalist {proposal.model_id}, store {root})",
                       "* selected to build next")
         if proposal.calibration is not None:
-            common.console.print(calibration_line(proposal.calibration.to_json()), highlight=False)
+            output.console.print(calibration_line(proposal.calibration.to_json()), highlight=False)

@@ -12,12 +12,14 @@ from rich.table import Table
 from sgmorph.morphology import Family, Morphology, family_names, find_family
 from sgmorph.sim.render import render_design
 from sgmorph.store import Store
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 
 def resolve_design(morphology: Morphology, text: str, seed: int | None) -> list[float]:
     """--design values or 'random' (seeded) for a morphology, validated against its bounds."""
-    parsed = common.parse_design(text)
+    parsed = options.parse_design(text)
     if parsed == "random":
         return morphology.design_space.sample(seed=seed).tolist()
     return morphology.validate_design(parsed).tolist()
@@ -66,14 +68,14 @@ def register(app: typer.Typer) -> None:
     def envs(
         env: str = typer.Option(None, "--env", help="Only this family (name or path of a family .json)."),
         detail: bool = typer.Option(False, "--detail", help="Also list each node's rest angle, motor range, torque limit, spring and damping."),
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """List robot families (built-in, on $SGMORPH_FAMILY_PATH, and those the store holds), their
         morphologies (graphs) and design parameters."""
-        data = common.run(lambda: envs_json(listed_families(env, Store(common.store_path(store)))))
+        data = errors.run(lambda: envs_json(listed_families(env, Store(options.store_path(store)))))
         if json_out:
-            common.print_json(data)
+            output.print_json(data)
             return
         for fam in data:
             table = Table(title=f"{fam['name']}: {fam['description']}", title_justify="left")
@@ -90,10 +92,10 @@ def register(app: typer.Typer) -> None:
                     for prm in [next(x for x in m["params"] if x["name"].endswith("." + k))]
                 )
                 table.add_row(m["id"], str(m["dof"]), nodes, f"{len(m['params'])} values: {bounds}")
-            common.console.print(table)
+            output.console.print(table)
             if detail:
                 for m in fam["morphologies"]:
-                    common.console.print(_joint_table(m))
+                    output.console.print(_joint_table(m))
 
     @app.command("render")
     def render(
@@ -103,17 +105,17 @@ def register(app: typer.Typer) -> None:
         episode: str = typer.Option(None, "--episode", help="Film this stored episode instead (its id: sgmorph store query 'SELECT episode_id FROM episodes')."),
         out: Path = typer.Option(None, "-o", "--out", help="File to write: a .png of a robot (default robot.png), or a .gif/.mp4 film of --episode (default run.gif)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed for --design random."),
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Save a side-on PNG of a robot (G, ξ) in its start pose, or film a stored episode (--episode)."""
         if episode is None and (env is None or morphology is None):
-            common.usage_error("render needs --env and --morphology (a robot), or --episode (a film)")
+            errors.usage_error("render needs --env and --morphology (a robot), or --episode (a film)")
         if episode is not None and env is not None or episode is not None and morphology is not None:
-            common.usage_error("--episode films a stored episode of its own robot: leave out --env and --morphology")
+            errors.usage_error("--episode films a stored episode of its own robot: leave out --env and --morphology")
 
         def picture() -> dict[str, Any]:
-            m = find_family(env, Store(common.store_path(store))).morphology(morphology)
+            m = find_family(env, Store(options.store_path(store))).morphology(morphology)
             chosen = resolve_design(m, design, seed)
             path = render_design(m, chosen, out or Path("robot.png"))
             return {"path": str(path), "family": m.family, "morphology": m.id, "design": chosen}
@@ -122,18 +124,18 @@ def register(app: typer.Typer) -> None:
             from sgmorph.sim.render import film_episode, video_path
 
             path = video_path(out or Path("run.gif"))
-            st = Store(common.store_path(store), must_exist=True)
+            st = Store(options.store_path(store), must_exist=True)
             columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn())
-            with common.progress(*columns, hidden=json_out) as bar:
+            with output.progress(*columns, hidden=json_out) as bar:
                 task = bar.add_task("frames", total=None)
                 written = film_episode(st, episode, path, lambda k, n: bar.update(task, completed=k, total=n))
             return {"path": str(written), "episode": episode}
 
-        result = common.run(picture if episode is None else film)
+        result = errors.run(picture if episode is None else film)
         if json_out:
-            common.print_json(result)
+            output.print_json(result)
         else:
-            common.console.print(f"wrote {result['path']}", highlight=False)
+            output.console.print(f"wrote {result['path']}", highlight=False)
 
 
 __all__ = ["register", "resolve_design"]

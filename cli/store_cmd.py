@@ -1,4 +1,4 @@
-"""Commands about the experience store: `store info|query|validate|compact` and `collect`."""
+"""Commands about the experience store: `store info|query|validate|compact`."""
 
 from __future__ import annotations
 
@@ -8,15 +8,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.markup import escape
 from rich.table import Table
 
-from sgmorph.config import load_config
 from sgmorph.store import Store, compact, validate
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 
 
 def jsonable(value: Any) -> Any:
@@ -34,11 +33,12 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def _fmt(value: Any) -> str:
+def fmt_value(value: Any) -> str:
+    """A value in a table cell: floats to 4 significant digits, lists in brackets, None empty."""
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, list):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+        return "[" + ", ".join(fmt_value(v) for v in value) + "]"
     return "" if value is None else str(jsonable(value))
 
 
@@ -47,30 +47,30 @@ def _print_rows(rows: list[dict[str, Any]], title: str | None = None) -> None:
     for col in rows[0] if rows else []:
         table.add_column(col, overflow="fold")
     for row in rows:
-        table.add_row(*(escape(_fmt(v)) for v in row.values()))
-    common.console.print(table)
+        table.add_row(*(escape(fmt_value(v)) for v in row.values()))
+    output.console.print(table)
 
 
 def _print_report(report: Any, json_out: bool, verb: str) -> None:
     if json_out:
-        common.print_json(report.as_dict())
+        output.print_json(report.as_dict())
     else:
         for line in report.merged:
-            common.console.print(f"merged {line}")
+            output.console.print(f"merged {line}")
         for path in report.removed:
-            common.console.print(f"removed {path}")
+            output.console.print(f"removed {path}")
         for move in report.quarantined:
-            common.console.print(f"[yellow]quarantined[/] {move}", highlight=False, soft_wrap=True)
+            output.console.print(f"[yellow]quarantined[/] {move}", highlight=False, soft_wrap=True)
         for note in report.notes:
-            common.console.print(f"note: {note}", highlight=False, soft_wrap=True)
+            output.console.print(f"note: {note}", highlight=False, soft_wrap=True)
         for path in report.leftovers:
-            common.console.print(f"[yellow]leftover[/] {path} (ignored by readers; remove with --fix)")
+            output.console.print(f"[yellow]leftover[/] {path} (ignored by readers; remove with --fix)")
         for problem in report.problems:
-            common.err_console.print(f"[bold red]problem:[/] {problem}", highlight=False, soft_wrap=True)
+            output.err_console.print(f"[bold red]problem:[/] {problem}", highlight=False, soft_wrap=True)
         if report.ok and verb == "compact":
-            common.console.print(f"compact: ok ({report.files} files merged, {len(report.removed)} leftovers removed)")
+            output.console.print(f"compact: ok ({report.files} files merged, {len(report.removed)} leftovers removed)")
         elif report.ok:
-            common.console.print(f"validate: ok ({report.files} files, {report.episodes} episodes, {report.steps} steps)")
+            output.console.print(f"validate: ok ({report.files} files, {report.episodes} episodes, {report.steps} steps)")
     if not report.ok:
         raise typer.Exit(1)
 
@@ -80,14 +80,14 @@ def register(app: typer.Typer) -> None:
     app.add_typer(store_app, name="store")
 
     @store_app.command("info")
-    def info(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+    def info(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
         """Episodes, steps, mean and best return and sources per morphology and design."""
-        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).summary())
+        rows = errors.run(lambda: Store(options.store_path(store), must_exist=True).summary())
         if json_out:
-            common.print_json(jsonable(rows))
+            output.print_json(jsonable(rows))
             return
         if not rows:
-            common.console.print(f"the store {common.store_path(store)} holds no episodes")
+            output.console.print(f"the store {options.store_path(store)} holds no episodes")
         keys = sorted({(r["family"], r["morphology"]) for r in rows})
         for fam, morph in keys:
             mine = [{k: v for k, v in r.items() if k not in ("family", "morphology")} for r in rows
@@ -97,156 +97,46 @@ def register(app: typer.Typer) -> None:
     @store_app.command("query")
     def query(
         sql: str = typer.Argument(..., help="One read-only SQL statement over episodes, steps, morphologies, models, proposals."),
-        store: Path = common.StoreOption,
+        store: Path = options.StoreOption,
         json_out: bool = typer.Option(False, "--json", help="Print every row as JSON instead of a table."),
         csv: Path = typer.Option(None, "--csv", help="Write every row to this CSV file (atomically) instead of printing."),
         limit: int = typer.Option(1000, "--limit", min=1, help="Rows shown in the table (--json and --csv have them all)."),
-        timeout: float = typer.Option(None, "--timeout", help="Stop the query after this many seconds (exit 1)."),
+        timeout: float = typer.Option(None, "--timeout", parser=options.finite_float, help="Stop the query after this many seconds (exit 1)."),
     ) -> None:
         """Run a read-only SQL query (DuckDB) over the store's views."""
         if json_out and csv is not None:
-            common.usage_error("--json and --csv are alternatives: give one")
+            errors.usage_error("--json and --csv are alternatives: give one")
         if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
             raise typer.BadParameter(f"must be a positive number of seconds, not {timeout}", param_hint="--timeout")
 
         def opened() -> Store:
-            return Store(common.store_path(store), must_exist=True)
+            return Store(options.store_path(store), must_exist=True)
 
         if csv is not None:
-            n = common.run(lambda: opened().query_csv(sql, csv, timeout=timeout))
-            common.console.print(f"wrote {n} row{'s' if n != 1 else ''} to {escape(str(csv))}", highlight=False, soft_wrap=True)
+            n = errors.run(lambda: opened().query_csv(sql, csv, timeout=timeout))
+            output.console.print(f"wrote {n} row{'s' if n != 1 else ''} to {escape(str(csv))}", highlight=False, soft_wrap=True)
         elif json_out:
-            common.print_json(jsonable(common.run(lambda: opened().query(sql, timeout=timeout))))
+            output.print_json(jsonable(errors.run(lambda: opened().query(sql, timeout=timeout))))
         else:
-            rows, total = common.run(lambda: opened().query_head(sql, limit, timeout=timeout))
+            rows, total = errors.run(lambda: opened().query_head(sql, limit, timeout=timeout))
             _print_rows(rows)
             if total > len(rows):
-                common.console.print(f"{total - len(rows)} more rows not shown ({total} in all; raise --limit, "
+                output.console.print(f"{total - len(rows)} more rows not shown ({total} in all; raise --limit, "
                                      "or use --json or --csv PATH for every row)", highlight=False, soft_wrap=True)
 
     @store_app.command("validate")
     def validate_cmd(
-        store: Path = common.StoreOption,
+        store: Path = options.StoreOption,
         fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes; move damaged batches to <store>/quarantine/."),
         strict: bool = typer.Option(False, "--strict", help="Count leftovers as problems."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Check every file (schema, page checksums, episodes metadata) and every registered checkpoint; exit 1 on problems."""
-        report = common.run(lambda: validate(Store(common.store_path(store), must_exist=True), fix=fix, strict=strict))
+        report = errors.run(lambda: validate(Store(options.store_path(store), must_exist=True), fix=fix, strict=strict))
         _print_report(report, json_out, "validate")
 
     @store_app.command("compact")
-    def compact_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+    def compact_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
         """Merge small batch files of each morphology atomically and remove leftovers."""
-        report = common.run(lambda: compact(Store(common.store_path(store), must_exist=True)))
+        report = errors.run(lambda: compact(Store(options.store_path(store), must_exist=True)))
         _print_report(report, json_out, "compact")
-
-    @app.command("collect")
-    def collect_cmd(
-        env: str = typer.Option(..., "--env", help="Family name (or path of a family .json)."),
-        morphology: str = typer.Option(..., "--morphology", help="Morphology id (see `sgmorph envs`)."),
-        design: str = typer.Option(None, "--design", help="v1,v2,... in the order of the design parameters, or random (default: random; with --policy specialist the model's design)."),
-        episodes: int = typer.Option(10, "--episodes", min=1, help="Number of episodes."),
-        policy: str = typer.Option("random", "--policy", help="Policy that acts: random, sac (a specialist trained online), or specialist (a stored one, --model)."),
-        model: str = typer.Option(None, "--model", help="With --policy specialist: model id of the stored specialist (sgmorph store query 'SELECT model_id FROM models')."),
-        deterministic: bool = typer.Option(False, "--deterministic", help="With --policy specialist: act with the mean action instead of sampling."),
-        save: bool = typer.Option(True, "--save/--no-save", help="With --policy sac: save and register the trained specialist (its model id is printed)."),
-        video: Path = typer.Option(None, "--video", help="Film the last episode to this .gif or .mp4 (side-on camera, replaying its stored states)."),
-        from_generalist: bool = typer.Option(False, "--from-generalist", help="With --policy sac: start from the specialist distilled for this design (sgmorph distill), or distill one now from the newest generalist."),
-        train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default 1000)."),
-        distill_iters: int = typer.Option(None, "--distill-iters", min=1, help="With --from-generalist and no specialist distilled for this design yet: transfer updates (default 20000)."),
-        seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
-        max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
-        flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
-        device: str = typer.Option("auto", "--device", help="With --policy sac: " + common.DeviceOption.help),
-        threads: int = common.ThreadsOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
-    ) -> None:
-        """Run a policy on a PyBullet robot (G, ξ) and commit its episodes to the store."""
-        from sgmorph.collect import RandomPolicy, collect
-        from sgmorph.morphology import find_family
-
-        common.check_choice(policy, ("random", "sac", "specialist"), "--policy")
-        if policy != "sac" and (from_generalist or train_iters is not None):
-            common.usage_error("--from-generalist and --train-iters need --policy sac")
-        if (policy == "specialist") != (model is not None):
-            common.usage_error("--policy specialist needs --model ID, and --model needs --policy specialist")
-        if deterministic and policy != "specialist":
-            common.usage_error("--deterministic needs --policy specialist")
-        if distill_iters is not None and not from_generalist:
-            common.usage_error("--distill-iters needs --from-generalist")
-        if policy != "sac" and device != "auto":
-            common.usage_error("--device needs --policy sac")
-        chosen_device = common.use_device(device) if policy == "sac" else None
-        if policy != "random":  # a random policy runs no torch: no need to load it
-            common.set_threads(threads)
-
-        def work() -> dict[str, Any]:
-            from sgmorph.rl.specialist_policy import save_collected, stored_design, stored_specialist_policy
-            from sgmorph.sim.render import film_episode, video_path
-
-            root = common.store_path(store, write=True)  # before any episode is simulated
-            morph = find_family(env, Store(root)).morphology(morphology)
-            if video is not None:
-                video_path(video)  # a bad suffix fails before the episodes run
-            if policy == "specialist" and design is None:
-                chosen = stored_design(Store(root, must_exist=True), model)
-            else:
-                chosen = common.parse_design(design or "random")
-            if chosen != "random":
-                chosen = morph.validate_design(chosen).tolist()
-            columns = (TextColumn("{task.description}"), MofNCompleteColumn(), BarColumn(), TimeElapsedColumn(),
-                       TextColumn("{task.fields[info]}"))
-            with common.progress(*columns, hidden=json_out) as bar:
-                task = bar.add_task("episode", total=episodes, info="")
-
-                def show(event: dict[str, Any]) -> None:
-                    bar.update(task, completed=event["episode"], info=f"steps {event['steps']}  return {event['return']:.3f}")
-                    if event["committed"]:
-                        n = len(event["committed"])
-                        bar.console.print(f"committed {n} episode{'s' if n != 1 else ''}: {' '.join(event['committed'])}",
-                                          highlight=False, soft_wrap=True)
-
-                if policy == "sac":
-                    from sgmorph.rl.specialist_policy import specialist_policy
-
-                    chosen = morph.design_space.sample(seed=seed).tolist() if chosen == "random" else chosen
-                    config = load_config(overrides=[f"distill.iterations={distill_iters}"] if distill_iters else [])
-                    distill_task = None
-
-                    def distilling(iteration: int, metrics: dict[str, float]) -> None:
-                        nonlocal distill_task
-                        if distill_task is None:  # a bar only when a specialist is distilled now, not reused
-                            distill_task = bar.add_task("distill", total=config.distill.iterations, info="")
-                        bar.update(distill_task, completed=iteration)
-
-                    acting = specialist_policy(Store(root), morph, np.asarray(chosen), config,
-                                               train_iters=train_iters, from_generalist=from_generalist, seed=seed,
-                                               distill_progress=distilling, device=chosen_device)
-                elif policy == "specialist":
-                    acting = stored_specialist_policy(Store(root, must_exist=True), morph, model,
-                                                      deterministic, seed)
-                else:
-                    acting = RandomPolicy(morph.dof, seed)
-                result = collect(Store(root), morph, chosen, episodes,
-                                 acting, seed, progress=show,
-                                 flush_every=flush_every, max_steps=max_steps)
-                if policy == "sac" and save:
-                    result["model_id"] = save_collected(Store(root), acting, morph,
-                                                        np.asarray(result["design"]), config, result, seed)
-                if video is not None and result["episode_ids"]:
-                    film = bar.add_task("film", total=None, info="")
-                    result["video"] = str(film_episode(Store(root), result["episode_ids"][-1], video,
-                                                       lambda k, n: bar.update(film, completed=k, total=n)))
-                return result
-
-        result = common.run(work)
-        if chosen_device is not None:
-            common.print_device(chosen_device)
-        if json_out:
-            common.print_json(result)
-        else:
-            for key, value in result.items():
-                if key != "episode_ids":
-                    common.console.print(f"{key}: {escape(_fmt(value))}", highlight=False)

@@ -12,7 +12,9 @@ from rich.table import Table
 
 from sgmorph.coadapt.scales import Scale
 from sgmorph.config import PRECISIONS
-from sgmorph_cli import common
+from sgmorph_cli import errors
+from sgmorph_cli import options
+from sgmorph_cli import output
 from sgmorph_cli.coadapt_cmd import RunsOption, runs_path
 
 STATE_STYLES = {"queued": "dim", "running": "cyan", "finished": "green", "failed": "bold red"}
@@ -21,11 +23,11 @@ STATE_STYLES = {"queued": "dim", "running": "cyan", "finished": "green", "failed
 def parse_seeds(text: str) -> list[int]:
     """--seeds '0,1,2': comma-separated whole numbers ≥ 0 (else a usage error)."""
     try:
-        seeds = [int(v) for v in common.parse_ids(text, "--seeds")]
+        seeds = [int(v) for v in options.parse_ids(text, "--seeds")]
     except ValueError:
-        common.usage_error(f"--seeds must be comma-separated whole numbers, got {text!r}")
+        errors.usage_error(f"--seeds must be comma-separated whole numbers, got {text!r}")
     if min(seeds) < 0:
-        common.usage_error(f"--seeds must be at least 0, got {text!r}")
+        errors.usage_error(f"--seeds must be at least 0, got {text!r}")
     return seeds
 
 
@@ -46,7 +48,7 @@ def runs_table(statuses: Sequence[Any], title: str) -> Table:
 
 def register(app: typer.Typer) -> None:
     @app.command("sweep")
-    @common.field_options(Scale, "scale_values", "--scale paper: {}.")
+    @options.field_options(Scale, "scale_values", "--scale paper: {}.")
     def sweep_cmd(
         envs: str = typer.Option(..., "--env", "--envs", help="Family, or comma-separated families (halfcheetah,crawler)."),
         methods: str = typer.Option(..., "--methods", help="Comma-separated: sgmorph, random, predictor, gnn-only, no-transfer."),
@@ -58,11 +60,11 @@ def register(app: typer.Typer) -> None:
         device: str = typer.Option("auto", "--device", help="Where each run's networks compute: auto, cpu, cuda or cuda:N, resolved where the run runs (on Ray: that node's GPU; give --num-gpus)."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Runs at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run on Ray: auto (start or join a local instance) or a cluster address."),
-        num_cpus: float | None = typer.Option(None, "--num-cpus", min=0, help="CPUs per run as a Ray task (default 1; with --ray)."),
-        num_gpus: float | None = typer.Option(None, "--num-gpus", min=0, help="GPUs per run as a Ray task (default 0; with --ray)."),
+        num_cpus: float | None = typer.Option(None, "--num-cpus", parser=options.at_least_zero, help="CPUs per run as a Ray task (default 1; with --ray)."),
+        num_gpus: float | None = typer.Option(None, "--num-gpus", parser=options.at_least_zero, help="GPUs per run as a Ray task (default 0; with --ray)."),
         runs: Path = RunsOption,
         store: Path = typer.Option(None, "--store", help="The store a family given by name was collected into, as coadapt's --store (default: $SGMORPH_STORE or ./sgmorph-store)."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Co-adapt every family × method × seed as separate runs; run again with the same command to resume."""
         from sgmorph.coadapt import make_scale
@@ -72,20 +74,20 @@ def register(app: typer.Typer) -> None:
         from sgmorph.report.summary import summary_markdown
         from sgmorph.store import Store
 
-        method_list = common.parse_ids(methods, "--methods")
+        method_list = options.parse_ids(methods, "--methods")
         for method in method_list:
-            common.check_choice(method, METHODS, "--methods")
-        common.check_choice(scale, tuple(SCALES), "--scale")
-        common.check_choice(precision, PRECISIONS, "--precision")
+            options.check_choice(method, METHODS, "--methods")
+        options.check_choice(scale, tuple(SCALES), "--scale")
+        options.check_choice(precision, PRECISIONS, "--precision")
         if ray is None and (num_cpus is not None or num_gpus is not None):
-            common.usage_error("--num-cpus and --num-gpus are the resources of a Ray task: they need --ray")
+            errors.usage_error("--num-cpus and --num-gpus are the resources of a Ray task: they need --ray")
         if ray is not None and workers is not None:
-            common.usage_error("--workers sizes the local pool; with --ray, Ray places the runs (see --num-cpus)")
-        seed_list, env_list = parse_seeds(seeds), common.parse_ids(envs, "--env")
+            errors.usage_error("--workers sizes the local pool; with --ray, Ray places the runs (see --num-cpus)")
+        seed_list, env_list = parse_seeds(seeds), options.parse_ids(envs, "--env")
         try:
             chosen = make_scale(scale, **(scale_values or {}))
         except ScaleError as exc:
-            common.usage_error(str(exc))
+            errors.usage_error(str(exc))
         from sgmorph.nn.device import DeviceError, resolve_device
 
         try:
@@ -94,13 +96,13 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(str(exc), param_hint="--device") from None
         except DeviceError as exc:  # the pool's runs compute here; on Ray, on their nodes
             if ray is None:
-                common.fail(str(exc))
+                errors.fail(str(exc))
         folder = runs_path(runs)
 
         def work() -> list[Any]:
-            specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision, Store(common.store_path(store)))
+            specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision, Store(options.store_path(store)))
             where = f"Ray ({ray})" if ray is not None else "local pool"
-            live = Live(console=common.err_console, transient=True, auto_refresh=False)
+            live = Live(console=output.err_console, transient=True, auto_refresh=False)
 
             def show(statuses: list[Any]) -> None:
                 live.update(runs_table(statuses, f"sweep of {len(statuses)} runs, {where}"), refresh=True)
@@ -110,13 +112,13 @@ def register(app: typer.Typer) -> None:
                              num_gpus=0.0 if num_gpus is None else num_gpus, threads=threads, device=device,
                              on_change=None if json_out else show)
 
-        statuses = common.run(work)
+        statuses = errors.run(work)
         if json_out:
-            common.print_json([s.row() for s in statuses])
+            output.print_json([s.row() for s in statuses])
         else:
-            common.console.print(runs_table(statuses, f"sweep under {folder}"))
-            results = common.run(lambda: summary_results(folder, statuses))
+            output.console.print(runs_table(statuses, f"sweep under {folder}"))
+            results = errors.run(lambda: summary_results(folder, statuses))
             if results:
-                common.console.print(summary_markdown(results), markup=False, highlight=False, soft_wrap=True)
+                output.console.print(summary_markdown(results), markup=False, highlight=False, soft_wrap=True)
         if any(s.state == "failed" for s in statuses):
             raise typer.Exit(1)

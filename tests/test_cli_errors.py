@@ -1,11 +1,14 @@
 """Bad input on the command line: one line on stderr, nothing written; exit 2 for a usage
-error (a bad option or argument), 1 for other errors (DESIGN.md)."""
+error (a bad option or argument), 1 for other errors (docs/cli.md, "Exit statuses")."""
 
 from __future__ import annotations
 
+import typing
 from pathlib import Path
+from typing import Any
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from sgmorph.config import ConfigError, load_config
@@ -35,6 +38,35 @@ RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
 def test_usage_errors_are_one_line_and_exit_2(runner: CliRunner, args: list[str], expected: str) -> None:
     line = one_line_error(runner.invoke(app, args), status=2)
     assert line.startswith("error: sgmorph") and expected in line
+
+
+def float_options() -> list[tuple[str, ...]]:
+    """(command path..., flag) of every float option of every command."""
+    found = []
+
+    def walk(command: Any, path: tuple[str, ...]) -> None:
+        for name, sub in getattr(command, "commands", {}).items():
+            walk(sub, (*path, name))
+        for param in command.params:
+            descriptor = getattr(param, "type_descriptor", None)
+            if descriptor is not None and float in (descriptor.annotation, *typing.get_args(descriptor.annotation)):
+                found.append((*path, param.opts[0]))
+
+    walk(typer.main.get_command(app), ())
+    return found
+
+
+def test_the_float_options_are_found() -> None:
+    assert {("coadapt", "--gnn-prior"), ("sweep", "--num-cpus"), ("store", "query", "--timeout")} <= set(float_options())
+
+
+@pytest.mark.parametrize("option", float_options(), ids=" ".join)
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_every_float_option_refuses_nan_and_inf(runner: CliRunner, tmp_path: Path, option: tuple[str, ...],
+                                                value: str) -> None:
+    line = one_line_error(runner.invoke(app, [*option, value], env={"SGMORPH_STORE": str(tmp_path / "s")}), status=2)
+    assert f"'{option[-1]}'" in line and "must be a finite number" in line
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("command", [

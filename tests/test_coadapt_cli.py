@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from sgmorph.coadapt.scales import Scale
 from sgmorph_cli.app import app
-from sgmorph_cli.common import field_options
+from sgmorph_cli.options import field_options
 
 MICRO_FLAGS = ["--graphs", "2", "--initial-episodes", "1", "--episodes-per-design", "1", "--max-steps", "10",
                "--mlp-iters", "1", "--gnn-iters", "1", "--distill-iters", "2", "--distill-states", "32",
@@ -60,15 +60,13 @@ def test_every_field_of_scale_is_an_option() -> None:
 
 
 def test_field_options_follow_the_dataclass() -> None:
-    """A field added to the dataclass becomes an option, with its docstring as help; options not
-    given are None."""
+    """A field added to the dataclass becomes an option, with its metadata's help; options not
+    given are None; a float option refuses nan."""
 
     @dataclasses.dataclass(frozen=True)
     class Counts:
-        mlp_iters: int = 1000
-        """Specialist updates."""
-        gnn_pretrain_iters: int = 0
-        """A newly added field."""
+        mlp_iters: int = dataclasses.field(default=1000, metadata={"help": "Specialist updates."})
+        gnn_pretrain_iters: int = dataclasses.field(default=0, metadata={"help": "A newly added field."})
         rate: float = 0.5
 
     toy = typer.Typer()
@@ -86,3 +84,5 @@ def test_field_options_follow_the_dataclass() -> None:
     help_text = CliRunner().invoke(toy, ["--help"], env={"COLUMNS": "200"}).output
     assert "A newly added field. Paper: 0." in help_text and "Specialist updates. Paper: 1000." in help_text
     assert help_text.index("--name") < help_text.index("--mlp-iters") < help_text.index("--last")
+    refused = CliRunner().invoke(toy, ["--rate", "nan"])
+    assert refused.exit_code == 2 and "must be a finite number, not nan" in refused.output

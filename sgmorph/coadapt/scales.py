@@ -9,10 +9,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from sgmorph.errors import SgmorphError
+
+
+def knob(default: Any, help: str) -> Any:
+    """A field of Scale with its default and the help of its flag."""
+    return field(default=default, metadata={"help": help})
 
 
 class ScaleError(SgmorphError):
@@ -23,37 +28,26 @@ class ScaleError(SgmorphError):
 class Scale:
     """Counts of one run of Algorithm 1 (paper, "Comparisons and Ablation Study")."""
 
-    initial_episodes: int = 50
-    """Episodes on each design of the initial pool (2 random designs per graph)."""
-    episodes_per_design: int = 100
-    """Episodes on each design built after the initial pool."""
-    cycles: int = 50
-    """Design cycles after the initial pool (exploitation and exploration alternate: 25 + 25)."""
-    max_steps: int = 600
-    """Steps per episode."""
-    mlp_iters: int = 1000
-    """Specialist (MLP SAC) updates after each episode."""
-    gnn_iters: int = 100
-    """Generalist (Graph-SAC) updates after each episode."""
-    gnn_start_fraction: float = 0.75
-    """The generalist starts training once this share of the initial pool's designs is stored."""
-    gnn_pretrain_iters: int = 0
-    """Generalist updates on the experience stored so far before it first advises (the first
-    cycle after the initial pool), so that it is trained before it ranks designs."""
-    distill_iters: int = 20_000
-    """GNN-to-MLP transfer updates for a new design."""
-    distill_states: int = 200_000
-    """Imagined states of the transfer."""
-    particles: int = 80
-    """PSO particles per graph."""
-    pso_iters: int = 50
-    """PSO iterations per graph."""
-    start_states: int = 64
-    """Start states s0 per graph in the design objective."""
-    checkpoint_every: int = 25
-    """Specialist and generalist checkpoints every this many episodes of a design (for resuming)."""
-    graphs: int = 0
-    """Use only the first `graphs` graphs of the family (0: all of them)."""
+    initial_episodes: int = knob(50, "Episodes on each design of the initial pool (2 random designs per graph).")
+    episodes_per_design: int = knob(100, "Episodes on each design built after the initial pool.")
+    cycles: int = knob(
+        50, "Design cycles after the initial pool (exploitation and exploration alternate: 25 + 25).")
+    max_steps: int = knob(600, "Steps per episode.")
+    mlp_iters: int = knob(1000, "Specialist (MLP SAC) updates after each episode.")
+    gnn_iters: int = knob(100, "Generalist (Graph-SAC) updates after each episode.")
+    gnn_start_fraction: float = knob(
+        0.75, "The generalist starts training once this share of the initial pool's designs is stored.")
+    gnn_pretrain_iters: int = knob(
+        0, "Generalist updates on the experience stored so far before it first advises (the first cycle after the "
+           "initial pool), so that it is trained before it ranks designs.")
+    distill_iters: int = knob(20_000, "GNN-to-MLP transfer updates for a new design.")
+    distill_states: int = knob(200_000, "Imagined states of the transfer.")
+    particles: int = knob(80, "PSO particles per graph.")
+    pso_iters: int = knob(50, "PSO iterations per graph.")
+    start_states: int = knob(64, "Start states s0 per graph in the design objective.")
+    checkpoint_every: int = knob(
+        25, "Specialist and generalist checkpoints every this many episodes of a design (for resuming).")
+    graphs: int = knob(0, "Use only the first `graphs` graphs of the family (0: all of them).")
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
