@@ -18,7 +18,7 @@ from sgmorph.config import (
     DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, OBJECTIVE_STATES, PRECISIONS,
     PSO_BOUNDARIES, TWIN_REDUCTIONS,
 )
-from sgmorph_cli import common
+from sgmorph_cli import errors, options, output
 
 StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
                             help="What the objective averages over: start (step-0 states, the paper's), trajectory "
@@ -43,25 +43,25 @@ def search_settings(states: str, start_states: int, twin: str, gap_penalty: floa
     """The SearchSettings of the options (a value outside a choice is a usage error)."""
     from sgmorph.design.advisor import SearchSettings
 
-    common.check_choice(states, OBJECTIVE_STATES, "--states")
-    common.check_choice(twin, TWIN_REDUCTIONS, "--twin")
-    common.check_choice(boundary, PSO_BOUNDARIES, "--boundary")
-    common.check_choice(precision, PRECISIONS, "--precision")
-    return common.run(lambda: SearchSettings(particles, pso_iters, start_states, states, twin, gap_penalty,
+    options.check_choice(states, OBJECTIVE_STATES, "--states")
+    options.check_choice(twin, TWIN_REDUCTIONS, "--twin")
+    options.check_choice(boundary, PSO_BOUNDARIES, "--boundary")
+    options.check_choice(precision, PRECISIONS, "--precision")
+    return errors.run(lambda: SearchSettings(particles, pso_iters, start_states, states, twin, gap_penalty,
                                              trust_radius, boundary, seed, precision, min_episodes))
 
 
 def print_warnings(lines: list[str]) -> None:
     """The generalist's warnings (interrupted, far from converged) on stderr."""
     for line in lines:
-        common.err_console.print(f"[bold yellow]warning:[/] {escape(line)}", highlight=False, soft_wrap=True)
+        output.err_console.print(f"[bold yellow]warning:[/] {escape(line)}", highlight=False, soft_wrap=True)
 
 
 @contextlib.contextmanager
 def pso_progress(hidden: bool) -> Iterator[Callable[[str, int, int], None]]:
     """A rich progress bar per graph, fed by the advisor's progress(morphology, done, total)."""
     columns = (TextColumn("PSO {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with common.progress(*columns, hidden=hidden) as bar:
+    with output.progress(*columns, hidden=hidden) as bar:
         tasks: dict[str, Any] = {}
 
         def show(morphology: str, done: int, total: int) -> None:
@@ -93,7 +93,7 @@ def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -
             str(r["experience"]["episodes"]),
             "-" if nearest is None else f"{nearest['distance']:.2f}{'!' if r.get('far_from_data') else ''}",
         )
-    common.console.print(table)
+    output.console.print(table)
 
 
 def calibration_line(calibration: dict[str, Any]) -> str:
@@ -128,7 +128,7 @@ def register(app: typer.Typer) -> None:
     def propose(
         env: str = typer.Option(None, "--env", help="Family (default: that of the latest generalist)."),
         top: int = typer.Option(3, "--top", min=1, help="Show and record the best K candidates."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
         select: str = typer.Option("greedy", "--select", help="greedy, or rank: p(r) ∝ log(k+2) − log(r)."),
         fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
         graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
@@ -145,9 +145,9 @@ def register(app: typer.Typer) -> None:
                                          help="Evaluation episodes a stored design needs to count in the calibration."),
         seed: int = SeedOption,
         precision: str = PrecisionOption,
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
     ) -> None:
         """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
         from sgmorph.design.advisor import parse_fixes
@@ -155,35 +155,35 @@ def register(app: typer.Typer) -> None:
         from sgmorph.errors import AdvisorError
         from sgmorph.store import Store
 
-        common.check_choice(select, ("greedy", "rank"), "--select")
+        options.check_choice(select, ("greedy", "rank"), "--select")
         settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
                                    particles, pso_iters, min_episodes)
-        common.set_threads(threads)
-        chosen_device = common.use_device(device)
+        options.set_threads(threads)
+        chosen_device = options.use_device(device)
 
         try:
             fixes = parse_fixes(fix)  # a malformed pin is a usage error, before the store is looked at
         except AdvisorError as exc:
-            common.usage_error(str(exc))
-        graph_ids = common.parse_ids(graphs, "--graphs") if graphs else None
+            errors.usage_error(str(exc))
+        graph_ids = options.parse_ids(graphs, "--graphs") if graphs else None
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
-                return run_propose(Store(common.store_path(store), must_exist=True), env, top=top,
+                return run_propose(Store(options.store_path(store), must_exist=True), env, top=top,
                                    select=select, fixes=fixes, graphs=graph_ids, model_id=model,  # type: ignore[arg-type]
                                    settings=settings, progress=show, device=chosen_device)
 
-        proposal = common.run(action)
-        common.print_device(chosen_device)
+        proposal = errors.run(action)
+        output.print_device(chosen_device)
         print_warnings(proposal.generalist.warnings(proposal.family))
         calibration = proposal.calibration.to_json()
         rows = [{**r, "calibration": calibration, "generalist": proposal.generalist.to_json(),
                  "proposal_set": proposal.proposal_set} for r in proposal.rows(top)]
         shortfall = proposal.shortfall(top, graph_ids is not None)
         if json_out:
-            common.print_json(rows)
+            output.print_json(rows)
             if shortfall:
-                common.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
+                output.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
             return
         captions = ["* selected to build next"]
         if any(r["within_twin_gap"] for r in rows):
@@ -193,9 +193,9 @@ def register(app: typer.Typer) -> None:
         print_designs(rows, f"{proposal.family}: candidates ranked by the advisor's score (model {proposal.model_id})",
                       "\n".join(captions))
         if shortfall:
-            common.console.print(shortfall, highlight=False)
-        common.console.print(calibration_line(calibration), highlight=False, soft_wrap=True)
-        common.console.print(f"recorded as proposal set {proposal.proposal_set} "
+            output.console.print(shortfall, highlight=False)
+        output.console.print(calibration_line(calibration), highlight=False, soft_wrap=True)
+        output.console.print(f"recorded as proposal set {proposal.proposal_set} "
                              f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
 
     @app.command("score")
@@ -209,31 +209,31 @@ def register(app: typer.Typer) -> None:
         twin: str = TwinOption,
         gap_penalty: float = GapPenaltyOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Score given designs with the generalist's objective, as propose would, without a search."""
         from sgmorph.design.advisor import score_designs
         from sgmorph.store import Store
 
         settings = search_settings(states, start_states, twin, gap_penalty, DEFAULT_TRUST_RADIUS, DEFAULT_BOUNDARY, seed)
-        common.set_threads(threads)
+        options.set_threads(threads)
         designs = []
         for text in design:
-            parsed = common.parse_design(text)
+            parsed = options.parse_design(text)
             if parsed == "random":
-                common.usage_error("score --design wants the values of a design, not 'random'")
+                errors.usage_error("score --design wants the values of a design, not 'random'")
             designs.append(parsed)
-        chosen_device = common.use_device(device)
+        chosen_device = options.use_device(device)
 
-        rows = common.run(lambda: score_designs(Store(common.store_path(store), must_exist=True), env, morphology,
+        rows = errors.run(lambda: score_designs(Store(options.store_path(store), must_exist=True), env, morphology,
                                                 designs, model, settings, chosen_device))
-        common.print_device(chosen_device)
+        output.print_device(chosen_device)
         print_warnings(_generalist_warnings(rows[0]["generalist"], env))
         if json_out:
-            common.print_json(rows)
+            output.print_json(rows)
             return
         order = sorted(range(len(rows)), key=lambda k: -rows[k]["score"])
         shown = [{**rows[k], "rank": rank, "experience": rows[k]["support"], "nearest_stored": rows[k]["support"]["nearest"]}
@@ -263,10 +263,10 @@ def register(app: typer.Typer) -> None:
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = SeedOption,
         precision: str = PrecisionOption,
-        threads: int = common.ThreadsOption,
-        device: str = common.DeviceOption,
-        store: Path = common.StoreOption,
-        json_out: bool = common.JsonOption,
+        threads: int = options.ThreadsOption,
+        device: str = options.DeviceOption,
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Map the predicted performance over a graph's design space (PNG): its two parameters as
         axes, or with more parameters a 2-D PCA plane with the loadings beside it."""
@@ -275,25 +275,25 @@ def register(app: typer.Typer) -> None:
 
         settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
                                    particles, pso_iters)
-        common.set_threads(threads)
-        chosen_device = common.use_device(device)
+        options.set_threads(threads)
+        chosen_device = options.use_device(device)
 
         def action() -> Any:
             with pso_progress(hidden=json_out) as show:
-                return map_design_space(Store(common.store_path(store), must_exist=True), env, morphology, out, model,
+                return map_design_space(Store(options.store_path(store), must_exist=True), env, morphology, out, model,
                                         settings, resolution, progress=show, device=chosen_device)
 
-        path, land = common.run(action)
-        common.print_device(chosen_device)
+        path, land = errors.run(action)
+        output.print_device(chosen_device)
         if json_out:
-            common.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json(),
+            output.print_json({"path": str(path), "family": env, "morphology": morphology, "axes": land.axes_json(),
                                "within_twin_gap_above": land.tie_level})
         else:
-            common.console.print(f"wrote {path}", highlight=False)
+            output.console.print(f"wrote {path}", highlight=False)
             for axis, label in zip("xy", land.labels):
-                common.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
+                output.console.print(f"{axis} axis: {label}", highlight=False, soft_wrap=True)
             if land.tie_level is not None:
-                common.console.print(f"dashed red line: scores above {land.tie_level:.4g} are within the twin gap "
+                output.console.print(f"dashed red line: scores above {land.tie_level:.4g} are within the twin gap "
                                      "of the best design's (not resolved)", highlight=False, soft_wrap=True)
 
 

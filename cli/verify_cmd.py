@@ -12,7 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from sgmorph.design.verify import Budget
-from sgmorph_cli import common
+from sgmorph_cli import errors, options, output
 from sgmorph_cli.sweep_cmd import parse_seeds
 
 _DEFAULT = Budget()
@@ -44,9 +44,9 @@ def print_result(result: dict[str, Any], plot: Path | None) -> None:
     table.add_row("Spearman ρ score vs achieved", _fmt(result["spearman"], 2), _interval(result["spearman_interval"]))
     table.add_row("  within graphs", _fmt(result["spearman_within_graph"], 2),
                   _interval(result["spearman_within_graph_interval"]))
-    common.console.print(table)
+    output.console.print(table)
     b = result["budget"]
-    common.console.print(
+    output.console.print(
         f"achieved = evaluation return: mean of {b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
         f"after {b['episodes']} training episodes with {b['updates']} SAC updates each, from scratch"
         + (f"; plot: {plot}" if plot is not None else ""), highlight=False, soft_wrap=True)
@@ -71,7 +71,7 @@ def register(app: typer.Typer) -> None:
         ray: str | None = typer.Option(None, "--ray", help="Run the trainings on Ray: auto or a cluster address."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each training."),
         store: Path = typer.Option(None, "--store", help="Store (default: $SGMORPH_STORE or ./sgmorph-store)."),
-        json_out: bool = common.JsonOption,
+        json_out: bool = options.JsonOption,
     ) -> None:
         """Check advice before building: train each proposal and random controls from scratch, compare."""
         from sgmorph.design.verify import VerifyRequest, plot_verify, prepare, run_verify
@@ -80,30 +80,30 @@ def register(app: typer.Typer) -> None:
         if plot is not None:
             from sgmorph.outputs import png_path
 
-            plot = common.run(lambda: png_path(plot))
+            plot = errors.run(lambda: png_path(plot))
         parsed = []
         for text in designs:
-            value = common.parse_design(text)
+            value = options.parse_design(text)
             if isinstance(value, str):
-                common.usage_error("--design random is what the controls are; give the values to check")
+                errors.usage_error("--design random is what the controls are; give the values to check")
             parsed.append(value)
         seed_list = parse_seeds(seeds)
-        root = common.store_path(store)
-        s = common.run(lambda: Store(root, must_exist=True))
+        root = options.store_path(store)
+        s = errors.run(lambda: Store(root, must_exist=True))
         request = VerifyRequest(env, proposals, morphology, parsed, controls, seed_list, control_seed,
-                                common.run(lambda: Budget(episodes, updates, max_steps, eval_episodes)))
-        plan = common.run(lambda: prepare(s, request))
+                                errors.run(lambda: Budget(episodes, updates, max_steps, eval_episodes)))
+        plan = errors.run(lambda: prepare(s, request))
         columns = (TextColumn("trainings"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-        with common.progress(*columns, hidden=json_out) as bar:
+        with output.progress(*columns, hidden=json_out) as bar:
             task = bar.add_task("verify", total=len(plan.jobs()))
 
             def show(event: dict[str, Any], done: int, total: int) -> None:
                 bar.update(task, completed=done)
 
-            result = common.run(lambda: run_verify(plan, workers=workers, ray=ray, threads=threads, on_event=show))
-        out = common.run(lambda: plot_verify(result, plot or root / "verify" / f"{result['verify_id']}.png"))
+            result = errors.run(lambda: run_verify(plan, workers=workers, ray=ray, threads=threads, on_event=show))
+        out = errors.run(lambda: plot_verify(result, plot or root / "verify" / f"{result['verify_id']}.png"))
         result["plot"] = str(out)
         if json_out:
-            common.print_json(result)
+            output.print_json(result)
         else:
             print_result(result, out)
