@@ -25,9 +25,9 @@ StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
                                  "(states along stored episodes) or both.")
 StartStatesOption = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective.")
 TwinOption = typer.Option(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
-GapPenaltyOption = typer.Option(DEFAULT_GAP_PENALTY, "--gap-penalty", min=0,
+GapPenaltyOption = typer.Option(DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
                                 help="Conservatism: the score subtracts this many twin gaps.")
-TrustRadiusOption = typer.Option(DEFAULT_TRUST_RADIUS, "--trust-radius",
+TrustRadiusOption = typer.Option(DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
                                  help="Search within this distance of a stored design (RMS, [-1, 1] units; 0: anywhere).")
 BoundaryOption = typer.Option(DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest.")
 ParticlesOption = typer.Option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
