@@ -10,6 +10,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
+from sgmorph.design.measures import best_episodic_return
 from sgmorph.interrupts import Aborted, Interrupted, whole
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv
@@ -135,6 +136,6 @@ def collect(
         "episodes": len(ids),
         "steps": steps,
         "mean_return": float(np.mean(returns)) if returns else None,
-        "best_return": float(np.max(returns)) if returns else None,
+        "best_return": best_episodic_return(returns) if returns else None,
         "episode_ids": ids,
     }
