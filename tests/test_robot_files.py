@@ -1,0 +1,319 @@
+"""`sgmorph export --format urdf|mjcf`: the files checked with readers that are not ours.
+
+PyBullet's loadURDF must give the builder's masses, joints, axes and limits and, under the same
+torques, the builder's trajectory; MuJoCo must compile the MJCF with the same total mass, joints
+and ranges. The builder's robot is always the reference: built by sgmorph.sim.builder in a world
+like the env's, never read from the exported file.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from sgmorph.morphology import get_morphology
+from sgmorph.sim.bullet import pybullet as p
+from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
+from sgmorph.sim.robot_files import ROOT_JOINT_NAMES, describe_robot, mjcf_text, urdf_text
+from sgmorph.store import Store
+from sgmorph_cli.app import app
+from tests.test_cli_sim import one_line_error
+
+ROBOTS = [("halfcheetah", "hc4"), ("crawler", "cr5b"), ("multiped", "mp6t"), ("multiped-stairs", "mp4q")]
+
+TOLERANCE = 1e-6
+"""Largest joint-position difference (rad, and m for the slides) allowed between the builder's
+robot and the exported URDF's under the same torques over TRAJECTORY_STEPS control steps. The
+file holds every number as the shortest decimal that reads back to the same double, so the two
+bodies differ only by the rounding of rpy angles into quaternions (about 1e-16); contacts and
+joint limits amplify that to about 1e-12 in these runs. A 1 % change of one joint's damping or of
+the torso's mass moves the trajectory by more than 1e-3 in the same runs
+(test_a_one_percent_change_is_far_outside_the_tolerance), so 1e-6 separates the two by three
+orders of magnitude either way."""
+TRAJECTORY_STEPS = 120
+TRAJECTORY_ROBOTS = [("halfcheetah", "hc4"), ("crawler", "cr4"), ("multiped", "mp4b"), ("multiped-stairs", "mp4q")]
+"""Robots whose contacts do not branch on rounding within TRAJECTORY_STEPS. mp6t is left out: with
+six legs on the ground its contact solver picks a different branch after about 50 steps on a
+rounding difference, and so does the builder's own robot in a world whose bodies were created in
+another order (its trajectories then differ by about 0.05 from each other)."""
+
+
+def invoke(*args: str):  # type: ignore[no-untyped-def]
+    return CliRunner().invoke(app, list(args))
+
+
+def design_of(family: str, morphology: str, seed: int = 3) -> np.ndarray:
+    return get_morphology(family, morphology).design_space.sample(seed=seed)
+
+
+def world(robot_gravity: tuple[float, float, float], timestep: float, family: str, morphology: str) -> int:
+    client = p.connect(p.DIRECT)
+    p.setGravity(*robot_gravity, physicsClientId=client)
+    p.setPhysicsEngineParameter(fixedTimeStep=timestep, numSubSteps=1, physicsClientId=client)
+    build_terrain(client, get_morphology(family, morphology))
+    return client
+
+
+def load_urdf(client: int, path: Path) -> int:
+    """The export as a PyBullet user loads it (docs/deploy.md): inertia from the file, fixed
+    base, no link damping, motors released."""
+    body = p.loadURDF(str(path), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
+    n = p.getNumJoints(body, physicsClientId=client)
+    for j in range(-1, n):
+        p.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)
+    p.setJointMotorControlArray(body, list(range(n)), p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=client)
+    return body
+
+
+def total_mass(client: int, body: int) -> float:
+    return sum(p.getDynamicsInfo(body, j, physicsClientId=client)[0] for j in range(-1, p.getNumJoints(body, physicsClientId=client)))
+
+
+def builder_joint_names(family: str, morphology: str) -> list[str]:
+    return [*ROOT_JOINT_NAMES, *get_morphology(family, morphology).graph.nodes]
+
+
+def by_name(client: int, body: int) -> dict[str, int]:
+    return {p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
+            for j in range(p.getNumJoints(body, physicsClientId=client))}
+
+
+def write_urdf(tmp_path: Path, family: str, morphology: str, design: np.ndarray) -> Path:
+    path = tmp_path / f"{family}-{morphology}.urdf"
+    result = invoke("export", "--env", family, "--morphology", morphology, "--design", ",".join(map(repr, design.tolist())),
+                    "--format", "urdf", "-o", str(path), "--store", str(tmp_path / "no-store"))
+    assert result.exit_code == 0, result.output
+    return path
+
+
+@pytest.mark.parametrize(("family", "morphology"), ROBOTS)
+def test_pybullet_reads_the_builders_masses_joints_axes_and_limits(tmp_path: Path, family: str, morphology: str) -> None:
+    m = get_morphology(family, morphology)
+    design = design_of(family, morphology)
+    path = write_urdf(tmp_path, family, morphology, design)
+    built = p.connect(p.DIRECT)
+    loaded = p.connect(p.DIRECT)
+    try:
+        a = build_robot(built, m, design)
+        b = load_urdf(loaded, path)
+        assert total_mass(loaded, b) == pytest.approx(total_mass(built, a), rel=1e-12)
+        names = by_name(loaded, b)
+        assert sorted(names) == sorted(builder_joint_names(family, morphology))
+        for j, name in enumerate(builder_joint_names(family, morphology)):
+            ja, jb = p.getJointInfo(a, j, physicsClientId=built), p.getJointInfo(b, names[name], physicsClientId=loaded)
+            assert jb[2] == ja[2]  # joint type
+            np.testing.assert_allclose(jb[13], ja[13], atol=1e-12)  # axis in the child frame
+            da, db = p.getDynamicsInfo(a, j, physicsClientId=built), p.getDynamicsInfo(b, names[name], physicsClientId=loaded)
+            assert db[0] == pytest.approx(da[0], rel=1e-12)  # link mass
+            np.testing.assert_allclose(db[2], da[2], rtol=1e-12)  # inertia diagonal, with the rotor inertia
+            parent = jb[16]
+            expected_parent = builder_joint_names(family, morphology)[ja[16]] if ja[16] >= 0 else None
+            assert (p.getJointInfo(b, parent, physicsClientId=loaded)[1].decode() if parent >= 0 else None) == expected_parent
+            if j >= ROOT_JOINTS:  # node joints: the simulator's limits, damping and motor limit
+                node = m.joints()[j - ROOT_JOINTS]
+                assert (jb[8], jb[9]) == tuple(node["range"]) and jb[6] == node["damping"]
+                assert jb[10] == node["max_torque"]
+            else:
+                assert jb[8] > jb[9] and jb[6] == 0.0  # no limit (PyBullet: lower above upper), no damping
+        # the rest pose: every link where the builder puts it
+        for c, body in ((built, a), (loaded, b)):
+            for j in range(p.getNumJoints(body, physicsClientId=c)):
+                p.resetJointState(body, j, 0.0, 0.0, physicsClientId=c)
+        for j, name in enumerate(builder_joint_names(family, morphology)):
+            sa = p.getLinkState(a, j, computeForwardKinematics=True, physicsClientId=built)
+            sb = p.getLinkState(b, names[name], computeForwardKinematics=True, physicsClientId=loaded)
+            np.testing.assert_allclose(sb[4], sa[4], atol=1e-12)  # link frame position
+            np.testing.assert_allclose(sb[0], sa[0], atol=1e-12)  # centre of mass
+    finally:
+        p.disconnect(built)
+        p.disconnect(loaded)
+
+
+def trajectory_gap(tmp_path: Path, family: str, morphology: str, edit=None) -> float:  # type: ignore[no-untyped-def]
+    """Largest joint-position difference between the builder's robot and the exported URDF's
+    (after `edit` of its text) under one random torque sequence that hits the joint limits."""
+    m = get_morphology(family, morphology)
+    design = design_of(family, morphology)
+    robot = describe_robot(m, design)
+    path = write_urdf(tmp_path, family, morphology, design)
+    if edit is not None:
+        path.write_text(edit(path.read_text()))
+    ca, cb = (world(robot.gravity, robot.timestep, family, morphology) for _ in range(2))
+    try:
+        a, b = build_robot(ca, m, design), load_urdf(cb, path)
+        names = by_name(cb, b)
+        order = [names[n] for n in builder_joint_names(family, morphology)]
+        for c, body, joint in ((ca, a, 1), (cb, b, order[1])):
+            p.resetJointState(body, joint, robot.start_height, 0.0, physicsClientId=c)
+        torques = np.random.default_rng(0).uniform(-1.5, 1.5, (TRAJECTORY_STEPS, m.dof)) * m.motor["max_torque"]
+        substeps = int(round(robot.control_dt / robot.timestep))
+        gap = 0.0
+        for tau in torques:
+            for c, body, joints in ((ca, a, list(range(ROOT_JOINTS, ROOT_JOINTS + m.dof))), (cb, b, order[ROOT_JOINTS:])):
+                p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+                for _ in range(substeps):
+                    p.stepSimulation(physicsClientId=c)
+            qa = np.array([s[0] for s in p.getJointStates(a, list(range(len(order))), physicsClientId=ca)])
+            qb = np.array([s[0] for s in p.getJointStates(b, order, physicsClientId=cb)])
+            gap = max(gap, float(np.abs(qa - qb).max()))
+        qa_nodes = np.array([s[0] for s in p.getJointStates(a, list(range(ROOT_JOINTS, len(order))), physicsClientId=ca)])
+        assert np.abs(qa_nodes).max() > 0.5  # the torques drove joints to their limits (±0.6)
+        return gap
+    finally:
+        p.disconnect(ca)
+        p.disconnect(cb)
+
+
+@pytest.mark.parametrize(("family", "morphology"), TRAJECTORY_ROBOTS)
+def test_the_same_torques_give_the_builders_trajectory(tmp_path: Path, family: str, morphology: str) -> None:
+    assert trajectory_gap(tmp_path, family, morphology) <= TOLERANCE
+
+
+def test_a_one_percent_change_is_far_outside_the_tolerance(tmp_path: Path) -> None:
+    """The trajectory test can fail: a URDF 1 % off in one place leaves the tolerance far behind."""
+    def damping(text: str) -> str:
+        return text.replace('damping="4.5"', 'damping="4.545"', 1)
+
+    def torso_mass(text: str) -> str:
+        return re.sub(r'(<link name="torso">.*?<mass value=")([0-9.]+)', lambda g: g[1] + repr(float(g[2]) * 1.01),
+                      text, count=1, flags=re.S)
+
+    for edit in (damping, torso_mass):
+        assert trajectory_gap(tmp_path, "halfcheetah", "hc4", edit) > 1000 * TOLERANCE
+
+
+@settings(max_examples=12, deadline=None)
+@given(robot=st.sampled_from(ROBOTS), unit=st.lists(st.floats(0.0, 1.0), min_size=12, max_size=12))
+def test_mujoco_compiles_the_mjcf_with_the_builders_mass_joints_and_ranges(robot: tuple[str, str], unit: list[float]) -> None:
+    family, morphology = robot
+    m = get_morphology(family, morphology)
+    design = m.design_space.denormalise(np.array(unit[: m.design_space.dim]))
+    model = mujoco.MjModel.from_xml_string(mjcf_text(describe_robot(m, design)))
+    client = p.connect(p.DIRECT)
+    try:
+        assert float(model.body_mass.sum()) == pytest.approx(total_mass(client, build_robot(client, m, design)), rel=1e-12)
+    finally:
+        p.disconnect(client)
+    assert model.njnt == ROOT_JOINTS + m.dof
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]
+    assert names == builder_joint_names(family, morphology)
+    assert list(model.jnt_type) == [mujoco.mjtJoint.mjJNT_SLIDE] * 2 + [mujoco.mjtJoint.mjJNT_HINGE] * (1 + m.dof)
+    assert not model.jnt_limited[:ROOT_JOINTS].any() and model.jnt_limited[ROOT_JOINTS:].all()
+    np.testing.assert_array_equal(model.jnt_range[ROOT_JOINTS:], [node["range"] for node in m.joints()])
+    np.testing.assert_array_equal(model.dof_damping[ROOT_JOINTS:], [node["damping"] for node in m.joints()])
+    np.testing.assert_array_equal(model.jnt_stiffness[ROOT_JOINTS:], [node["stiffness"] for node in m.joints()])
+    assert model.nu == m.dof and (model.actuator_gear[:, 0] == m.motor["max_torque"]).all()
+
+
+@pytest.mark.parametrize(("family", "morphology"), [("halfcheetah", "hc4"), ("multiped-stairs", "mp4q")])
+def test_mujoco_simulates_the_mjcf_in_its_world(family: str, morphology: str) -> None:
+    """From the file's start key, two seconds of full torque on every motor: the robot stays on
+    the terrain (the stairs are there: their blocks are geoms), its state finite."""
+    m = get_morphology(family, morphology)
+    robot = describe_robot(m, design_of(family, morphology))
+    model = mujoco.MjModel.from_xml_string(mjcf_text(robot))
+    steps = m.terrain.get("steps", 0)
+    assert model.ngeom == 1 + steps + len(robot.links) - 2  # the ground, the blocks, a capsule per real link
+    assert model.opt.timestep == robot.timestep and tuple(model.opt.gravity) == robot.gravity
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    assert data.qpos[1] == robot.start_height
+    data.ctrl[:] = 1.0
+    for _ in range(int(2.0 / robot.timestep)):
+        mujoco.mj_step(model, data)
+    assert np.isfinite(data.qpos).all() and 0.0 < data.qpos[1] < 2 * robot.start_height
+
+
+def test_export_matches_the_readme(tmp_path: Path) -> None:
+    out = tmp_path / "hc4.urdf"
+    result = invoke("export", "--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3",
+                    "--format", "urdf", "-o", str(out), "--json", "--store", str(tmp_path / "store"))
+    assert result.exit_code == 0, result.output
+    shown = json.loads(result.stdout)
+    assert shown["path"] == str(out) and shown["design"] == [0.4, 0.3, 0.5, 0.3] and shown["joints"] == 7
+    assert out.read_text().startswith('<?xml version="1.0" encoding="utf-8"?>\n<robot name="halfcheetah-hc4">')
+    assert not (tmp_path / "store").exists()  # exporting a given robot writes nothing to the store
+    mj = tmp_path / "hc4.xml"
+    result = invoke("export", "--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3",
+                    "--format", "mjcf", "-o", str(mj), "--store", str(tmp_path / "store"))
+    assert result.exit_code == 0 and f"wrote {mj}" in result.output
+    assert mujoco.MjModel.from_xml_path(str(mj)).njnt == 7
+
+
+def proposal_store(tmp_path: Path) -> tuple[Path, str, list[np.ndarray]]:
+    root = tmp_path / "store"
+    m = get_morphology("crawler", "cr3")
+    designs = [m.design_space.sample(seed=s) for s in (1, 2)]
+    pset = Store(root).append_proposals([
+        {"rank": r, "family": "crawler", "morphology": "cr3", "dof": 3, "design": x.tolist(),
+         "params": m.design_space.as_dict(x), "score": 1.0 / r, "model_id": "m1"} for r, x in zip((1, 2), designs)])
+    return root, pset, designs
+
+
+def test_export_a_recorded_proposal(tmp_path: Path) -> None:
+    root, pset, designs = proposal_store(tmp_path)
+    out = tmp_path / "cr3.xml"
+    result = invoke("export", "--proposal", pset, "--rank", "2", "--format", "mjcf", "-o", str(out), "--json",
+                    "--store", str(root))
+    assert result.exit_code == 0, result.output
+    shown = json.loads(result.stdout)
+    assert (shown["family"], shown["morphology"]) == ("crawler", "cr3") and shown["design"] == designs[1].tolist()
+    m = get_morphology("crawler", "cr3")
+    assert out.read_text() == mjcf_text(describe_robot(m, designs[1]))
+    default = tmp_path / "best.urdf"
+    assert invoke("export", "--proposal", pset, "--format", "urdf", "-o", str(default), "--store", str(root)).exit_code == 0
+    assert default.read_text() == urdf_text(describe_robot(m, designs[0]))  # --rank 1 by default
+
+
+@pytest.mark.parametrize(("args", "status", "message"), [
+    (["--env", "halfcheetah", "--morphology", "hc9", "--design", "0.4,0.4", "--format", "urdf"], 1,
+     "family 'halfcheetah' has no morphology 'hc9'"),
+    (["--env", "nofamily", "--morphology", "hc4", "--design", "0.4", "--format", "mjcf"], 1, "unknown family 'nofamily'"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.9", "--format", "urdf"], 1,
+     "fshin.length=0.9 is outside [0.2, 0.6]"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3", "--format", "urdf"], 1, "design"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,x", "--format", "urdf"], 2,
+     "--design must be 'random' or comma-separated numbers"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "random", "--format", "urdf"], 2, "not 'random'"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "urdf", "-o", "{tmp}/hc4.xml"],
+     1, "a URDF file's name must end in .urdf"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "mjcf", "-o", "{tmp}"],
+     1, "is a folder; give a file name"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "mjcf",
+      "-o", "/proc/hc4.xml"], 1, "/proc: cannot write in the output folder"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "sdf"], 2,
+     "must be one of onnx, urdf, mjcf"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3"], 2, "export needs --model"),
+    (["--env", "halfcheetah", "--format", "urdf"], 2, "a robot is --env, --morphology and --design together"),
+    (["--model", "m1", "--format", "mjcf"], 2, "leave out --model"),
+    (["--model", "m1", "--env", "halfcheetah"], 2, "leave out --env"),
+    (["--format", "onnx"], 2, "give --model"),
+    (["--proposal", "p1", "--env", "crawler", "--format", "urdf"], 2, "--proposal names the robot: leave out --env"),
+    (["--proposal", "nope", "--format", "urdf"], 1, "no proposal set 'nope'"),
+    (["--proposal", "{pset}", "--rank", "5", "--format", "urdf"], 1, "has no rank 5 (its ranks: 1, 2)"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: list[str], status: int, message: str) -> None:
+    root, pset, _ = proposal_store(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    args = [a.replace("{tmp}", str(out)).replace("{pset}", pset) for a in args]
+    if "-o" not in args:
+        args += ["-o", str(out / ("robot.urdf" if "urdf" in args else "robot.xml"))]
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    line = one_line_error(invoke("export", *args, "--store", str(root)), status)
+    assert message in line
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_a_proposal_needs_a_store(tmp_path: Path) -> None:
+    line = one_line_error(invoke("export", "--proposal", "p1", "--format", "urdf", "-o", str(tmp_path / "r.urdf"),
+                                 "--store", str(tmp_path / "none")))
+    assert "no store at" in line and not list(tmp_path.iterdir())
