@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 
 from sgmorph.morphology import get_morphology
 from sgmorph.sim.bullet import pybullet as p
-from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain
+from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain, limbs_for_design
 from sgmorph.sim.robot_files import ROOT_JOINT_NAMES, describe_robot, mjcf_text, urdf_text
 from sgmorph.store import Store
 from sgmorph_cli.app import app
@@ -197,11 +197,23 @@ def test_mujoco_compiles_the_mjcf_with_the_builders_mass_joints_and_ranges(robot
     m = get_morphology(family, morphology)
     design = m.design_space.denormalise(np.array(unit[: m.design_space.dim]))
     model = mujoco.MjModel.from_xml_string(mjcf_text(describe_robot(m, design)))
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # the rest pose, qpos = 0, as the builder makes it
     client = p.connect(p.DIRECT)
     try:
-        assert float(model.body_mass.sum()) == pytest.approx(total_mass(client, build_robot(client, m, design)), rel=1e-12)
+        body = build_robot(client, m, design)
+        assert float(model.body_mass.sum()) == pytest.approx(total_mass(client, body), rel=1e-12)
+        for j in range(p.getNumJoints(body, physicsClientId=client)):
+            frame, com = (p.getLinkState(body, j, computeForwardKinematics=True, physicsClientId=client)[k] for k in (4, 0))
+            # body j + 1 is the builder's link j; getLinkState reports in float32 (6e-8 at 1 m)
+            np.testing.assert_allclose(data.xpos[j + 1], frame, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(data.xipos[j + 1], com, rtol=0, atol=1e-6)
     finally:
         p.disconnect(client)
+    limbs = limbs_for_design(m, design)
+    capsules = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    assert [tuple(model.geom_size[g][:2]) for g in capsules] == [
+        (m.torso["radius"], m.torso["length"] / 2), *((m.limb["radius"], limb.length / 2) for limb in limbs)]
     assert model.njnt == ROOT_JOINTS + m.dof
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]
     assert names == builder_joint_names(family, morphology)
@@ -223,6 +235,14 @@ def test_mujoco_simulates_the_mjcf_in_its_world(family: str, morphology: str) ->
     steps = m.terrain.get("steps", 0)
     assert model.ngeom == 1 + steps + len(robot.links) - 2  # the ground, the blocks, a capsule per real link
     assert model.opt.timestep == robot.timestep and tuple(model.opt.gravity) == robot.gravity
+    terrain = m.terrain
+    boxes = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    assert len(boxes) == steps
+    for k, g in enumerate(sorted(boxes, key=lambda g: model.geom_pos[g][0])):  # the steps of build_terrain
+        (x, _, z), (hx, _, hz) = model.geom_pos[g], model.geom_size[g]
+        start = terrain["start"] + k * terrain["step_length"]
+        assert (x - hx, x + hx) == pytest.approx((start, start + terrain["step_length"]))
+        assert (z - hz, z + hz) == pytest.approx((0.0, (k + 1) * terrain["step_height"]))
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     assert data.qpos[1] == robot.start_height

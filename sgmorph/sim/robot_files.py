@@ -158,6 +158,9 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
             origin = _compose(base, info[14], (-x, -y, -z, w))
             shapes = []
             for shape in p.getCollisionShapeData(body, j, physicsClientId=client):
+                if shape[2] != p.GEOM_CAPSULE:
+                    raise RobotFileError(f"{morphology.family}/{morphology.id}: link {j} has a shape of PyBullet "
+                                         f"type {shape[2]}; the exporter writes capsules only")
                 pose = _compose(inertial, shape[5], shape[6])
                 height, radius = float(shape[3][0]), float(shape[3][1])
                 shapes.append(Shape("capsule", (radius, height), pose, colours.get(j)))
@@ -205,20 +208,24 @@ def _inertial_frame(p: Any, client: int, body: int, link: int) -> Pose:
 
 
 def _terrain(p: Any, client: int, robot: int) -> tuple[tuple[Shape, ...], float]:
-    """The other bodies of the world: the ground plane and any blocks, with their friction."""
+    """The other bodies of the world: the ground plane and any blocks, and the lowest of their
+    friction coefficients (build_terrain gives them all one)."""
     shapes, frictions = [], []
     for k in range(p.getNumBodies(physicsClientId=client)):
         other = p.getBodyUniqueId(k, physicsClientId=client)
         if other == robot:
             continue
         pos, quat = p.getBasePositionAndOrientation(other, physicsClientId=client)
+        looks = p.getVisualShapeData(other, physicsClientId=client)
+        rgba = tuple(round(float(c), 6) for c in looks[0][7]) if looks else None
         frictions.append(float(p.getDynamicsInfo(other, -1, physicsClientId=client)[1]))
         for shape in p.getCollisionShapeData(other, -1, physicsClientId=client):
             pose = _compose(_pose(pos, quat), shape[5], shape[6])
             if shape[2] == p.GEOM_PLANE:
                 shapes.append(Shape("plane", (), pose))
             else:
-                shapes.append(Shape("box", tuple(float(v) for v in shape[3]), pose, (0.6, 0.55, 0.5, 1.0)))
+                half = tuple(float(v) / 2 for v in shape[3])  # PyBullet reports a box's full extents
+                shapes.append(Shape("box", half, pose, rgba))  # type: ignore[arg-type]
     return tuple(shapes), min(frictions)
 
 
@@ -274,7 +281,8 @@ def _text(root: ET.Element) -> str:
 def urdf_text(robot: Robot) -> str:
     """The robot as URDF. Capsules are written as `<capsule radius length>` and friction as
     `<contact><lateral_friction>`, the forms PyBullet reads; the unlimited slides have no
-    lower/upper limit (PyBullet: none)."""
+    lower/upper limit (PyBullet: none) and every velocity limit is 0 (sgmorph sets none;
+    PyBullet reads 0 as none)."""
     root = ET.Element("robot", name=robot.name)
     root.append(ET.Comment(_header(robot, "urdf")))
     ET.SubElement(root, "link", name=WORLD)
@@ -334,8 +342,9 @@ def mjcf_text(robot: Robot) -> str:
         if shape.kind == "plane":
             ET.SubElement(world, "geom", name="ground", type="plane", size="0 0 0.05", **common)
         else:
-            ET.SubElement(world, "geom", name=f"block{k}", type="box", size=_nums(shape.size),
-                          rgba=_nums(shape.rgba or (0.6, 0.55, 0.5, 1.0)), **common)
+            if shape.rgba is not None:
+                common["rgba"] = _nums(shape.rgba)
+            ET.SubElement(world, "geom", name=f"block{k}", type="box", size=_nums(shape.size), **common)
     bodies = {WORLD: world}
     links = {link.name: link for link in robot.links}
     for joint in robot.joints:
