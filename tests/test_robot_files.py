@@ -337,3 +337,19 @@ def test_a_proposal_needs_a_store(tmp_path: Path) -> None:
     line = one_line_error(invoke("export", "--proposal", "p1", "--format", "urdf", "-o", str(tmp_path / "r.urdf"),
                                  "--store", str(tmp_path / "none")))
     assert "no store at" in line and not list(tmp_path.iterdir())
+
+
+def test_a_node_named_like_a_virtual_joint_is_refused(tmp_path: Path) -> None:
+    """The files name the virtual joints and links rootx, rootz, rooty, world and torso; a node of
+    one of those names would make two joints or links of one name."""
+    spec = json.loads((Path(__file__).parent.parent / "sgmorph" / "morphology" / "families" / "halfcheetah.json").read_text())
+    spec["name"] = "rootcheetah"
+    spec["morphologies"] = [{"id": "rc2", "nodes": [{"name": "rooty", "parent": "torso", "mount": 1.0, "rest_angle": -0.45},
+                                                     {"name": "back", "parent": "torso", "mount": -1.0, "rest_angle": 0.45}]}]
+    family = tmp_path / "rootcheetah.json"
+    family.write_text(json.dumps(spec))
+    out = tmp_path / "rc2.urdf"
+    line = one_line_error(invoke("export", "--env", str(family), "--morphology", "rc2", "--design", "0.4,0.4",
+                                 "--format", "urdf", "-o", str(out), "--store", str(tmp_path / "store")))
+    assert "node name 'rooty' is one the exported file uses for itself" in line and "rename the node" in line
+    assert not out.exists() and not (tmp_path / "store").exists()

@@ -146,7 +146,9 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
         colours = {v[1]: tuple(round(float(c), 6) for c in v[7]) for v in p.getVisualShapeData(body, physicsClientId=client)}
         names = [WORLD, *ROOT_LINKS, *morphology.graph.nodes]
         node_joints = {j["name"]: j for j in morphology.joints()}
-        inertial_frames = {-1: _inertial_frame(p, client, body, -1)}
+        # frames of the joints on the base are given in its centre-of-mass frame, which is where
+        # the base stands in the world (the URDF's world link, MJCF's worldbody)
+        inertial_frames = {-1: _pose(*p.getBasePositionAndOrientation(body, physicsClientId=client))}
         links, joints = [], []
         for j in range(p.getNumJoints(body, physicsClientId=client)):
             info = p.getJointInfo(body, j, physicsClientId=client)
@@ -155,7 +157,7 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
             parent = int(info[16])
             base = inertial_frames[parent]
             x, y, z, w = info[15]  # getJointInfo reports the inverse of the frame's rotation
-            origin = _compose(base, info[14], (-x, -y, -z, w))
+            origin = _compose(base, info[14], (-x, -y, -z, w))  # the child link frame in the parent link's
             shapes = []
             for shape in p.getCollisionShapeData(body, j, physicsClientId=client):
                 if shape[2] != p.GEOM_CAPSULE:
@@ -200,11 +202,6 @@ def _compose(a: Pose, pos: Sequence[float], quat: Sequence[float]) -> Pose:
     product = (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
                aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
     return _pose(np.asarray(a.pos) + rotated, product)
-
-
-def _inertial_frame(p: Any, client: int, body: int, link: int) -> Pose:
-    dyn = p.getDynamicsInfo(body, link, physicsClientId=client)
-    return _pose(dyn[3], dyn[4])
 
 
 def _terrain(p: Any, client: int, robot: int) -> tuple[tuple[Shape, ...], float]:
