@@ -25,7 +25,8 @@ def register(app: typer.Typer) -> None:
         design: str = typer.Option(None, "--design", help="The robot's design: v1,v2,... in parameter order."),
         proposal: str = typer.Option(None, "--proposal", help="A proposal set recorded by `propose`: export its "
                                      "robot of --rank, instead of --env/--morphology/--design."),
-        rank: int = typer.Option(1, "--rank", min=1, help="Which design of --proposal (1 = best)."),
+        rank: int = typer.Option(None, "--rank", min=1, show_default=False,
+                                 help="Which design of --proposal: 1 (the default) is the best."),
         format: str = typer.Option(None, "--format", help="onnx (a --model's policy; the default with --model), "
                                    "urdf or mjcf (a robot)."),
         out: Path = typer.Option(None, "-o", "--out", help="The file to write: .onnx (default <model id>.onnx; its "
@@ -57,6 +58,8 @@ def register(app: typer.Typer) -> None:
             common.usage_error(f"--format {fmt} exports a robot, not a model: leave out --model")
         if proposal is not None and robot_given:
             common.usage_error(f"--proposal names the robot: leave out {robot_given[0]}")
+        if rank is not None and proposal is None:
+            common.usage_error("--rank picks a design of --proposal: give --proposal SET")
         if proposal is None and len(robot_given) < 3:
             common.usage_error("a robot is --env, --morphology and --design together, or --proposal SET [--rank K]")
         values = None
@@ -64,7 +67,7 @@ def register(app: typer.Typer) -> None:
             values = common.parse_design(design)
             if isinstance(values, str):
                 common.usage_error("--design for export is the design's values (v1,v2,...), not 'random'")
-        _export_robot(fmt, env, morphology, values, proposal, rank, out, store, json_out)
+        _export_robot(fmt, env, morphology, values, proposal, rank or 1, out, store, json_out)
 
 
 def _export_policy(model: str, out: Path | None, store: Path | None, json_out: bool) -> None:

@@ -317,6 +317,9 @@ def test_export_a_recorded_proposal(tmp_path: Path) -> None:
     (["--model", "m1", "--env", "halfcheetah"], 2, "leave out --env"),
     (["--format", "onnx"], 2, "give --model"),
     (["--proposal", "p1", "--env", "crawler", "--format", "urdf"], 2, "--proposal names the robot: leave out --env"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--rank", "2", "--format", "urdf"],
+     2, "--rank picks a design of --proposal"),
+    (["--proposal", "{pset}", "--rank", "0", "--format", "urdf"], 2, "Invalid value for '--rank'"),
     (["--proposal", "nope", "--format", "urdf"], 1, "no proposal set 'nope'"),
     (["--proposal", "{pset}", "--rank", "5", "--format", "urdf"], 1, "has no rank 5 (its ranks: 1, 2)"),
 ])
