@@ -98,6 +98,15 @@ class SearchSettings:
                 "gap_penalty": self.gap_penalty, "trust_radius": self.trust_radius if self.trust_region else None,
                 "boundary": self.boundary, "particles": self.particles, "pso_iters": self.pso_iters, "seed": self.seed}
 
+    @classmethod
+    def scoring(cls, recorded: dict[str, Any] | None) -> "SearchSettings":
+        """The settings that score designs as a recorded proposal set was scored (its `search`
+        record; the defaults for a set recorded without one)."""
+        r = recorded or {}
+        return cls(start_states=int(r.get("start_states", DEFAULT_START_STATES)),
+                   states=str(r.get("states", DEFAULT_OBJECTIVE_STATES)), twin=str(r.get("twin", DEFAULT_TWIN)),
+                   gap_penalty=float(r.get("gap_penalty", DEFAULT_GAP_PENALTY)), seed=int(r.get("seed", 0)))
+
 
 @dataclass(frozen=True)
 class Candidate:

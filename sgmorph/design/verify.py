@@ -401,7 +401,7 @@ def proposal_rows(store: Any, proposal_set: str | None) -> tuple[str, list[dict[
 def prepare(store: Any, request: VerifyRequest) -> VerifyPlan:
     """The plan of a request: the proposal set's rows (or the given designs of one graph), scored
     with the generalist that made them (or the family's latest, if there is one)."""
-    from sgmorph.design.advisor import score_designs
+    from sgmorph.design.advisor import SearchSettings, score_designs
 
     if request.proposal_set is not None and request.designs:
         raise VerifyError("give --proposals or --design, not both")
@@ -411,15 +411,18 @@ def prepare(store: Any, request: VerifyRequest) -> VerifyPlan:
         family = find_family(request.family, store)
         rows = [{"morphology": request.morphology, "design": d} for d in request.designs]
         pset, model_id = None, _latest_generalist(store, family.name)
+        settings = SearchSettings()
     else:
         pset, rows = proposal_rows(store, request.proposal_set)
+        recorded = json.loads(rows[0].get("extra") or "{}").get("search")
+        settings = SearchSettings.scoring(recorded)
         family = find_family(str(rows[0]["family"]), store)
         model_id = str(rows[0]["model_id"]) if rows[0].get("model_id") else None
         if request.family is not None and find_family(request.family, store).name != family.name:
             raise VerifyError(f"proposal set {pset} is of {family.name}, not of {request.family}")
 
     def score(morphology: Morphology, designs: list[np.ndarray]) -> list[float]:
-        scored = score_designs(store, family.name, morphology.id, designs, model_id=model_id)
+        scored = score_designs(store, family.name, morphology.id, designs, model_id=model_id, settings=settings)
         return [float(r["score"]) for r in scored]
 
     return plan_verify(store, rows, family, request.controls, request.seeds, request.budget,
