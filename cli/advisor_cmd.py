@@ -13,7 +13,16 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES, PRECISIONS
+from sgmorph.config import (
+    DEFAULT_MIN_EPISODES,
+    DEFAULT_OBJECTIVE_STATES,
+    DEFAULT_PARTICLES,
+    DEFAULT_PSO_ITERS,
+    DEFAULT_START_STATES,
+    LANDSCAPE_PSO_ITERS,
+    OBJECTIVE_STATES,
+    PRECISIONS,
+)
 from sgmorph_cli import errors
 from sgmorph_cli import options
 from sgmorph_cli import output
@@ -81,11 +90,11 @@ def register(app: typer.Typer) -> None:
         fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
         graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        particles: int = typer.Option(80, "--particles", min=1, help="PSO particles per graph."),
-        pso_iters: int = typer.Option(50, "--pso-iters", min=1, help="PSO iterations per graph."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States per graph in the objective."),
+        particles: int = typer.Option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph."),
+        pso_iters: int = typer.Option(DEFAULT_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations per graph."),
+        start_states: int = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective."),
         states: str = StatesOption,
-        min_episodes: int = typer.Option(3, "--min-episodes", min=1,
+        min_episodes: int = typer.Option(DEFAULT_MIN_EPISODES, "--min-episodes", min=1,
                                          help="Episodes a stored design needs to count in the calibration."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO, state subset and selection."),
         precision: str = typer.Option(None, "--precision", help="Objective precision in the search: auto, "
@@ -158,7 +167,7 @@ def register(app: typer.Typer) -> None:
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) of the designs."),
         design: list[str] = typer.Option(..., "--design", help="A design v1,v2,... (repeatable)."),
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        start_states: int = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States in the objective."),
         states: str = StatesOption,
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
         threads: int = options.ThreadsOption,
@@ -197,9 +206,9 @@ def register(app: typer.Typer) -> None:
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) to map."),
         out: Path = typer.Option(Path("landscape.png"), "-o", "--out", help="PNG file to write."),
         model: str = typer.Option(None, "--model", help="Generalist model id (default: latest for the family)."),
-        particles: int = typer.Option(80, "--particles", min=1, help="PSO particles (their designs are mapped too)."),
-        pso_iters: int = typer.Option(10, "--pso-iters", min=1, help="PSO iterations."),
-        start_states: int = typer.Option(32, "--start-states", min=1, help="States in the objective."),
+        particles: int = typer.Option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles (their designs are mapped too)."),
+        pso_iters: int = typer.Option(LANDSCAPE_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations."),
+        start_states: int = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States in the objective."),
         states: str = StatesOption,
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of PSO and start-state subset."),

@@ -40,7 +40,8 @@ def register(app: typer.Typer) -> None:
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it)."),
         seed: int = typer.Option(0, "--seed", min=0, help="Run seed: designs, resets and weights follow from it."),
         gnn_prior: float = typer.Option(0.0, "--gnn-prior", parser=options.finite_float, help="Weight of a KL prior of the specialist towards the generalist (sgmorph only)."),
-        scale_values: dict[str, Any] | None = None,  # one option per field of Scale (--initial-episodes, ...)
+        scale_values: dict[str, Any] | None = None,  # one option per count of Scale (--initial-episodes, ...)
+        settings: list[str] = options.SetOption,
         precision: str = typer.Option("auto", "--precision", help="Matrix products of every update and objective: auto "
                                       "(bfloat16 where the CPU or GPU has it natively), float32 or bfloat16; an explicit value "
                                       "gets its own run id."),
@@ -51,19 +52,16 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Co-adapt designs and controllers (Algorithm 1); run again with the same command to resume."""
-        from sgmorph.coadapt import RunSpec, coadapt, make_scale
+        from sgmorph.coadapt import RunSpec, coadapt
         from sgmorph.coadapt.plan import METHODS
-        from sgmorph.coadapt.scales import SCALES, ScaleError
+        from sgmorph.coadapt.scales import SCALES
         from sgmorph.morphology import find_family
         from sgmorph.store import Store
 
         options.check_choice(method, METHODS, "--method")
         options.check_choice(scale, tuple(SCALES), "--scale")
         options.check_choice(precision, PRECISIONS, "--precision")
-        try:
-            chosen = make_scale(scale, **(scale_values or {}))
-        except ScaleError as exc:  # a count the run cannot use (e.g. --max-steps 0) is a usage error
-            errors.usage_error(str(exc))
+        chosen = options.make_scale(scale, settings, scale_values)
         chosen_device = options.use_device(device)
         options.set_threads(threads)
 

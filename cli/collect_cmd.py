@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from sgmorph.config import LearningConfig, load_config
+from sgmorph.morphology.task import EPISODE_STEPS
 from sgmorph.store import Store
 from sgmorph_cli import errors, options, output
 from sgmorph_cli.store_cmd import fmt_value
@@ -75,7 +76,7 @@ def register(app: typer.Typer) -> None:
         train_iters: int = typer.Option(None, "--train-iters", min=0, help="With --policy sac: SAC updates after each episode (default: the config's sac.train_iters)."),
         distill_iters: int = typer.Option(None, "--distill-iters", min=1, help="With --from-generalist and no specialist distilled for this design yet: transfer updates (default: the config's distill.iterations)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
-        max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
+        max_steps: int = typer.Option(EPISODE_STEPS, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
         device: str = typer.Option("auto", "--device", help="With --policy sac: " + options.DeviceOption.help),
         threads: int = options.ThreadsOption,

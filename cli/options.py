@@ -26,6 +26,9 @@ ThreadsOption = typer.Option(None, "--threads", min=0, show_default=False,
 DeviceOption = typer.Option("auto", "--device", help="Where the networks compute: auto (the first CUDA GPU torch "
                             "sees, else the CPU), cpu, cuda or cuda:N.")
 
+SetOption = typer.Option(None, "--set", help="Override one learning setting by its config name, e.g. --set "
+                         "graph_sac.alpha=0.02 (repeatable; docs/learning.md lists them).")
+
 DEFAULT_THREADS = 1
 """torch threads of a command without --threads. These networks are small, so a second thread
 buys little on an idle machine and loses much beside a busy core (docs/benchmarks.md,
@@ -132,20 +135,42 @@ def parse_ids(text: str, option: str) -> list[str]:
     return ids
 
 
+def field_option(cls: type, name: str, *flags: str, **limits: Any) -> Any:
+    """The option of field `name` of the dataclass `cls`: its default and its metadata["help"]."""
+    (f,) = (f for f in dataclasses.fields(cls) if f.name == name)
+    return typer.Option(f.default, *flags, help=f.metadata["help"], **limits)
+
+
+def make_scale(name: str, settings: list[str] | None, counts: dict[str, Any] | None) -> Any:
+    """--scale NAME with the counts of its flags and the learning settings of --set; a value
+    the run cannot use (e.g. --max-steps 0, an unknown setting) is a usage error."""
+    from sgmorph.coadapt.scales import ScaleError, make_scale as scale_of
+    from sgmorph.config import ConfigError, parse_setting
+
+    try:
+        return scale_of(name, dict(parse_setting(text) for text in settings or []), **(counts or {}))
+    except (ScaleError, ConfigError) as exc:
+        usage_error(str(exc))
+
+
 def field_options(cls: type, into: str, default_help: str = "Default: {}.") -> Callable[[Command], Command]:
-    """Decorate a command with one option per field of the dataclass `cls`: `--field-name`
-    (underscores become dashes), of the field's type (floats finite), None when not given, its
-    help the field's metadata["help"] and `default_help` filled with the field's default. The
-    command gets the values as one dict, the parameter `into`, whose place in the signature the
-    options take; a field added to `cls` becomes an option by itself."""
-    fields = dataclasses.fields(cls)
+    """Decorate a command with one option per field of the dataclass `cls` that has an option
+    (metadata["option"], used as it is) or a help (metadata["help"]: `--field-name`, underscores
+    become dashes, of the field's type, floats finite, None when not given, its help that help
+    and `default_help` filled with the field's default). The command gets the values as one
+    dict, the parameter `into`, whose place in the signature the options take; a field added to
+    `cls` becomes an option by itself."""
+    fields = [f for f in dataclasses.fields(cls) if "help" in f.metadata or "option" in f.metadata]
     hints = typing.get_type_hints(cls)
 
     def option(f: dataclasses.Field[Any]) -> inspect.Parameter:
-        text = f"{f.metadata.get('help', '')} {default_help.format(f.default)}".strip()
-        parser = {"parser": finite_float} if hints[f.name] is float else {}
+        given = f.metadata.get("option")
+        if given is None:
+            parser = {"parser": finite_float} if hints[f.name] is float else {}
+            given = typer.Option(None, "--" + f.name.replace("_", "-"),
+                                 help=f"{f.metadata['help']} {default_help.format(f.default)}", **parser)
         return inspect.Parameter(f.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=hints[f.name],
-                                 default=typer.Option(None, "--" + f.name.replace("_", "-"), help=text, **parser))
+                                 default=given)
 
     def decorate(command: Command) -> Command:
         signature = inspect.signature(command)

@@ -8,6 +8,7 @@ from typing import Any
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
+from sgmorph.quickstart import QuickstartPlan
 from sgmorph_cli import errors
 from sgmorph_cli import options
 from sgmorph_cli import output
@@ -16,20 +17,20 @@ from sgmorph_cli import output
 def register(app: typer.Typer) -> None:
     @app.command("quickstart")
     def quickstart(
-        env: str = typer.Option("halfcheetah", "--env", help="Built-in or user family."),
-        designs_per_graph: int = typer.Option(2, "--designs-per-graph", min=1, help="Random designs per graph."),
-        episodes: int = typer.Option(2, "--episodes", min=1, help="Random-action episodes per design."),
-        iterations: int = typer.Option(400, "--iterations", min=1, help="Graph-SAC updates of the generalist."),
-        top: int = typer.Option(5, "--top", min=1, help="Candidates to show."),
-        particles: int = typer.Option(40, "--particles", min=1, help="PSO particles per graph."),
-        pso_iters: int = typer.Option(20, "--pso-iters", min=1, help="PSO iterations per graph."),
-        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the designs, the episodes and the weights."),
+        env: str = options.field_option(QuickstartPlan, "family", "--env"),
+        designs_per_graph: int = options.field_option(QuickstartPlan, "designs_per_graph", "--designs-per-graph", min=1),
+        episodes: int = options.field_option(QuickstartPlan, "episodes_per_design", "--episodes", min=1),
+        iterations: int = options.field_option(QuickstartPlan, "iterations", "--iterations", min=1),
+        top: int = options.field_option(QuickstartPlan, "top", "--top", min=1),
+        particles: int = options.field_option(QuickstartPlan, "particles", "--particles", min=1),
+        pso_iters: int = options.field_option(QuickstartPlan, "pso_iters", "--pso-iters", min=1),
+        seed: int = options.field_option(QuickstartPlan, "seed", "--seed", min=0),
         threads: int = options.ThreadsOption,
         store: Path = options.StoreOption,
         json_out: bool = options.JsonOption,
     ) -> None:
         """Build a small store, train a generalist on it and propose the best designs."""
-        from sgmorph.quickstart import QuickstartPlan, run_quickstart
+        from sgmorph.quickstart import run_quickstart
         from sgmorph.store import Store
         from sgmorph_cli.advisor_cmd import calibration_line, print_designs
 

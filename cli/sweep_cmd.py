@@ -54,7 +54,8 @@ def register(app: typer.Typer) -> None:
         methods: str = typer.Option(..., "--methods", help="Comma-separated: sgmorph, random, predictor, gnn-only, no-transfer."),
         seeds: str = typer.Option("0", "--seeds", help="Comma-separated run seeds (0,1,2)."),
         scale: str = typer.Option("small", "--scale", help="paper | small | tiny (every value below overrides it), for every run."),
-        scale_values: dict[str, Any] | None = None,  # one option per field of Scale, as coadapt's
+        scale_values: dict[str, Any] | None = None,  # one option per count of Scale, as coadapt's
+        settings: list[str] = options.SetOption,
         precision: str = typer.Option("auto", "--precision", help="auto, float32 or bfloat16, for every run (as coadapt's)."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each run (0: all cores)."),
         device: str = typer.Option("auto", "--device", help="Where each run's networks compute: auto, cpu, cuda or cuda:N, resolved where the run runs (on Ray: that node's GPU; give --num-gpus)."),
@@ -67,9 +68,8 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Co-adapt every family × method × seed as separate runs; run again with the same command to resume."""
-        from sgmorph.coadapt import make_scale
         from sgmorph.coadapt.plan import METHODS
-        from sgmorph.coadapt.scales import SCALES, ScaleError
+        from sgmorph.coadapt.scales import SCALES
         from sgmorph.coadapt.sweep import summary_results, sweep, sweep_specs
         from sgmorph.report.summary import summary_markdown
         from sgmorph.store import Store
@@ -84,10 +84,7 @@ def register(app: typer.Typer) -> None:
         if ray is not None and workers is not None:
             errors.usage_error("--workers sizes the local pool; with --ray, Ray places the runs (see --num-cpus)")
         seed_list, env_list = parse_seeds(seeds), options.parse_ids(envs, "--env")
-        try:
-            chosen = make_scale(scale, **(scale_values or {}))
-        except ScaleError as exc:
-            errors.usage_error(str(exc))
+        chosen = options.make_scale(scale, settings, scale_values)
         from sgmorph.nn.device import DeviceError, resolve_device
 
         try:

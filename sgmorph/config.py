@@ -1,9 +1,11 @@
-"""Every hyperparameter of the learning core in one place, the paper's values as defaults.
+"""Every tunable of sgmorph under one name, the paper's values as defaults.
 
-The defaults are the Appendix table "Hyperparameters" of the paper: (a) MLP SAC,
-(b) Graph-SAC, (c) Transfer Learning. A config file (JSON or YAML) and command-line
-overrides (`--set section.key=value`) change them; the resulting config is saved with
-every checkpoint (see sgmorph.nn.checkpoint).
+The learning core's hyperparameters are the Appendix table "Hyperparameters" of the paper:
+(a) MLP SAC, (b) Graph-SAC, (c) Transfer Learning. A config file (JSON or YAML) and
+command-line overrides (`--set section.key=value`) change them; the resulting config is saved
+with every checkpoint (see sgmorph.nn.checkpoint). A co-adaptation scale
+(sgmorph.coadapt.scales) overrides them by the same names. The design advisor's search
+settings are the DEFAULT_* constants below; the commands read their defaults from here.
 
 Example config file (YAML)::
 
@@ -19,7 +21,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Mapping
 
 import yaml
 
@@ -35,6 +37,16 @@ paper's s0), states along stored trajectories (any step, any design of the graph
 paper's "states reused from previously seen morphologies"), or half of each
 (sgmorph.design.advisor.objective_states; docs/advisor.md says why the default is what it is)."""
 DEFAULT_OBJECTIVE_STATES = "both"
+DEFAULT_PARTICLES = 80
+"""PSO particles per graph of a design search (propose, landscape, a co-adaptation run)."""
+DEFAULT_PSO_ITERS = 50
+"""PSO iterations per graph of `propose` and of a co-adaptation run."""
+LANDSCAPE_PSO_ITERS = 10
+"""PSO iterations of `landscape`, whose particles only mark where the search goes on the map."""
+DEFAULT_START_STATES = 32
+"""States per graph that the design objective averages over."""
+DEFAULT_MIN_EPISODES = 3
+"""Episodes a stored design needs to count in the advisor's calibration."""
 COMPILE_CHOICES = ("auto", "always", "never")
 """Values of `graph_sac.compile`."""
 GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
@@ -43,54 +55,71 @@ COMPILE_MIN_UPDATES = 2000
 """Updates from which compiling pays for itself under compile=auto (30 s against ~0.03 s saved per update)."""
 
 
+def setting(default: Any, help: str) -> Any:
+    """A dataclass field with its default and the help of the flag it becomes
+    (sgmorph.coadapt.scales.Scale, sgmorph.quickstart.QuickstartPlan)."""
+    return field(default=default, metadata={"help": help})
+
+
 class ConfigError(SgmorphError):
     """A config file or override names an unknown key or holds a value of the wrong type or range."""
 
 
 @dataclass
-class SACConfig:
-    """MLP SAC, the specialist (paper, Appendix table (a))."""
+class Learner:
+    """The settings every learner has: its optimiser's learning rates and its precision."""
 
-    gamma: float = 0.975
-    tau: float = 0.01
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    alpha: float = 0.01
-    """Temperature before division: the specialist uses alpha / N for N action dimensions."""
-    batch_size: int = 256
-    hidden: tuple[int, ...] = (200, 200, 200)
-    train_iters: int = 1000
-    """Updates after each episode in `collect --policy sac`."""
-    replay_size: int = 1_000_000
-    log_std_min: float = -20.0
-    log_std_max: float = 2.0
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
     precision: str = "auto"
     """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
 
 
 @dataclass
-class GraphSACConfig:
-    """Graph-SAC, the generalist (paper, Appendix table (b))."""
+class SoftActorCritic(Learner):
+    """The settings both SAC learners have (paper, Appendix tables (a) and (b))."""
 
     gamma: float = 0.975
     tau: float = 0.01
-    actor_lr: float = 5e-4
-    critic_lr: float = 5e-4
     alpha: float = 0.01
-    batch_per_graph: int = 128
-    graphs_per_batch: int = 5
-    """Each batch: batch_per_graph transitions from each of graphs_per_batch (G, ξ) pairs."""
-    hidden_state: int = 64
-    message_size: int = 64
-    rounds: int = 4
+    """Temperature; the specialist uses alpha / N for N action dimensions."""
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+
+
+@dataclass
+class SACConfig(SoftActorCritic):
+    """MLP SAC, the specialist (paper, Appendix table (a))."""
+
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    batch_size: int = 256
+    hidden: tuple[int, ...] = (200, 200, 200)
+    train_iters: int = 1000
+    """Updates after each episode (`collect --policy sac`, a co-adaptation run's specialist)."""
+    replay_size: int = 1_000_000
+
+
+@dataclass
+class GraphSACConfig(SoftActorCritic):
+    """Graph-SAC, the generalist (paper, Appendix table (b))."""
+
     output_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layers of the per-node output networks (action, Q)."""
+    batch_per_graph: int = 128
+    """Transitions a batch takes from each of its (G, ξ) pairs."""
+    graphs_per_batch: int = 5
+    """(G, ξ) pairs in a batch: the current design's and random others."""
+    hidden_state: int = 64
+    """Size of a node's hidden state h^i (sgmorph.nn.gnn)."""
+    message_size: int = 64
+    """Size of the messages between neighbouring nodes."""
+    rounds: int = 4
+    """Message-passing rounds."""
     iterations: int = 10_000
     """Updates made by one `train-generalist` run."""
     iters_per_episode: int = 100
-    log_std_min: float = -20.0
-    log_std_max: float = 2.0
-    precision: str = "auto"
-    """Hidden-layer matrix products in updates: auto, float32 or bfloat16 (sgmorph.nn.precision)."""
+    """Updates after each episode of a co-adaptation run."""
     compile: str = "auto"
     """torch.compile the networks in `train-generalist`: always, never, or auto = when the run
     makes at least COMPILE_MIN_UPDATES bfloat16 updates (compiling costs ~30 s once per process;
@@ -99,12 +128,11 @@ class GraphSACConfig:
 
 
 @dataclass
-class DistillConfig:
+class DistillConfig(Learner):
     """GNN-to-MLP transfer (paper, Appendix table (c))."""
 
     iterations: int = 20_000
-    actor_lr: float = 5e-4
-    critic_lr: float = 5e-4
+    """Transfer updates for one new design."""
     batch_size: int = 256
     dataset_size: int = 200_000
     """Number of imagined states (stored states of the same graph, design replaced)."""
@@ -112,8 +140,6 @@ class DistillConfig:
     """Share of imagined (s, a) pairs whose action is the stored one; the rest sample the GNN policy."""
     chunk_size: int = 8192
     """Imagined states per GNN forward pass when computing the targets."""
-    precision: str = "auto"
-    """Hidden-layer matrix products of targets and updates: auto, float32 or bfloat16."""
 
 
 @dataclass
@@ -214,20 +240,35 @@ def _apply(obj: Any, data: dict[str, Any], prefix: str) -> Any:
 
 def parse_override(text: str) -> dict[str, Any]:
     """'graph_sac.iterations=500' -> {'graph_sac': {'iterations': 500}} (value parsed as YAML)."""
+    return nest(dict([parse_setting(text)]))
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """'graph_sac.iterations=500' -> ('graph_sac.iterations', 500) (value parsed as YAML)."""
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
         raise ConfigError(f"override {text!r} must look like section.key=value")
     try:
-        value = yaml.safe_load(raw)
+        return key.strip(), yaml.safe_load(raw)
     except yaml.YAMLError:
         raise ConfigError(f"override {text!r}: cannot parse the value") from None
+
+
+def nest(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """{'graph_sac.iterations': 500, 'sac.tau': 0.1} -> {'graph_sac': {'iterations': 500}, 'sac': {'tau': 0.1}}."""
     nested: dict[str, Any] = {}
-    node = nested
-    parts = key.strip().split(".")
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
-    node[parts[-1]] = value
+    for key, value in overrides.items():
+        node = nested
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
     return nested
+
+
+def with_overrides(config: LearningConfig, overrides: Mapping[str, Any]) -> LearningConfig:
+    """`config` with the settings named 'section.key' replaced, checked as a config file's."""
+    return _apply(config, nest(overrides), "")
 
 
 def load_config(

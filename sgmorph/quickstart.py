@@ -9,30 +9,31 @@ episodes and the generalist already there.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from sgmorph.collect import RandomPolicy, collect
-from sgmorph.config import LearningConfig
-from sgmorph.design.advisor import Proposal, propose
+from sgmorph.config import LearningConfig, setting
 from sgmorph.morphology import design_id, load_family
-from sgmorph.rl.training import train_generalist
-from sgmorph.store import Store
+
+if TYPE_CHECKING:
+    from sgmorph.design.advisor import Proposal
+    from sgmorph.store import Store
 
 
 @dataclass(frozen=True)
 class QuickstartPlan:
-    """The sizes of the quickstart (small on purpose: it must finish in about 5 minutes)."""
+    """The sizes of the quickstart (small on purpose: it must finish in about 5 minutes); the
+    learning settings are the config's but for graph_sac.iterations."""
 
-    family: str = "halfcheetah"
-    designs_per_graph: int = 2
-    episodes_per_design: int = 2
-    iterations: int = 400
-    top: int = 5
-    particles: int = 40
-    pso_iters: int = 20
-    seed: int = 0
+    family: str = setting("halfcheetah", "Built-in or user family.")
+    designs_per_graph: int = setting(2, "Random designs per graph.")
+    episodes_per_design: int = setting(2, "Random-action episodes per design.")
+    iterations: int = setting(400, "Graph-SAC updates of the generalist (graph_sac.iterations).")
+    top: int = setting(5, "Candidates to show.")
+    particles: int = setting(40, "PSO particles per graph.")
+    pso_iters: int = setting(20, "PSO iterations per graph.")
+    seed: int = setting(0, "Seed of the designs, the episodes and the weights.")
 
 
 Step = Callable[[str, dict[str, Any]], None]
@@ -51,6 +52,10 @@ def initial_designs(plan: QuickstartPlan) -> list[tuple[Any, np.ndarray]]:
 
 def run_quickstart(store: Store, plan: QuickstartPlan = QuickstartPlan(), step: Step | None = None) -> Proposal:
     """Collect the initial pool (skipping designs already stored), train, propose."""
+    from sgmorph.collect import RandomPolicy, collect
+    from sgmorph.design.advisor import propose
+    from sgmorph.rl.training import train_generalist
+
     notify = step or (lambda stage, event: None)
     pool = initial_designs(plan)
     stored = {(r["morphology"], r["design_id"]) for r in store.summary() if r["family"] == plan.family}

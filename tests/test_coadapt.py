@@ -17,8 +17,10 @@ from sgmorph.morphology import get_morphology
 from sgmorph.rl.replay import Batch
 from sgmorph.rl.sac import Specialist
 
-MICRO = dict(graphs=2, initial_episodes=1, episodes_per_design=2, cycles=2, max_steps=15, mlp_iters=2, gnn_iters=1,
-             distill_iters=4, distill_states=64, particles=4, pso_iters=1, start_states=2, checkpoint_every=1)
+MICRO = dict(graphs=2, initial_episodes=1, episodes_per_design=2, cycles=2, max_steps=15, particles=4, pso_iters=1,
+             start_states=2, checkpoint_every=1,
+             learning={"sac.train_iters": 2, "graph_sac.iters_per_episode": 1, "distill.iterations": 4,
+                       "distill.dataset_size": 64})
 """Even smaller than --scale tiny: a whole run in a few seconds."""
 
 
@@ -163,9 +165,9 @@ def test_a_damaged_run_file_or_a_file_as_runs_is_one_error(tmp_path) -> None:
         with pytest.raises(RunError, match=message):
             load_spec(folder)
     settings = spec.to_dict()
-    settings["scale"]["mlp_iters"] = 99
+    settings["scale"]["learning"]["sac.train_iters"] = 99
     (folder / "coadapt.json").write_text(json.dumps(settings))
-    with pytest.raises(RunError, match=r"other settings \(scale.mlp_iters\)"):
+    with pytest.raises(RunError, match=r"other settings \(scale.learning.sac.train_iters\)"):
         open_run(tmp_path / "runs", spec)
     afile = tmp_path / "afile"
     afile.write_text("")

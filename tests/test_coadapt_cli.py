@@ -16,8 +16,9 @@ from sgmorph_cli.app import app
 from sgmorph_cli.options import field_options
 
 MICRO_FLAGS = ["--graphs", "2", "--initial-episodes", "1", "--episodes-per-design", "1", "--max-steps", "10",
-               "--mlp-iters", "1", "--gnn-iters", "1", "--distill-iters", "2", "--distill-states", "32",
-               "--particles", "2", "--pso-iters", "1", "--start-states", "2", "--checkpoint-every", "1"]
+               "--set", "sac.train_iters=1", "--set", "graph_sac.iters_per_episode=1", "--set", "distill.iterations=2",
+               "--set", "distill.dataset_size=32", "--particles", "2", "--pso-iters", "1", "--start-states", "2",
+               "--checkpoint-every", "1"]
 
 
 def test_coadapt_and_report_commands(tmp_path: Path) -> None:
@@ -43,7 +44,9 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
     runner = CliRunner()
     # an unknown choice or a count the run cannot use is a usage error (2); an unknown family, an error (1)
     for extra, status in ((["--method", "evolution"], 2), (["--scale", "huge"], 2), (["--max-steps", "0"], 2),
-                          (["--gnn-start-fraction", "1.5"], 2), (["--env", "nope"], 1)):
+                          (["--gnn-start-fraction", "1.5"], 2), (["--set", "sac.train_iter=3"], 2),
+                          (["--set", "distill.iterations=0"], 2), (["--set", "sac.precision=float32"], 2),
+                          (["--env", "nope"], 1)):
         args = ["coadapt", "--env", "halfcheetah", "--runs", str(tmp_path), *extra]
         if extra[0] == "--env":
             args = ["coadapt", *extra, "--runs", str(tmp_path)]
@@ -56,7 +59,8 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
 def test_every_field_of_scale_is_an_option() -> None:
     command = typer.main.get_command(app).commands["coadapt"]  # type: ignore[attr-defined]
     flags = {flag for p in command.params for flag in p.opts}
-    assert {"--" + f.name.replace("_", "-") for f in dataclasses.fields(Scale)} <= flags
+    counts = {"--" + f.name.replace("_", "-") for f in dataclasses.fields(Scale) if f.name != "learning"}
+    assert counts | {"--set"} <= flags and "--learning" not in flags
 
 
 def test_field_options_follow_the_dataclass() -> None:
@@ -67,7 +71,8 @@ def test_field_options_follow_the_dataclass() -> None:
     class Counts:
         mlp_iters: int = dataclasses.field(default=1000, metadata={"help": "Specialist updates."})
         gnn_pretrain_iters: int = dataclasses.field(default=0, metadata={"help": "A newly added field."})
-        rate: float = 0.5
+        rate: float = dataclasses.field(default=0.5, metadata={"help": "A rate."})
+        table: dict[str, int] = dataclasses.field(default_factory=dict)  # no help: no option
 
     toy = typer.Typer()
     seen: dict[str, Any] = {}

@@ -24,8 +24,8 @@ SMALL = [
     "--set", "graph_sac.output_hidden=[16]", "--set", "graph_sac.batch_per_graph=16", "--set", "sac.hidden=[16]",
 ]
 MICRO = ["--scale", "tiny", "--graphs", "2", "--initial-episodes", "1", "--episodes-per-design", "1", "--cycles", "1",
-         "--max-steps", "12", "--mlp-iters", "1", "--gnn-iters", "1", "--gnn-pretrain-iters", "2", "--distill-iters", "2",
-         "--distill-states", "32", "--particles", "3", "--pso-iters", "1", "--start-states", "2", "--checkpoint-every", "1"]
+         "--max-steps", "12", "--set", "sac.train_iters=1", "--set", "graph_sac.iters_per_episode=1",
+         "--gnn-pretrain-iters", "2", "--set", "distill.iterations=2", "--set", "distill.dataset_size=32", "--particles", "3", "--pso-iters", "1", "--start-states", "2", "--checkpoint-every", "1"]
 
 
 def lab_family(folder: Path, extra_graph: bool = False) -> Path:

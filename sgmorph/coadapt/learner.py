@@ -3,7 +3,7 @@ into the run's store (sgmorph.rl.models) so that distillation, the advisor and a
 run find it there.
 
 Its replay holds one bucket per stored (G, ξ); after each episode the bucket of the
-current design is reloaded from the store and `gnn_iters` Graph-SAC updates run on
+current design is reloaded from the store and `graph_sac.iters_per_episode` Graph-SAC updates run on
 batches of the current design plus random others (paper: 128 transitions from each of
 the current and 4 random (G, ξ)). The checkpoint records how many updates were made; a
 restarted run makes the updates its last checkpoint missed before it goes on.

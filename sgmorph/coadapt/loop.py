@@ -52,12 +52,8 @@ Progress = Callable[[dict[str, Any]], None]
 
 
 def learning_config(scale: Scale, precision: str = "auto") -> LearningConfig:
-    """The paper's hyperparameters with the scale's iteration counts (and one precision for all)."""
-    return LearningConfig.from_dict({
-        "sac": {"train_iters": scale.mlp_iters, "precision": precision},
-        "graph_sac": {"iters_per_episode": scale.gnn_iters, "precision": precision},
-        "distill": {"iterations": scale.distill_iters, "dataset_size": scale.distill_states, "precision": precision},
-    })
+    """The paper's hyperparameters with the scale's overrides (and one precision for all)."""
+    return scale.config(precision)
 
 
 def coadapt(runs: str | Path, spec: RunSpec, progress: Progress | None = None, threads: int = 0,
@@ -110,7 +106,7 @@ def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: in
     done = committed_episodes(store)
     if uses_generalist:
         learner.restore()  # "Initialize empty set of replay buffers", or what a killed run left
-        due = (s.gnn_iters * sum(n for c, n in done.items() if c >= gnn_from)
+        due = (config.graph_sac.iters_per_episode * sum(n for c, n in done.items() if c >= gnn_from)
                + (s.gnn_pretrain_iters if learner.pretrained else 0) - learner.updates)
         if due > 0:
             learner.train(due, None, params_per_node)  # updates made after its last checkpoint
@@ -146,7 +142,7 @@ def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: in
             specialist, trained = cycle_specialist(store, morphology, design, i, transfer, config, cycle.seed, device)
             policy = specialist_collector(store, morphology, design, specialist, config, cycle.seed,
                                           learner.generalist, spec.gnn_prior if cycle.kind != "initial" else 0.0)
-            policy.train((have - trained) * s.mlp_iters)  # the updates its checkpoint had not made
+            policy.train((have - trained) * config.sac.train_iters)  # the updates its checkpoint had not made
 
         def after_episode(event: dict[str, Any], cycle: Cycle = cycle, morphology: Morphology = morphology,
                           design: np.ndarray = design) -> None:
@@ -156,7 +152,7 @@ def _run(runs: str | Path, spec: RunSpec, progress: Progress | None, threads: in
             if uses_generalist:
                 key = learner.refresh(morphology, design)
                 if cycle.index >= gnn_from:
-                    gnn = learner.train(s.gnn_iters, key, params_per_node)
+                    gnn = learner.train(config.graph_sac.iters_per_episode, key, params_per_node)
             if k % s.checkpoint_every == 0 and k < cycle.episodes:
                 if specialist is not None:
                     save_specialist(store, specialist, morphology, design, config, spec.run_id, cycle.index, k)

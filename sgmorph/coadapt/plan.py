@@ -112,7 +112,11 @@ class RunSpec:
     @classmethod
     def from_dict(cls, data: dict[str, Any], family: Family | None = None) -> "RunSpec":
         """Inverse of to_dict (what coadapt.json holds), with the family its env names."""
-        return cls(data["env"], data["method"], data["scale_name"], Scale(**data["scale"]), data["seed"],
+        try:
+            scale = Scale(**data["scale"])
+        except TypeError as exc:  # a key this version does not know (e.g. a count that became a setting)
+            raise RunError(f"a run of other scale values than this sgmorph knows ({exc})") from None
+        return cls(data["env"], data["method"], data["scale_name"], scale, data["seed"],
                    data["gnn_prior"], data.get("precision", "auto"), family)
 
 
@@ -191,7 +195,7 @@ def read_run_file(path: Path) -> dict[str, Any]:
 
 
 def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """{"scale": {"mlp_iters": 2}} -> {"scale.mlp_iters": 2}, to name what differs."""
+    """{"scale": {"cycles": 2}} -> {"scale.cycles": 2}, to name what differs."""
     flat: dict[str, Any] = {}
     for key, value in data.items():
         if isinstance(value, dict):

@@ -8,6 +8,7 @@ import torch
 
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.morphology.task import observation_size
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.nn.device import CPU
 from sgmorph.rl.graph_sac import Generalist
@@ -55,7 +56,7 @@ def cycle_specialist(store: Store, morphology: Morphology, design: np.ndarray, c
         row = next(r for r in store.models() if r["model_id"] == result["model_id"])
         specialist, _ = load_specialist(model_folder(store, row), device)
         return specialist, 0
-    return Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device), 0
+    return Specialist(observation_size(morphology.dof), morphology.dof, config.sac, device), 0
 
 
 def specialist_collector(store: Store, morphology: Morphology, design: np.ndarray, specialist: Specialist,

@@ -12,6 +12,7 @@ from sgmorph.errors import ImportDataError
 from sgmorph.ingest.mapping import Mapping, Signal
 from sgmorph.ingest.recording import Segment, lookup, stream_label
 from sgmorph.morphology import Morphology
+from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM, observation_size
 
 
 @dataclass(frozen=True)
@@ -140,4 +141,4 @@ def check_segment(segment: Segment, mapping: Mapping, morphology: Morphology) ->
     check_width(segment, [ns.command for ns in nodes if ns.command], n, f"the action of {n} nodes")
     if mapping.values == "observation":
         states = list(mapping.global_signals.values()) + [s for ns in nodes for s in (ns.position, ns.velocity) if s]
-        check_width(segment, states, 5 + 2 * n, f"an observation of {morphology.id} (5 + 2×{n})")
+        check_width(segment, states, observation_size(n), f"an observation of {morphology.id} ({GLOBAL_DIM} + {NODE_DIM}×{n})")

@@ -12,6 +12,11 @@ import numpy as np
 CONTROL_DT = 0.0165
 """Seconds per env step (about 60 Hz), as PyBullet's locomotion tasks (pybullet_envs)."""
 EPISODE_STEPS = 600
+"""Steps of an episode before it is truncated (the default max_steps of the env and of collect)."""
+GLOBAL_DIM = 5
+"""Length of the global state s^g (global_state), given to every node."""
+NODE_DIM = 2
+"""Length of a node's state s^i (node_states): joint position and velocity."""
 LINEAR_VELOCITY_SCALE = 0.3
 ANGULAR_VELOCITY_SCALE = 0.1
 JOINT_VELOCITY_SCALE = 0.1
@@ -19,6 +24,11 @@ GLOBAL_SCALE = np.array([1.0, LINEAR_VELOCITY_SCALE, 1.0, ANGULAR_VELOCITY_SCALE
 """Scales of (height, x-velocity, pitch, pitch rate, z-velocity) in the global state."""
 FALL_REWARD = -1.0
 """Reward of the step on which the torso pitch leaves its allowed range (a termination)."""
+
+
+def observation_size(num_nodes: int) -> int:
+    """Length of the flat observation [s^g, s^0, ..., s^{N-1}] of a robot of `num_nodes` nodes."""
+    return GLOBAL_DIM + NODE_DIM * num_nodes
 
 
 def global_state(height: float, vx: float, pitch: float, pitch_rate: float, vz: float) -> np.ndarray:
@@ -39,7 +49,7 @@ def node_states(joint_position: np.ndarray, joint_velocity: np.ndarray, motor_ra
     """Node states s^i: joint position as a fraction of the motor range around the rest angle
     (in [-1, 1]) and scaled joint velocity; shape (..., N, 2)."""
     position = np.asarray(joint_position, dtype=np.float32)
-    out = np.empty((*position.shape, 2), dtype=np.float32)
+    out = np.empty((*position.shape, NODE_DIM), dtype=np.float32)
     out[..., 0] = position / motor_range
     out[..., 1] = np.asarray(joint_velocity) * JOINT_VELOCITY_SCALE
     return out

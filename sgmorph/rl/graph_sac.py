@@ -25,6 +25,7 @@ from torch import Tensor
 
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
+from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM
 from sgmorph.nn.device import CPU
 from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
 from sgmorph.nn.graph_batch import GraphBatch
@@ -33,10 +34,6 @@ from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import GraphTransitions
 from sgmorph.rl.updates import frozen, load_module_tensors, make_adam, module_tensors, soft_update
 
-GLOBAL_DIM = 5
-"""Torso state given to every node (MorphEnv.GLOBAL_DIM)."""
-NODE_DIM = 2
-"""Joint position and velocity of a node (MorphEnv.NODE_DIM)."""
 
 
 def input_layout(params_per_node: int) -> dict[str, list[str]]:

@@ -12,6 +12,7 @@ import torch
 
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.morphology.task import observation_size
 from sgmorph.nn.device import CPU, generator_on
 from sgmorph.rl.replay import ReplayBuffer, flat_obs
 from sgmorph.rl.sac import Specialist
@@ -168,7 +169,7 @@ def specialist_policy(
     if from_generalist:
         specialist, started_from = _distilled(store, morphology, design, config, seed, distill_progress, device)
     else:
-        specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device)
+        specialist = Specialist(observation_size(morphology.dof), morphology.dof, config.sac, device)
     iters = config.sac.train_iters if train_iters is None else train_iters
     policy = SpecialistPolicy(specialist, iters, seed)
     policy.started_from = started_from

@@ -16,10 +16,13 @@ from sgmorph.morphology.task import (
     CONTROL_DT,
     EPISODE_STEPS,
     FALL_REWARD,
+    GLOBAL_DIM,
+    NODE_DIM,
     global_state,
     has_fallen,
     locomotion_reward,
     node_states,
+    observation_size,
 )
 
 SUBSTEPS = 4
@@ -64,8 +67,8 @@ class MorphEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / CONTROL_DT))}
-    GLOBAL_DIM = 5
-    NODE_DIM = 2
+    GLOBAL_DIM = GLOBAL_DIM
+    NODE_DIM = NODE_DIM
 
     def __init__(
         self,
@@ -99,7 +102,7 @@ class MorphEnv(gym.Env):
         self._node_joints = self._joints[ROOT_JOINTS:]
         self.start_height = self._start_height()
 
-        obs_dim = self.GLOBAL_DIM + self.NODE_DIM * self.num_nodes
+        obs_dim = observation_size(self.num_nodes)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.num_nodes,), dtype=np.float32)
         self._steps = 0

@@ -14,10 +14,9 @@ import pyarrow as pa
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM
 from sgmorph.store.schema import table_schema
 
-GLOBAL_DIM = 5
-NODE_DIM = 2
 SOURCES = ("sim", "lab")
 GLOBAL_NAMES = ("torso.height", "torso.x_velocity", "torso.pitch", "torso.pitch_velocity", "torso.z_velocity")
 
