@@ -32,7 +32,8 @@ from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import GraphTransitions
-from sgmorph.rl.updates import frozen, load_module_tensors, make_adam, module_tensors, soft_update
+from sgmorph.rl.core import ActorCritic
+from sgmorph.rl.updates import frozen, soft_update
 
 
 
@@ -79,7 +80,7 @@ def graph_policy_loss(batch: GraphBatch, q_of_policy_action: Tensor, log_prob_no
     return (alpha * batch.node_mean(log_prob_nodes) - q_of_policy_action).mean()
 
 
-class Generalist:
+class Generalist(ActorCritic):
     """Graph-SAC actor and twin critic shared by every morphology of one family.
 
     Node input x^i = s^g (5) ++ s^i (2) ++ ξ^i (params_per_node) (++ a^i for Q), with the
@@ -89,18 +90,11 @@ class Generalist:
 
     def __init__(self, params_per_node: int, config: GraphSACConfig | None = None, device: torch.device = CPU) -> None:
         self.config = c = config or GraphSACConfig()
-        self.device = device
         self.params_per_node = params_per_node
         in_features = GLOBAL_DIM + NODE_DIM + params_per_node
         shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
-        self.actor = GraphPolicy(in_features, shape, log_std_bounds=(c.log_std_min, c.log_std_max))
-        self.critic = GraphQ(in_features, shape)
-        self.critic_target = GraphQ(in_features, shape)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        for net in (self.actor, self.critic, self.critic_target):
-            net.to(device)
-        self.optimizer = make_adam([(self.actor.parameters(), c.actor_lr), (self.critic.parameters(), c.critic_lr)])
+        super().__init__(GraphPolicy(in_features, shape, log_std_bounds=(c.log_std_min, c.log_std_max)),
+                         lambda: GraphQ(in_features, shape), c, device)
 
     def compile(self) -> None:
         """Compile actor, critic and target critic in place with torch.compile (dynamic shapes:
@@ -147,17 +141,6 @@ class Generalist:
         soft_update(self.critic_target, self.critic, c.tau)
         return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "q": q_pi.mean().detach()}
 
-    def tensors(self) -> dict[str, Tensor]:
-        """All weights, targets and optimiser state, for a checkpoint."""
-        return module_tensors(self._modules(), self.optimizer)
-
-    def load_tensors(self, tensors: dict[str, Tensor]) -> None:
-        """Inverse of tensors()."""
-        load_module_tensors(self._modules(), self.optimizer, tensors)
-
     def describe(self) -> dict[str, Any]:
         """Shapes needed to rebuild the networks from a checkpoint."""
         return {"params_per_node": self.params_per_node, "input_layout": input_layout(self.params_per_node)}
-
-    def _modules(self) -> dict[str, torch.nn.Module]:
-        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}

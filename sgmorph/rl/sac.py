@@ -20,7 +20,8 @@ from sgmorph.nn.heads import sample_tanh_gaussian, split_mean_log_std
 from sgmorph.nn.mlp import MLP, TwinMLP
 from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import Batch
-from sgmorph.rl.updates import frozen, load_module_tensors, make_adam, module_tensors, soft_update
+from sgmorph.rl.core import ActorCritic
+from sgmorph.rl.updates import frozen, soft_update
 
 
 def sac_q_target(
@@ -40,7 +41,7 @@ def sac_policy_loss(q_of_policy_action: Tensor, log_prob: Tensor, alpha: float) 
     return (alpha * log_prob - q_of_policy_action).mean()
 
 
-class Specialist:
+class Specialist(ActorCritic):
     """MLP SAC for one robot: tanh-Gaussian actor, twin Q critic (one ensemble module) with targets.
 
     Observations are the flat [5 + 2N] vectors of the simulator; actions are [N] in [-1, 1].
@@ -49,20 +50,11 @@ class Specialist:
     """
 
     def __init__(self, obs_dim: int, action_dim: int, config: SACConfig | None = None, device: torch.device = CPU) -> None:
-        self.config = config or SACConfig()
-        self.device = device
+        self.config = c = config or SACConfig()
         self.obs_dim, self.action_dim = obs_dim, action_dim
-        self.alpha = self.config.alpha / action_dim
-        self.actor = MLP(obs_dim, self.config.hidden, 2 * action_dim)
-        self.critic = TwinMLP(obs_dim + action_dim, self.config.hidden, 1)
-        self.critic_target = TwinMLP(obs_dim + action_dim, self.config.hidden, 1)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        for net in (self.actor, self.critic, self.critic_target):
-            net.to(device)
-        self.optimizer = make_adam(
-            [(self.actor.parameters(), self.config.actor_lr), (self.critic.parameters(), self.config.critic_lr)]
-        )
+        self.alpha = c.alpha / action_dim
+        super().__init__(MLP(obs_dim, c.hidden, 2 * action_dim), lambda: TwinMLP(obs_dim + action_dim, c.hidden, 1),
+                         c, device)
 
     def policy(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         """(mean, log_std) [B, N] of the pre-tanh Gaussian."""
@@ -115,18 +107,6 @@ class Specialist:
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
         return {k: v.detach() for k, v in logged.items()}
-
-    def tensors(self) -> dict[str, Tensor]:
-        """All weights, target and optimiser state, for a checkpoint."""
-        return module_tensors(
-            {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}, self.optimizer
-        )
-
-    def load_tensors(self, tensors: dict[str, Tensor]) -> None:
-        """Inverse of tensors()."""
-        load_module_tensors(
-            {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}, self.optimizer, tensors
-        )
 
     def describe(self) -> dict[str, Any]:
         """Shapes needed to rebuild the networks from a checkpoint."""
