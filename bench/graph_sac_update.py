@@ -1,7 +1,6 @@
 """Graph-SAC update speed: 640 transitions (128 from each of 5 graphs of 2-6 nodes, HalfCheetah
-hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (float32, bfloat16,
-and the default precision with `Generalist.compile`) against a plain reference measured in the
-same run, in turn, batch sampling included.
+hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (float32 and bfloat16)
+against a plain reference measured in the same run, in turn, batch sampling included.
 
 The reference is what PyTorch Geometric-style code does, written with care: all graphs of the
 batch as one flat node tensor (the batch's own src/dst/edge-feature tensors), sum aggregation
@@ -142,12 +141,10 @@ def main() -> None:
     data, rng = replay(), random.Random(0)
     plain = plain_graph_sac(data.sample(128, 5, rng=rng))
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
-    for precision, compiled in (("float32", False), ("bfloat16", False), ("auto", True)):
+    for precision in ("float32", "bfloat16"):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
-        if compiled:
-            generalist.compile()  # compiled during the warm-up
-        name = f"sgmorph {resolve_precision(precision)}" + (" compiled" if compiled else "")
-        variants[name] = partial(lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
+        variants[f"sgmorph {resolve_precision(precision)}"] = partial(
+            lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
     compare(variants, args.runs, args.updates, args.threads, warmup=3, float32=["sgmorph float32"])
 
 

@@ -47,12 +47,8 @@ DEFAULT_START_STATES = 32
 """States per graph that the design objective averages over."""
 DEFAULT_MIN_EPISODES = 3
 """Episodes a stored design needs to count in the advisor's calibration."""
-COMPILE_CHOICES = ("auto", "always", "never")
-"""Values of `graph_sac.compile`."""
 GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
 """The graph_sac settings that shape the generalist's weights (fixed once it is trained)."""
-COMPILE_MIN_UPDATES = 2000
-"""Updates from which compiling pays for itself under compile=auto (30 s against ~0.03 s saved per update)."""
 
 
 def setting(default: Any, help: str) -> Any:
@@ -120,11 +116,6 @@ class GraphSACConfig(SoftActorCritic):
     """Updates made by one `train-generalist` run."""
     iters_per_episode: int = 100
     """Updates after each episode of a co-adaptation run."""
-    compile: str = "auto"
-    """torch.compile the networks in `train-generalist`: always, never, or auto = when the run
-    makes at least COMPILE_MIN_UPDATES bfloat16 updates (compiling costs ~30 s once per process;
-    it gave ~1.4x the bfloat16 updates/s with the earlier stacked critic pass and ×1.0 with the
-    current update, docs/benchmarks.md; results differ from uncompiled ones in the last bits)."""
 
 
 @dataclass
@@ -158,11 +149,18 @@ class LearningConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "LearningConfig":
-        """Build a config from a (possibly partial) nested dict; unknown keys are an error."""
-        return _apply(cls(), data, "")
+        """Build a config from a (possibly partial) nested dict, e.g. a checkpoint's; unknown keys
+        are an error, but for the RETIRED settings that older checkpoints hold."""
+        kept = {section: {k: v for k, v in values.items() if f"{section}.{k}" not in RETIRED}
+                if isinstance(values, dict) else values for section, values in data.items()}
+        return _apply(cls(), kept, "")
 
 
-_CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS, "compile": COMPILE_CHOICES}
+RETIRED = ("graph_sac.compile",)
+"""Settings that checkpoints of earlier versions hold and that this one no longer has."""
+
+
+_CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS}
 """Allowed values of the string settings, by key."""
 
 _AT_LEAST_ONE = ("batch_size", "replay_size", "batch_per_graph", "graphs_per_batch", "hidden_state",

@@ -5,7 +5,6 @@ their losses from the device once report the losses of reading them after every 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 import warnings
@@ -29,7 +28,6 @@ from sgmorph.rl.models import load_generalist, load_specialist, model_folder, sa
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import SpecialistPolicy
-from sgmorph.rl.training import should_compile
 from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store
 from sgmorph_cli.app import app
@@ -218,10 +216,3 @@ def test_coadapt_records_its_devices_and_a_run_with_another_device_resumes(tmp_p
     again = coadapt(tmp_path, spec, threads=1, device=CPU)
     assert again["devices"] == ["cpu", "meta"] and again["episodes"] == result["episodes"]
     assert run_results(root)["devices"] == ["cpu", "meta"]
-
-
-def test_compile_auto_leaves_a_gpu_run_eager(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(shutil, "which", lambda name: f"/usr/bin/{name}")
-    assert should_compile("auto", 10**6, "bfloat16", CPU)
-    assert not should_compile("auto", 10**6, "bfloat16", torch.device("cuda:0"))  # never measured there
-    assert should_compile("always", 1, "bfloat16", torch.device("cuda:0"))

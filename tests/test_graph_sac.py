@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import random
-import shutil
 
 import pytest
 import torch
 
-from sgmorph.config import COMPILE_MIN_UPDATES, GraphSACConfig
+from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, transitions_of
-from sgmorph.rl.training import should_compile
 
 
 
@@ -100,34 +98,3 @@ def test_policy_moves_towards_the_best_action() -> None:
     with torch.no_grad():
         after = (torch.tanh(gen.policy(t0.batch)[0]) - 0.5).abs().mean()
     assert after < 0.25 and before > 0.4
-
-
-def test_compiled_generalist_matches_eager_and_keeps_the_checkpoint_layout() -> None:
-    torch.manual_seed(0)
-    config = GraphSACConfig(**SMALL, precision="float32")
-    eager, compiled = Generalist(2, config), Generalist(2, config)
-    compiled.load_tensors(eager.tensors())
-    compiled.compile()
-    replay = GraphReplay(buckets(lambda g, n, a: g[:, 0], terminated=True))
-    rng = random.Random(0)
-    for t in (replay.sample(32, 5, rng=rng), replay.sample(16, 3, rng=rng)):  # two layouts: dynamic shapes
-        with torch.no_grad():
-            torch.testing.assert_close(compiled.q(t.batch, t.action), eager.q(t.batch, t.action))
-            torch.testing.assert_close(compiled.policy(t.batch), eager.policy(t.batch))
-        for gen in (eager, compiled):
-            torch.manual_seed(1)
-            gen.update(t)
-    after_eager, after_compiled = eager.tensors(), compiled.tensors()
-    assert after_compiled.keys() == after_eager.keys()
-    for key, value in after_eager.items():
-        torch.testing.assert_close(after_compiled[key], value, rtol=1e-4, atol=1e-5)
-
-
-def test_compile_auto_only_for_long_bfloat16_runs_with_a_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(shutil, "which", lambda name: f"/usr/bin/{name}")
-    long, short = COMPILE_MIN_UPDATES, COMPILE_MIN_UPDATES - 1
-    assert should_compile("auto", long, "bfloat16") and not should_compile("auto", short, "bfloat16")
-    assert not should_compile("auto", long, "float32")  # measured slower than eager float32
-    assert should_compile("always", 1, "float32") and not should_compile("never", 10**6, "bfloat16")
-    monkeypatch.setattr(shutil, "which", lambda name: None)
-    assert not should_compile("auto", 10**6, "bfloat16")

@@ -18,7 +18,9 @@ from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.morphology import get_morphology
-from sgmorph.rl.training import train_generalist
+from sgmorph.config import load_config
+from sgmorph.interrupts import Interrupted
+from sgmorph.rl.training import planned_updates, train_generalist
 from sgmorph.store import Store, validate
 from sgmorph_cli.app import app
 
@@ -108,10 +110,27 @@ def test_ctrl_c_in_collect_commits_the_finished_episodes_and_says_how_many(tmp_p
     strictly_valid(root)
 
 
+def test_resume_after_ctrl_c_makes_the_updates_the_interrupted_run_had_left(small_store: Path) -> None:
+    """The run plans 8 updates and is interrupted after the 3rd: --resume without --iterations
+    makes the 5 left, and a resume of the finished generalist makes graph_sac.iterations more."""
+    store, config = Store(small_store), load_config(overrides=["graph_sac.iterations=4"])
+
+    def ctrl_c_at_3(update: int, metrics: dict[str, float]) -> None:
+        if update == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(Interrupted, match="stopped after 3 of 8 updates.*makes the 5 updates left"):
+        train_generalist(store, "halfcheetah", config, iterations=8, seed=0, progress=ctrl_c_at_3)
+    assert planned_updates(store, "halfcheetah", config, resume=True) == 5
+    assert planned_updates(store, "halfcheetah", config, iterations=2, resume=True) == 2
+    resumed = train_generalist(store, "halfcheetah", config, resume=True, seed=0)
+    assert resumed["iterations"] == 5 and resumed["iterations_total"] == 8
+    assert planned_updates(store, "halfcheetah", config, resume=True) == 4  # finished: graph_sac.iterations more
+
+
 def test_ctrl_c_in_train_generalist_registers_the_network_marked_interrupted_and_resume_continues_it(
         small_store: Path, runner: CliRunner) -> None:
-    run = Running("train-generalist", "--iterations", "1000000", "--seed", "0", "--set", "graph_sac.compile=never",
-                  "--store", str(small_store))
+    run = Running("train-generalist", "--iterations", "1000000", "--seed", "0", "--store", str(small_store))
     run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
     run.interrupt()
     status, out, said = run.finish()
@@ -119,9 +138,10 @@ def test_ctrl_c_in_train_generalist_registers_the_network_marked_interrupted_and
     (line,) = said
     match = re.fullmatch(r"interrupted: train-generalist halfcheetah: stopped after (\d+) of 1000000 updates; "
                          r"saved and registered the generalist (\S+) as it stands \(marked interrupted\); "
-                         r"`sgmorph train-generalist --env halfcheetah --resume` continues it", line)
+                         rf"`sgmorph train-generalist --env halfcheetah --resume` makes the (\d+) updates left", line)
     assert match, line
     done, model_id = int(match[1]), match[2]
+    assert int(match[3]) == 1000000 - done
     (record,) = Store(small_store).models()
     assert record["model_id"] == model_id and json.loads(record["extra"])["interrupted"] is True
     meta = json.loads((small_store / record["path"] / "model.json").read_text())
@@ -174,8 +194,7 @@ def test_ctrl_c_in_coadapt_says_where_the_same_command_resumes(tmp_path: Path) -
 
 def test_a_second_ctrl_c_aborts_at_once(small_store: Path) -> None:
     # updates of large batches: the first Ctrl-C waits for the update under way, the second does not
-    run = Running("train-generalist", "--iterations", "1000000", "--set", "graph_sac.compile=never",
-                  "--set", "graph_sac.batch_per_graph=5000", "--store", str(small_store))
+    run = Running("train-generalist", "--iterations", "1000000", "--set", "graph_sac.batch_per_graph=5000", "--store", str(small_store))
     run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
     run.interrupt()
     time.sleep(0.3)

@@ -12,7 +12,7 @@ from sgmorph.config import LearningConfig, load_config
 from sgmorph.interrupts import explain
 from sgmorph.morphology import find_family
 from sgmorph.nn.device import CPU
-from sgmorph.rl.training import NoDataError, resumed_config, train_generalist
+from sgmorph.rl.training import NoDataError, planned_updates, resumed_config, train_generalist
 from sgmorph.store import Store
 
 FamilyProgress = Callable[[str, int, int, dict[str, float]], None]
@@ -49,13 +49,13 @@ def train_generalists(
     results = []
     for name in families:
         config = run_config(store, name, config_file, overrides, resume)
-        total = config.graph_sac.iterations if iterations is None else iterations
+        total = planned_updates(store, name, config, iterations, resume)
 
         def show(it: int, metrics: dict[str, float], name: str = name, total: int = total) -> None:
             progress(name, it, total, metrics)  # type: ignore[misc]  # only passed when given
 
         try:
-            results.append(train_generalist(store, resolved or name, config, iterations, resume, morphology_ids, seed,
+            results.append(train_generalist(store, resolved or name, config, total, resume, morphology_ids, seed,
                                             show if progress is not None else None, device))
         except KeyboardInterrupt as exc:
             if not results:

@@ -8,7 +8,7 @@ and is one GraphBatch, so one forward pass handles all of them.
 
 API for the design advisor (Eq. mopt)::
 
-    gen = Generalist.load(folder)                     # or a freshly trained one
+    gen, meta = load_generalist(folder)               # sgmorph.rl.models; or a freshly trained one
     feats = design_features(morphology.design_space, designs)          # [P, N, d]
     batch = GraphBatch.from_design_grid(morphology.graph, feats, s0_global, s0_nodes)
     mean, log_std = gen.policy(batch)                 # per node, P*K transitions
@@ -95,14 +95,6 @@ class Generalist(ActorCritic):
         shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
         super().__init__(GraphPolicy(in_features, shape, log_std_bounds=(c.log_std_min, c.log_std_max)),
                          lambda: GraphQ(in_features, shape), c, device)
-
-    def compile(self) -> None:
-        """Compile actor, critic and target critic in place with torch.compile (dynamic shapes:
-        batches of other graphs reuse the code). The element-wise work of message passing and
-        the output nets is fused, ~1.35x the updates/s (docs/benchmarks.md); the first updates
-        pay the compilation (~30 s). Weights and checkpoints are unchanged."""
-        for net in (self.actor, self.critic, self.critic_target):
-            net.compile(dynamic=True)
 
     def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
         """(mean, log_std) [nodes] of each node's pre-tanh Gaussian; the mean action is tanh(mean)."""

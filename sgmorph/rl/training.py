@@ -3,21 +3,18 @@ and the distillation of a specialist for a new (G, ξ). Both save a checkpoint a
 
 from __future__ import annotations
 
-import os
 import random
-import shutil
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
-from sgmorph.config import COMPILE_MIN_UPDATES, GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
+from sgmorph.config import GNN_ARCHITECTURE, ConfigError, GraphSACConfig, LearningConfig
 from sgmorph.errors import SgmorphError
 from sgmorph.interrupts import Interrupted, explain, stop_requests
 from sgmorph.morphology import Family, Morphology, design_id, find_family
 from sgmorph.nn.device import CPU, generator_on, to_device
 from sgmorph.nn.graph_batch import design_features
-from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.nn.checkpoint import load_meta
@@ -87,23 +84,18 @@ def family_replay(store: Store, family: str | Family, morphology_ids: Sequence[s
     return GraphReplay(buckets), chosen
 
 
-def should_compile(setting: str, updates: int, precision: str, device: torch.device = CPU) -> bool:
-    """graph_sac.compile: "always", "never", or "auto" = a run of at least COMPILE_MIN_UPDATES
-    bfloat16 updates on the CPU of a machine with a C++ compiler (torch.compile's CPU backend
-    builds C++); compiling for a GPU was never measured, so auto leaves GPU runs eager.
-
-    Only bfloat16 (`precision` as resolved by sgmorph.nn.precision): compiling gave 1.2-1.5x
-    the bfloat16 updates/s with the earlier stacked critic pass, ×1.0 with the current update,
-    and 0.6-1.0x the float32 ones on a host without native bfloat16 (docs/benchmarks.md)."""
-    if setting == "auto":
-        compiler = os.environ.get("CXX") or "g++"
-        return (
-            device.type == "cpu"
-            and updates >= COMPILE_MIN_UPDATES
-            and resolve_precision(precision) == "bfloat16"
-            and shutil.which(compiler) is not None
-        )
-    return setting == "always"
+def planned_updates(store: Store, family: str, config: LearningConfig, iterations: int | None = None,
+                    resume: bool = False) -> int:
+    """The updates a train-generalist run makes: `iterations` when given; else, resuming a
+    generalist whose run was interrupted, the updates that run had left of its plan; else
+    graph_sac.iterations (a resumed finished generalist makes that many more)."""
+    if iterations is not None:
+        return iterations
+    if resume:
+        meta = load_meta(model_folder(store, find_model(store, "generalist", family)))
+        if meta.get("interrupted") and "iterations_planned" in meta:
+            return max(1, int(meta["iterations_planned"]) - int(meta.get("iterations", 0)))
+    return config.graph_sac.iterations
 
 
 def resumed_config(store: Store, family: str) -> LearningConfig:
@@ -136,7 +128,8 @@ def train_generalist(
 
     A resumed run continues the newest generalist; its config defaults to that generalist's
     (build one with load_config(..., base=resumed_config(store, family)) to change settings);
-    the architecture cannot change. Returns {"model_id", "family", "iterations", "morphologies",
+    the architecture cannot change. It makes planned_updates: the updates an interrupted run
+    had left, unless `iterations` says otherwise. Returns {"model_id", "family", "iterations", "morphologies",
     "metrics", "parent", "iterations_total"}.
 
     Ctrl-C stops after the update under way: the generalist as it stands is saved and registered
@@ -161,9 +154,7 @@ def train_generalist(
     else:
         gen = Generalist(params_per_node, config.graph_sac, device)
     c = config.graph_sac
-    n = c.iterations if iterations is None else iterations
-    if should_compile(c.compile, n, c.precision, device):
-        gen.compile()
+    n = planned_updates(store, family, config, iterations, resume)
     rng, generator = random.Random(seed), generator_on(device, seed)
     metrics: dict[str, float] = {}
     done = 0
@@ -178,7 +169,7 @@ def train_generalist(
                     progress(it, metrics)
                 if stop.requested:
                     break
-    except KeyboardInterrupt as exc:  # in the first update (compiling, say): nothing to keep yet
+    except KeyboardInterrupt as exc:  # in the first update: nothing to keep yet
         raise explain(exc, f"train-generalist {family}: stopped in the first update; nothing was saved") from None
     meta = {
         "family": family,
@@ -197,7 +188,7 @@ def train_generalist(
         raise Interrupted(
             f"train-generalist {family}: stopped after {done} of {n} updates; saved and registered the generalist "
             f"{model_id} as it stands (marked interrupted); `sgmorph train-generalist --env {family} --resume` "
-            "continues it")
+            f"makes the {n - done} updates left")
     return {"model_id": model_id, "family": family, "iterations": n, "morphologies": morphologies, "metrics": metrics,
             "parent": parent, "iterations_total": done_before + n}
 
