@@ -15,8 +15,8 @@ from rich.table import Table
 
 from sgmorph.config import (
     DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES, DEFAULT_PARTICLES,
-    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, OBJECTIVE_STATES, PRECISIONS,
-    PSO_BOUNDARIES, TWIN_REDUCTIONS,
+    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, LANDSCAPE_PSO_ITERS, OBJECTIVE_STATES,
+    PRECISIONS, PSO_BOUNDARIES, TWIN_REDUCTIONS,
 )
 from sgmorph_cli import errors, options, output
 
@@ -253,7 +253,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("landscape.png"), "-o", "--out", help="PNG file to write."),
         model: str = ModelOption,
         particles: int = ParticlesOption,
-        pso_iters: int = typer.Option(10, "--pso-iters", min=1, help="PSO iterations."),
+        pso_iters: int = typer.Option(LANDSCAPE_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations."),
         start_states: int = StartStatesOption,
         states: str = StatesOption,
         twin: str = TwinOption,
