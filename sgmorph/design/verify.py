@@ -53,9 +53,9 @@ class VerifyError(SgmorphError):
 class Budget:
     """What every design of a check is trained with, from scratch."""
 
-    episodes: int = 10
+    episodes: int = 8
     """Training episodes (the specialist acts with exploration noise and learns after each)."""
-    updates: int = 48
+    updates: int = 32
     """SAC updates after each training episode."""
     max_steps: int = 150
     """Steps per episode, training and evaluation alike (the stated episode length)."""
