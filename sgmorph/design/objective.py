@@ -6,7 +6,8 @@ The expectation runs over start states s0: step-0 observations of stored episode
 same graph, whatever their design (paper, Appendix "Continuous Design Optimization").
 `Objective` evaluates it for many designs at once: all designs x all start states go
 through the generalist's policy and twin critic in batched forward passes, chunked so
-that each pass stays small (about `chunk_transitions` transitions), without autograd.
+that each pass stays small (about `chunk_transitions` transitions, by default the
+device's: default_chunk), without autograd.
 The score of a design is the objective under the pessimistic twin (min over the twin Q
 heads per start state, as Graph-SAC's own policy loss uses it); its uncertainty is the
 twin disagreement max_k Q_k - min_k Q_k averaged over the start states.
@@ -32,7 +33,15 @@ from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.nn.precision import matmul_precision, resolve_precision
 
 DEFAULT_CHUNK = 2048
-"""Transitions per forward pass (measured in bench/objective.py)."""
+"""Transitions per forward pass on the CPU (measured in bench/objective.py)."""
+CUDA_CHUNK = 32768
+"""Transitions per forward pass on a CUDA GPU: a GPU pass of the CPU's size is bound by its
+kernel launches, so a PSO iteration (80 designs x 256 start states) is one pass there."""
+
+
+def default_chunk(device: torch.device) -> int:
+    """Transitions per forward pass of the objective on `device` (DEFAULT_CHUNK or CUDA_CHUNK)."""
+    return CUDA_CHUNK if device.type == "cuda" else DEFAULT_CHUNK
 
 def search_precision(precision: str | None = None, device: torch.device = CPU) -> str:
     """float32 or bfloat16 (or tf32 on a GPU) for a precision setting of the design search on
@@ -99,7 +108,7 @@ class Objective:
         morphology: Morphology,
         start_global: Tensor,
         start_nodes: Tensor,
-        chunk_transitions: int = DEFAULT_CHUNK,
+        chunk_transitions: int | None = None,
         precision: str = "float32",
     ) -> None:
         self.device = start_global.device
@@ -116,7 +125,7 @@ class Objective:
         self.space = morphology.design_space
         self.start_global = start_global.float()
         self.start_nodes = start_nodes.float()
-        self.chunk_transitions = chunk_transitions
+        self.chunk_transitions = default_chunk(self.device) if chunk_transitions is None else chunk_transitions
         self.precision = precision
 
     def with_precision(self, precision: str) -> "Objective":

@@ -3,7 +3,9 @@
 Every network, replay buffer and batch of sgmorph lives on one torch device; the CPU and
 CUDA paths are the same code with another `device`. `resolve_device` turns the setting
 into a torch.device ("auto": the first CUDA GPU torch sees, else the CPU) and refuses a
-CUDA device torch does not see, before any work starts.
+CUDA device torch does not see, before any work starts. A CUDA device it returns becomes
+torch's current device, so that what acts on the current device (pinned memory, the
+capability checks, a new CUDA context) acts on the chosen GPU and never opens one on cuda:0.
 """
 
 from __future__ import annotations
@@ -29,15 +31,15 @@ class DeviceError(SgmorphError):
 def resolve_device(setting: str | torch.device = "auto") -> torch.device:
     """The torch.device of a --device setting: auto (cuda:0 if torch sees a CUDA GPU, else
     cpu), cpu, cuda (= cuda:0) or cuda:N. ValueError for another word; DeviceError for a
-    CUDA device torch does not see."""
+    CUDA device torch does not see. A CUDA device is made torch's current device."""
     if isinstance(setting, torch.device):
         setting = str(setting)
     text = setting.strip().lower()
     count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-    if text == "auto":
-        return torch.device("cuda:0") if count else CPU
-    if text == "cpu":
+    if text == "cpu" or (text == "auto" and not count):
         return CPU
+    if text == "auto":
+        return _current(0)
     match = _CUDA.fullmatch(text)
     if match is None:
         raise ValueError(f"must be one of {DEVICE_CHOICES}, not {setting!r}")
@@ -46,6 +48,12 @@ def resolve_device(setting: str | torch.device = "auto") -> torch.device:
         raise DeviceError("no CUDA device: torch sees none")
     if index >= count:
         raise DeviceError(f"no CUDA device cuda:{index}: torch sees {count} (cuda:0 to cuda:{count - 1})")
+    return _current(index)
+
+
+def _current(index: int) -> torch.device:
+    """cuda:`index`, made torch's current CUDA device."""
+    torch.cuda.set_device(index)
     return torch.device(f"cuda:{index}")
 
 

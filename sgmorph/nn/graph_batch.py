@@ -7,7 +7,9 @@ edge features, from the graph itself (MorphGraph.body_features, MorphGraph.edges
 *groups*: all transitions of one group share a graph. The index tensors of a group
 layout are built with tensor arithmetic (edge index of the graph + node offset per
 transition, no Python loop over transitions) and cached, so the per-step cost of a
-batch is only the concatenation of its node features.
+batch is only the concatenation of its node features. Cached index tensors are plain
+tensors even when first built under torch.inference_mode, so a layout first met while
+scoring designs serves autograd later (a gradient search on the same designs and states).
 """
 
 from __future__ import annotations
@@ -59,7 +61,13 @@ class GraphStructure:
 def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device = torch.device("cpu")) -> GraphStructure:
     """The (cached) index tensors for groups of (graph, number of transitions), on `device`
     (built once per layout and device, so a GPU batch copies no index to the GPU; a new
-    layout is one asynchronous copy from pinned memory)."""
+    layout is one asynchronous copy from pinned memory). Never inference tensors: the cache
+    outlives the torch.inference_mode it may be called in, and autograd cannot save those."""
+    with torch.inference_mode(False):
+        return _build_structure(layout, device)
+
+
+def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device) -> GraphStructure:
     src, dst, attr, body, owner = [], [], [], [], []
     node_offset = graph_offset = 0
     for graph, m in layout:

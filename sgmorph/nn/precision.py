@@ -7,16 +7,22 @@ means and log-stds are never rounded to bfloat16's 3 significant digits. On CPUs
 native bfloat16 dot products (AVX512-BF16, AMX) this doubles the speed of the products
 (measured in bench/sac_update.py and bench/graph_sac_update.py); see docs/decisions.md.
 
-On a CUDA GPU "auto" is bfloat16 where the GPU multiplies it natively
-(torch.cuda.is_bf16_supported without emulation: Ampere and later), else float32 with
-TF32 tensor-core products ("tf32"); the same autocast runs on the GPU's device type.
+On a CUDA GPU "auto" is float32 with TF32 tensor-core products ("tf32") where the GPU has
+TF32 (compute capability 8.0, Ampere, and later), else float32: on networks this small
+bfloat16 autocast adds kernel launches (casts of every weight, the frozen and target
+critics' at every forward) that a launch-bound GPU update pays for, so "auto" picks it
+on a GPU only once bench/device.py has shown it faster there. "bfloat16" asks for the same
+autocast on the GPU's device type.
+
+cuBLAS's float32 product mode is a setting of the process: matmul_precision writes it
+(TF32 for "tf32", IEEE for any other precision on CUDA) only when it differs, so a process
+that uses one precision sets it once, and leaves it set.
 """
 
 from __future__ import annotations
 
-from contextlib import AbstractContextManager, contextmanager
+from contextlib import AbstractContextManager
 from functools import lru_cache
-from typing import Iterator
 
 import torch
 
@@ -53,18 +59,27 @@ def native_bfloat16(flags: frozenset[str] | None = None) -> bool:
 
 
 TF32 = "tf32"
-"""What "auto" resolves to on a CUDA GPU without native bfloat16: float32 with TF32 products."""
+"""What "auto" resolves to on a CUDA GPU with TF32 (Ampere and later): float32 with TF32 products."""
+
+TF32_CAPABILITY = (8, 0)
+"""The first CUDA compute capability with TF32 tensor cores (Ampere)."""
+
+
+@lru_cache(maxsize=None)  # asked at every update; a device's capability does not change
+def cuda_capability(device: torch.device) -> tuple[int, int]:
+    """The compute capability of the CUDA device `device` (not of torch's current device)."""
+    return tuple(torch.cuda.get_device_capability(device))  # type: ignore[return-value]
 
 
 def resolve_precision(precision: str, device: torch.device = CPU) -> str:
     """"float32", "bfloat16" or "tf32" for a setting of PRECISIONS (or a resolved value) on
-    `device`. "auto" is bfloat16 where `device` multiplies it natively (native_bfloat16() on
-    the CPU, torch.cuda.is_bf16_supported without emulation on CUDA), else float32 on the CPU
-    and "tf32" on CUDA; "tf32" means float32 on the CPU."""
+    `device`. "auto" is bfloat16 on a CPU that multiplies it natively (native_bfloat16()),
+    else float32; on CUDA it is "tf32" where `device` has TF32 (TF32_CAPABILITY), else
+    float32. "tf32" means float32 on the CPU."""
     if precision not in (*PRECISIONS, TF32):
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
     if precision == "auto" and device.type == "cuda":
-        return "bfloat16" if torch.cuda.is_bf16_supported(including_emulation=False) else TF32
+        return TF32 if cuda_capability(device) >= TF32_CAPABILITY else "float32"
     if precision == "auto":
         return "bfloat16" if native_bfloat16() else "float32"
     if precision == TF32 and device.type != "cuda":
@@ -73,22 +88,22 @@ def resolve_precision(precision: str, device: torch.device = CPU) -> str:
 
 
 def matmul_precision(precision: str, device: torch.device = CPU) -> AbstractContextManager[None]:
-    """Context in which the networks' hidden matrix products on `device` run in `precision`."""
+    """Context in which the networks' hidden matrix products on `device` run in `precision`
+    (on CUDA it also sets the process's float32 product mode, set_cuda_tf32)."""
     resolved = resolve_precision(precision, device)
-    if resolved == TF32:
-        return _tf32_products()
+    if device.type == "cuda":
+        set_cuda_tf32(resolved == TF32)
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolved == "bfloat16")
 
 
-@contextmanager
-def _tf32_products() -> Iterator[None]:
-    """float32 CUDA matrix products on TF32 tensor cores (10-bit mantissa inputs, float32 sums)."""
-    before = torch.backends.cuda.matmul.fp32_precision
-    torch.backends.cuda.matmul.fp32_precision = "tf32"
-    try:
-        yield
-    finally:
-        torch.backends.cuda.matmul.fp32_precision = before
+def set_cuda_tf32(enabled: bool) -> None:
+    """float32 CUDA matrix products on TF32 tensor cores (10-bit mantissa inputs, float32 sums)
+    or in IEEE float32, for the whole process; written only when it differs. It goes through
+    torch.backends.cuda.matmul.allow_tf32, which keeps torch's two views of the setting in
+    step (writing fp32_precision alone leaves torch.get_float32_matmul_precision and every
+    reader of allow_tf32, torch.compile's among them, raising); the CPU's setting is left alone."""
+    if torch.backends.cuda.matmul.allow_tf32 != enabled:
+        torch.backends.cuda.matmul.allow_tf32 = enabled
 
 
 def full_precision(device_type: str = "cpu") -> AbstractContextManager[None]:

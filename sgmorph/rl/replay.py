@@ -124,12 +124,23 @@ class Bucket:
 
 class GraphReplay:
     """The generalist's replay: buckets of (G, ξ); a batch takes the same number of transitions
-    from each of several buckets (paper: 128 from the current morphology + 4 random ones)."""
+    from each of several buckets (paper: 128 from the current morphology + 4 random ones).
+
+    A batch's groups are ordered by graph (graphs in the order they first appear among the
+    buckets), not by the order the buckets were drawn in: its layout, the key of the cached
+    index tensors (sgmorph.nn.graph_batch.graph_structure), is then one of the few multisets
+    of graphs rather than one of the many orderings of them, so nearly every batch finds its
+    layout cached. The losses are means over the batch's transitions, whatever their order.
+    """
 
     def __init__(self, buckets: Sequence[Bucket]) -> None:
         self.buckets = [b for b in buckets if len(b) > 0]
         if not self.buckets:
             raise ValueError("the generalist's replay needs at least one non-empty bucket")
+        ranks: dict[MorphGraph, int] = {}
+        for b in self.buckets:
+            ranks.setdefault(b.graph, len(ranks))
+        self._graph_rank = [ranks[b.graph] for b in self.buckets]
 
     def __len__(self) -> int:
         return sum(len(b) for b in self.buckets)
@@ -145,6 +156,11 @@ class GraphReplay:
             chosen += others + rng.choices(range(len(self.buckets)), k=need - len(others))
         return chosen
 
+    def draw(self, count: int, current: int | None, rng: random.Random) -> list[int]:
+        """The buckets of one batch in the batch's order: choose's, ordered by graph (stable:
+        in the order drawn within a graph)."""
+        return sorted(self.choose(count, current, rng), key=self._graph_rank.__getitem__)
+
     def sample(
         self,
         per_bucket: int,
@@ -153,11 +169,12 @@ class GraphReplay:
         rng: random.Random | None = None,
         generator: torch.Generator | None = None,
     ) -> GraphTransitions:
-        """`per_bucket` random transitions from each of `buckets` buckets, as one GraphTransitions;
-        the buckets are chosen on the host (`rng`), the rows on the buckets' device (`generator`
-        is on that device), so no index crosses between them."""
+        """`per_bucket` random transitions from each of `buckets` buckets (draw), as one
+        GraphTransitions with its groups ordered by graph; the buckets are chosen on the host (`rng`),
+        the rows on the buckets' device (`generator` is on that device), so no index crosses
+        between them."""
         rng = rng or random.Random()
-        picks = [self.buckets[i] for i in self.choose(buckets, current, rng)]
+        picks = [self.buckets[i] for i in self.draw(buckets, current, rng)]
         idx = [torch.randint(len(b), (per_bucket,), generator=generator, device=b.device) for b in picks]
         return transitions_of(picks, idx)
 

@@ -18,7 +18,7 @@ from sgmorph.morphology import Family, Morphology, design_id, find_family
 from sgmorph.nn.device import CPU, generator_on, to_device
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
-from sgmorph.rl.distill import ProgressFn, distill, sample_imagined_states
+from sgmorph.rl.distill import ImaginedStates, ProgressFn, distill, sample_imagined_states
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
@@ -202,6 +202,19 @@ def train_generalist(
             "parent": parent, "iterations_total": done_before + n}
 
 
+def imagined_states(transitions: Transitions, size: int, generator: torch.Generator | None,
+                    device: torch.device) -> ImaginedStates:
+    """sample_imagined_states of stored `transitions` (on the host) for a distillation on
+    `device`: the rows are drawn there, with `generator`, as sample_imagined_states draws them,
+    and only those rows of the three fields it keeps are copied there, not every stored
+    transition."""
+    if len(transitions) == 0:
+        return sample_imagined_states(transitions, size, generator)  # raises its DistillError
+    idx = torch.randperm(len(transitions), generator=generator, device=device)[:size].cpu()
+    return ImaginedStates(*(to_device(t[idx], device) for t in (transitions.obs_global, transitions.obs_nodes,
+                                                                transitions.action)))
+
+
 def distill_specialist(
     store: Store,
     morphology: Morphology,
@@ -213,7 +226,7 @@ def distill_specialist(
     device: torch.device = CPU,
 ) -> dict[str, Any]:
     """Pre-train a specialist for (G, ξ) from the family's newest generalist (or `generalist_id`)
-    on `device`: the stored states go there once, through pinned memory.
+    on `device`: the imagined states go there once, through pinned memory (imagined_states).
 
     Returns {"model_id", "family", "morphology", "generalist", "imagined_states", "metrics"}.
     """
@@ -225,8 +238,8 @@ def distill_specialist(
         record = find_model(store, "generalist", morphology.family, model_id=generalist_id)
         gen, _ = load_generalist(model_folder(store, record), device=device)
         snapshot = store.snapshot()
-        transitions = store.load_transitions(morphology.family, morphology.id).to(device)
-        states = sample_imagined_states(transitions, config.distill.dataset_size, generator)
+        transitions = store.load_transitions(morphology.family, morphology.id)
+        states = imagined_states(transitions, config.distill.dataset_size, generator, device)
         specialist, metrics = distill(gen, morphology, design, states, config, progress, generator)
     except KeyboardInterrupt as exc:  # nothing is saved before the end: a rerun starts again
         raise explain(exc, "no specialist was saved; the same command distills it again from the start") from None
