@@ -7,8 +7,8 @@ observations of stored episodes of the same graph, whatever their design (paper,
 "Continuous Design Optimization"; sgmorph.design.advisor.objective_states can add states
 along stored trajectories). `Objective` evaluates it for many designs at once: all designs
 x all states go through the generalist's policy and twin critic in batched forward passes,
-chunked so that each pass stays small (about `chunk_transitions` transitions), without
-autograd.
+chunked so that each pass stays small (about `chunk_transitions` transitions, by default
+the device's: default_chunk), without autograd.
 
 The twin Q heads are combined per state by `twin` ("min", the pessimistic twin as
 Graph-SAC's own policy loss uses it, or "mean"); a design's uncertainty is the twin gap,
@@ -37,7 +37,15 @@ from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.nn.precision import matmul_precision, resolve_precision
 
 DEFAULT_CHUNK = 2048
-"""Transitions per forward pass (measured in bench/objective.py)."""
+"""Transitions per forward pass on the CPU (measured in bench/objective.py)."""
+CUDA_CHUNK = 32768
+"""Transitions per forward pass on a CUDA GPU: a GPU pass of the CPU's size is bound by its
+kernel launches, so a PSO iteration (80 designs x 256 start states) is one pass there."""
+
+
+def default_chunk(device: torch.device) -> int:
+    """Transitions per forward pass of the objective on `device` (DEFAULT_CHUNK or CUDA_CHUNK)."""
+    return CUDA_CHUNK if device.type == "cuda" else DEFAULT_CHUNK
 
 def search_precision(precision: str | None = None, device: torch.device = CPU) -> str:
     """float32 or bfloat16 (or tf32 on a GPU) for a precision setting of the design search on
@@ -112,7 +120,7 @@ class Objective:
         morphology: Morphology,
         start_global: Tensor,
         start_nodes: Tensor,
-        chunk_transitions: int = DEFAULT_CHUNK,
+        chunk_transitions: int | None = None,
         precision: str = "float32",
         twin: str = DEFAULT_TWIN,
         gap_penalty: float = DEFAULT_GAP_PENALTY,
@@ -135,7 +143,7 @@ class Objective:
         self.space = morphology.design_space
         self.start_global = start_global.float()
         self.start_nodes = start_nodes.float()
-        self.chunk_transitions = chunk_transitions
+        self.chunk_transitions = default_chunk(self.device) if chunk_transitions is None else chunk_transitions
         self.precision = precision
         self.twin = twin
         self.gap_penalty = gap_penalty
