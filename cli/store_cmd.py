@@ -1,4 +1,5 @@
-"""Commands about the experience store: `store info|query|validate|compact` and `collect`."""
+"""Commands about the experience store: `store info|query|validate|compact|merge|delete|
+empty-trash|models|proposals` and `collect`."""
 
 from __future__ import annotations
 
@@ -11,11 +12,12 @@ from typing import Any
 import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+from rich import box
 from rich.markup import escape
 from rich.table import Table
 
 from sgmorph.config import load_config
-from sgmorph.store import Store, compact, validate
+from sgmorph.store import PURPOSES, Store, compact, validate
 from sgmorph_cli import common
 
 
@@ -43,12 +45,19 @@ def _fmt(value: Any) -> str:
 
 
 def _print_rows(rows: list[dict[str, Any]], title: str | None = None) -> None:
-    table = Table(title=title, title_justify="left")
+    """Rows as a table that fits the terminal (80 columns without one): headers whole, on one
+    line; a long value cut short with an ellipsis (--json has every value whole)."""
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in rows[0] if rows else []:
-        table.add_column(col, overflow="fold")
+        table.add_column(col, no_wrap=True, overflow="ellipsis", min_width=len(col))
     for row in rows:
         table.add_row(*(escape(_fmt(v)) for v in row.values()))
     common.console.print(table)
+
+
+def _when(value: Any) -> str:
+    """A creation time as 'YYYY-MM-DD HH:MM' (UTC), short enough for a table."""
+    return value.strftime("%Y-%m-%d %H:%M") if hasattr(value, "strftime") else _fmt(value)
 
 
 def _print_report(report: Any, json_out: bool, verb: str) -> None:
@@ -80,9 +89,16 @@ def register(app: typer.Typer) -> None:
     app.add_typer(store_app, name="store")
 
     @store_app.command("info")
-    def info(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
-        """Episodes, steps, mean and best return and sources per morphology and design."""
-        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).summary())
+    def info(
+        store: Path = common.StoreOption,
+        by: str = typer.Option("design", "--by", help="Group each morphology's episodes by design, or by policy (the policy, its model and the purpose of the batches)."),
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Episodes, steps, mean and best return and sources per morphology and design (or policy)."""
+        from sgmorph.store.store import SUMMARY_GROUPS
+
+        common.check_choice(by, SUMMARY_GROUPS, "--by")
+        rows = common.run(lambda: Store(common.store_path(store), must_exist=True).summary(by))
         if json_out:
             common.print_json(jsonable(rows))
             return
@@ -129,10 +145,12 @@ def register(app: typer.Typer) -> None:
         store: Path = common.StoreOption,
         fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes; move damaged batches to <store>/quarantine/."),
         strict: bool = typer.Option(False, "--strict", help="Count leftovers as problems."),
+        env: str = typer.Option(None, "--env", help="Family name or .json file the store is read with: a stored body that differs from its spec under the same id is a problem (default: each stored family's own spec, where sgmorph finds it by name)."),
         json_out: bool = common.JsonOption,
     ) -> None:
-        """Check every file (schema, page checksums, episodes metadata) and every registered checkpoint; exit 1 on problems."""
-        report = common.run(lambda: validate(Store(common.store_path(store), must_exist=True), fix=fix, strict=strict))
+        """Check every file (schema, page checksums, episodes metadata), every registered checkpoint and every stored body against its family spec; exit 1 on problems."""
+        report = common.run(lambda: validate(Store(common.store_path(store), must_exist=True), fix=fix, strict=strict,
+                                             env=env))
         _print_report(report, json_out, "validate")
 
     @store_app.command("compact")
@@ -140,6 +158,91 @@ def register(app: typer.Typer) -> None:
         """Merge small batch files of each morphology atomically and remove leftovers."""
         report = common.run(lambda: compact(Store(common.store_path(store), must_exist=True)))
         _print_report(report, json_out, "compact")
+
+    @store_app.command("merge")
+    def merge_cmd(
+        sources: list[Path] = typer.Argument(..., help="Stores to merge into --store (other runs, machines, collaborators)."),
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Copy the episodes and registered models of SRC... into --store; what it holds already is skipped."""
+        from sgmorph.store.merge import merge
+
+        roots = [common.store_path(src) for src in sources]
+        report = common.run(lambda: merge([Store(r, must_exist=True) for r in roots],
+                                          Store(common.store_path(store, write=True))))
+        if json_out:
+            common.print_json(report.as_dict())
+            return
+        common.console.print(
+            f"merged {len(roots)} store{'s' if len(roots) != 1 else ''} into {common.store_path(store)}: "
+            f"{report.batches} batches ({report.episodes} episodes, {report.steps} steps), {report.models} models, "
+            f"{report.proposals} proposal files copied; {report.skipped_batches} batches, {report.skipped_models} "
+            f"models and {report.skipped_proposals} proposal files it held already", highlight=False, soft_wrap=True)
+
+    @store_app.command("delete")
+    def delete_cmd(
+        where: str = typer.Option(..., "--where", help="SQL condition over the episodes view, e.g. \"policy = 'specialist'\" or \"batch = '...'\"."),
+        dry_run: bool = typer.Option(False, "--dry-run", help="List the episodes it would remove and change nothing."),
+        store: Path = common.StoreOption,
+        json_out: bool = common.JsonOption,
+    ) -> None:
+        """Remove the episodes --where chooses: their batch files go to <store>/trash/ (see store empty-trash)."""
+        from sgmorph.store.edit import delete
+
+        report = common.run(lambda: delete(Store(common.store_path(store), must_exist=True), where, dry_run))
+        if json_out:
+            common.print_json(jsonable(report.as_dict()))
+            return
+        if report.episodes:
+            _print_rows(report.episodes, title="would remove" if dry_run else "removed")
+        verb = "would remove" if dry_run else "removed"
+        common.console.print(f"{verb} {len(report.episodes)} episodes ({report.steps} steps)"
+                             + ("" if dry_run or not report.episodes else
+                                f"; {len(report.moved)} files moved to {common.store_path(store) / 'trash'}, "
+                                f"{len(report.rewritten)} batch files rewritten without them"),
+                             highlight=False, soft_wrap=True)
+
+    @store_app.command("empty-trash")
+    def empty_trash_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+        """Delete for good what store delete moved to <store>/trash/."""
+        from sgmorph.store.edit import empty_trash
+
+        files = common.run(lambda: empty_trash(Store(common.store_path(store), must_exist=True)))
+        if json_out:
+            common.print_json({"ok": True, "deleted": files})
+        else:
+            common.console.print(f"deleted {len(files)} files from the trash", highlight=False)
+
+    @store_app.command("models")
+    def models_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+        """Registered models: kind, family, parent, iterations, interrupted or not, device, created."""
+        from sgmorph.store.inventory import model_rows
+
+        rows = common.run(lambda: model_rows(Store(common.store_path(store), must_exist=True)))
+        if json_out:
+            common.print_json(jsonable(rows))
+        elif not rows:
+            common.console.print(f"the store {common.store_path(store)} holds no models", highlight=False)
+        else:
+            _print_rows([{"model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
+                          "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "",
+                          "device": r["device"], "created": _when(r["created_at"])} for r in rows])
+
+    @store_app.command("proposals")
+    def proposals_cmd(store: Path = common.StoreOption, json_out: bool = common.JsonOption) -> None:
+        """Proposal sets: the model that scored them, their designs, scores and the selected one."""
+        from sgmorph.store.inventory import proposal_sets
+
+        rows = common.run(lambda: proposal_sets(Store(common.store_path(store), must_exist=True)))
+        if json_out:
+            common.print_json(jsonable(rows))
+        elif not rows:
+            common.console.print(f"the store {common.store_path(store)} holds no proposals", highlight=False)
+        else:
+            _print_rows([{"set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"],
+                          "best": r["best_score"], "worst": r["worst_score"], "selected": r["selected"],
+                          "created": _when(r["created_at"])} for r in rows])
 
     @app.command("collect")
     def collect_cmd(
@@ -158,6 +261,8 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(600, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
+        purpose: str = typer.Option("training", "--purpose", help="training or evaluation: evaluation episodes are stored but kept out of training unless asked for."),
+        no_store: bool = typer.Option(False, "--no-store", help="Run the episodes and write nothing to the store (prints their returns)."),
         device: str = typer.Option("auto", "--device", help="With --policy sac: " + common.DeviceOption.help),
         threads: int = common.ThreadsOption,
         store: Path = common.StoreOption,
@@ -178,6 +283,9 @@ def register(app: typer.Typer) -> None:
             common.usage_error("--distill-iters needs --from-generalist")
         if policy != "sac" and device != "auto":
             common.usage_error("--device needs --policy sac")
+        common.check_choice(purpose, PURPOSES, "--purpose")
+        if no_store and (video is not None or (policy == "sac" and save)):
+            common.usage_error("--no-store writes nothing: it cannot go with --video or --policy sac --save (give --no-save)")
         chosen_device = common.use_device(device) if policy == "sac" else None
         if policy != "random":  # a random policy runs no torch: no need to load it
             common.set_threads(threads)
@@ -186,7 +294,7 @@ def register(app: typer.Typer) -> None:
             from sgmorph.rl.specialist_policy import save_collected, stored_design, stored_specialist_policy
             from sgmorph.sim.render import film_episode, video_path
 
-            root = common.store_path(store, write=True)  # before any episode is simulated
+            root = common.store_path(store, write=not no_store)  # before any episode is simulated
             morph = find_family(env, Store(root)).morphology(morphology)
             if video is not None:
                 video_path(video)  # a bad suffix fails before the episodes run
@@ -229,9 +337,9 @@ def register(app: typer.Typer) -> None:
                                                       deterministic, seed)
                 else:
                     acting = RandomPolicy(morph.dof, seed)
-                result = collect(Store(root), morph, chosen, episodes,
+                result = collect(None if no_store else Store(root), morph, chosen, episodes,
                                  acting, seed, progress=show,
-                                 flush_every=flush_every, max_steps=max_steps)
+                                 flush_every=flush_every, max_steps=max_steps, purpose=purpose)
                 if policy == "sac" and save:
                     result["model_id"] = save_collected(Store(root), acting, morph,
                                                         np.asarray(result["design"]), config, result, seed)

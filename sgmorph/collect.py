@@ -14,6 +14,7 @@ from sgmorph.interrupts import Aborted, Interrupted, whole
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv
 from sgmorph.store import Episode, Store
+from sgmorph.store.provenance import DEFAULT_PURPOSE, batch_provenance, check_purpose, policy_record
 
 
 class Policy(Protocol):
@@ -73,7 +74,7 @@ def run_episode(env: MorphEnv, policy: Policy, seed: int | None) -> Episode:
 
 
 def collect(
-    store: Store,
+    store: Store | None,
     morphology: Morphology,
     design: Sequence[float] | np.ndarray | str,
     episodes: int,
@@ -82,6 +83,7 @@ def collect(
     progress: Callable[[dict[str, Any]], None] | None = None,
     flush_every: int = 10,
     max_steps: int = EPISODE_STEPS,
+    purpose: str = DEFAULT_PURPOSE,
 ) -> dict[str, Any]:
     """Run `episodes` episodes of `policy` on the robot (morphology, design) and write them.
 
@@ -89,15 +91,26 @@ def collect(
     in batches of `flush_every` (one Parquet file pair per batch); on Ctrl-C the finished
     episodes not yet committed are committed too and Interrupted says how many the store got
     (a kill keeps the batches committed before it). Episode k resets with seed `seed + k`.
-    A policy's `provenance` dict, if it has one (a stored specialist's model id), joins each episode's.
+    Each batch records its provenance (sgmorph.store.provenance): the policy (with a stored
+    specialist's model id, from the policy's `provenance` dict if it has one), `seed`, `purpose`
+    (one of PURPOSES: "evaluation" episodes are kept out of training unless asked for), the
+    sgmorph version, the command line and the host with the device the policy ran on.
+    store None runs the episodes and writes nothing (`collect --no-store`); the result's
+    episode_ids is then empty.
     `progress(event)` is called after each episode with episode, episodes, steps, return,
     committed (ids written after this episode, possibly empty) and the policy's observe() stats.
     """
+    check_purpose(purpose)
     if isinstance(design, str):
         design = morphology.design_space.sample(seed=seed) if design == "random" else morphology.validate_design(design)
     x = morphology.validate_design(design)
     env = MorphEnv(morphology, x, max_steps=max_steps)
-    provenance = {"command": "collect", "max_steps": max_steps, **getattr(policy, "provenance", {})}
+    extra = dict(getattr(policy, "provenance", {}))
+    name = getattr(policy, "name", type(policy).__name__)
+    provenance = batch_provenance(
+        {"command": "collect", "max_steps": max_steps, **extra, "purpose": purpose,
+         "policy": policy_record(name, extra), "host": {"device": str(getattr(policy, "device", "cpu"))}},
+        name, seed)
     ids: list[str] = []
     pending: list[Episode] = []
     returns: list[float] = []
@@ -111,7 +124,9 @@ def collect(
             steps += len(ep)
             stats = policy.observe(ep) or {}
             committed: list[str] = []
-            if len(pending) >= flush_every or k == episodes - 1:
+            if store is None:
+                pending = []
+            elif len(pending) >= flush_every or k == episodes - 1:
                 with whole():  # a Ctrl-C here comes after the commit, not between its two files
                     committed, pending = store.write_episodes(morphology, x, pending), []
                     ids += committed
@@ -121,6 +136,8 @@ def collect(
     except KeyboardInterrupt as exc:
         if isinstance(exc, Aborted):
             raise
+        if store is None:
+            raise Interrupted(f"collect stopped after {len(returns)} of {episodes} episodes (with no store, nothing was written)") from None
         ids += store.write_episodes(morphology, x, pending)  # a second Ctrl-C here aborts (Aborted)
         raise Interrupted(f"collect stopped after {len(ids)} of {episodes} episodes: committed {len(ids)} "
                           f"finished episode{'s' if len(ids) != 1 else ''} to the store {store.root} "
@@ -132,9 +149,11 @@ def collect(
         "morphology": morphology.id,
         "design_id": design_id(x),
         "design": x.tolist(),
-        "episodes": len(ids),
+        "episodes": len(ids) if store is not None else len(returns),
         "steps": steps,
         "mean_return": float(np.mean(returns)) if returns else None,
         "best_return": float(np.max(returns)) if returns else None,
         "episode_ids": ids,
+        "purpose": purpose,
+        "stored": store is not None,
     }

@@ -8,6 +8,7 @@ A *morphology* is a graph G with one node per actuated joint (with its limb). A 
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -225,6 +226,53 @@ def design_id(design: np.ndarray) -> str:
     return "d" + hashlib.sha1(rounded.tobytes()).hexdigest()[:10]
 
 
+IDENTITY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "torso": {},
+    "limb": {"friction": 0.8},
+    "motor": {"armature": 0.1},
+    "terrain": {"type": "flat"},
+    "termination": {"max_abs_pitch": 1.25},
+}
+"""What the simulator assumes for a setting a family file leaves out: a file that spells out a
+default describes the same body as one that omits it."""
+STAIRS_DEFAULTS = {"step_length": 0.8, "step_height": 0.04, "steps": 12, "start": 1.0}
+IDENTITY_SETTINGS = {
+    "torso": ("length", "radius", "mass"),
+    "limb": ("radius", "density", "friction"),
+    "motor": ("max_torque", "range", "damping", "stiffness", "armature"),
+    "terrain": ("type", "step_length", "step_height", "steps", "start"),
+    "termination": ("max_abs_pitch",),
+}
+"""The family settings in a body's identity (docs/robots.md, "What counts as a new body").
+torso.head_length and torso.head_angle are left out: only pictures draw the head."""
+
+
+def identity_difference(old: dict[str, Any], new: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(field, old value, new value) of the first field, in the order of `new`, in which two
+    identities differ, else None. A field one of them lacks has the value None there."""
+    for key in [*new, *(k for k in old if k not in new)]:
+        if old.get(key) != new.get(key):
+            return key, old.get(key), new.get(key)
+    return None
+
+
+def identity_hash(identity: dict[str, Any]) -> str:
+    """16 hex digits naming an identity (the store names a morphologies file by it)."""
+    return hashlib.sha1(json.dumps(identity, sort_keys=False).encode()).hexdigest()[:16]
+
+
+def body_conflict(family: str, morphology_id: str, difference: tuple[str, Any, Any], where: str) -> str:
+    """The one-line refusal of a changed body under an id that `where` ("the store X", say)
+    already holds: family, id, the first field that differs with both values."""
+    name, old, new = difference
+    return (f"{family}/{morphology_id}: {name} is {_shown(new)} here but {_shown(old)} in {where}; "
+            "a changed body needs a new id (give the morphology another id in its family file)")
+
+
+def _shown(value: Any) -> str:
+    return "missing" if value is None else json.dumps(value)
+
+
 @dataclass(frozen=True)
 class NodeSpec:
     """Where a node's joint sits and how its limb rests (body layout, not design)."""
@@ -262,6 +310,35 @@ class Morphology:
     def validate_design(self, design: Any) -> np.ndarray:
         return self.design_space.validate(design)
 
+    def identity(self) -> dict[str, Any]:
+        """Every field that changes the simulated physics or the generalist's inputs, in a fixed
+        order, with the simulator's defaults filled in: the graph (nodes, parents), each node's
+        mount, lateral offset and rest angle, the design parameters with their bounds, and the
+        torso, limb, motor, terrain and termination settings of IDENTITY_SETTINGS. Two bodies
+        with equal identities give the same episodes for the same design and actions."""
+        out: dict[str, Any] = {"nodes": list(self.graph.nodes), "parents": list(self.graph.parents)}
+        for k, name in enumerate(self.graph.nodes):
+            out[f"{name}.mount"] = float(self.graph.mount[k])
+            out[f"{name}.lateral"] = float(self.graph.lateral[k])
+            out[f"{name}.rest_angle"] = float(self.graph.rest_angle[k])
+        out["params"] = [p.name for p in self.design_space.params]
+        for p in self.design_space.params:
+            out[f"params.{p.name}.low"] = float(p.low)
+            out[f"params.{p.name}.high"] = float(p.high)
+        settings = {"torso": self.torso, "limb": self.limb, "motor": self.motor, "terrain": self.terrain,
+                    "termination": self.termination}
+        for group, keys in IDENTITY_SETTINGS.items():
+            given = {**IDENTITY_DEFAULTS[group], **settings[group]}
+            if group == "terrain" and given.get("type") == "stairs":
+                given = {**STAIRS_DEFAULTS, **given}
+            if group == "terrain" and given.get("type") != "stairs":
+                keys = ("type",)
+            for key in keys:
+                if key in given:
+                    value = given[key]
+                    out[f"{group}.{key}"] = value if isinstance(value, str) else float(value)
+        return out
+
     def to_json(self) -> dict[str, Any]:
         """Graph and design space as plain JSON (used by `envs --json` and the store), with the
         family's spec (`family_spec`) from which the store rebuilds the family."""
@@ -281,6 +358,7 @@ class Morphology:
             ],
             "motor": dict(self.motor),
             "terrain": dict(self.terrain),
+            "identity": self.identity(),
             "family_spec": self.family_spec,
         }
 

@@ -6,7 +6,9 @@ store holds carries its family's whole spec (Morphology.family_spec, in the `spe
 of the `morphologies` table), so once a family has been collected or imported from a file,
 the store knows it by name. A path gives the family of the file, under the name its spec
 gives; that name is the family's key in the store. Whichever way it was found, a family
-whose graphs differ from those the store holds under the same name and id is refused.
+with a body (Morphology.identity) that differs from the one the store holds under the same
+name and id is refused, and so is a file that takes a built-in family's name and changes
+one of its bodies.
 """
 
 from __future__ import annotations
@@ -16,8 +18,17 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from sgmorph.errors import SpecError, UnknownMorphologyError
-from sgmorph.morphology.graph import Morphology
-from sgmorph.morphology.spec import Family, family_from_spec, family_names, is_family_path, load_family_file, search_path
+from sgmorph.morphology.graph import Morphology, body_conflict, identity_difference
+from sgmorph.morphology.spec import (
+    BUILTIN_FAMILIES,
+    Family,
+    builtin_path,
+    family_from_spec,
+    family_names,
+    is_family_path,
+    load_family_file,
+    search_path,
+)
 
 
 class FamilyStore(Protocol):
@@ -50,8 +61,60 @@ def find_family(name_or_path: str, store: FamilyStore | None = None) -> Family:
                 "or give the path of a family .json file)"
             )
         family = stored_family(name_or_path, rows, str(store.root))  # type: ignore[union-attr]  # rows imply a store
+    check_builtin(family)
     check_stored(family, rows, str(store.root) if store is not None else "")
     return family
+
+
+def check_builtin(family: Family) -> None:
+    """SpecError if `family` takes a built-in family's name from another file and changes the
+    body of one of its morphology ids (it would be stored as the built-in robot)."""
+    path = builtin_path(family.name) if family.name in BUILTIN_FAMILIES else None
+    if path is None or Path(family.source).resolve() == path.resolve():
+        return
+    shipped = {m.id: m for m in load_family_file(path).morphologies}
+    for mine in family.morphologies:
+        if mine.id in shipped:
+            difference = identity_difference(shipped[mine.id].identity(), mine.identity())
+            if difference is not None:
+                raise SpecError(body_conflict(family.name, mine.id, difference, f"sgmorph's built-in {family.name}"))
+
+
+def stored_identity(row: dict[str, Any]) -> dict[str, Any] | None:
+    """The identity of the body a morphologies row was stored with: the one its spec records,
+    else the one its family spec gives (stores written before identities), else None (stores
+    written before family specs too: only their graph and design space are known)."""
+    try:
+        spec = json.loads(row["spec"])
+    except (TypeError, ValueError):
+        return None
+    if isinstance(spec.get("identity"), dict):
+        return dict(spec["identity"])
+    family_spec = spec.get("family_spec")
+    if not family_spec:
+        return None
+    try:
+        return family_from_spec(family_spec, "stored family").morphology(row["morphology"]).identity()
+    except (SpecError, UnknownMorphologyError):
+        return None
+
+
+def _layout(nodes: Any, parents: Any, names: Any, low: Any, high: Any) -> dict[str, Any]:
+    return {"nodes": list(nodes), "parents": [int(p) for p in parents], "design_names": list(names),
+            "design_low": [float(v) for v in low], "design_high": [float(v) for v in high]}
+
+
+def body_difference(row: dict[str, Any], morphology: Morphology) -> tuple[str, Any, Any] | None:
+    """(field, stored value, value of `morphology`) of the first field in which a stored
+    morphologies row's body differs from `morphology`, else None. A row without an identity
+    (see stored_identity) is compared by its graph and design space only."""
+    stored = stored_identity(row)
+    if stored is not None:
+        return identity_difference(stored, morphology.identity())
+    space = morphology.design_space
+    return identity_difference(
+        _layout(row["nodes"], row["parents"], row["design_names"], row["design_low"], row["design_high"]),
+        _layout(morphology.graph.nodes, morphology.graph.parents, space.names, space.low, space.high))
 
 
 def stored_family(name: str, rows: list[dict[str, Any]], root: str) -> Family:
@@ -79,18 +142,25 @@ def stored_family(name: str, rows: list[dict[str, Any]], root: str) -> Family:
     return Family(newest.name, newest.description, f"{root} (stored)", newest.morphologies + tuple(extra.values()))
 
 
+def row_difference(old: dict[str, Any], new: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(field, old value, new value) of the first field in which the bodies of two stored
+    morphologies rows differ (two stores' rows for one id, say), else None; by their graph and
+    design space only where either has no identity (see stored_identity)."""
+    a, b = stored_identity(old), stored_identity(new)
+    if a is not None and b is not None:
+        return identity_difference(a, b)
+    return identity_difference(
+        _layout(old["nodes"], old["parents"], old["design_names"], old["design_low"], old["design_high"]),
+        _layout(new["nodes"], new["parents"], new["design_names"], new["design_low"], new["design_high"]))
+
+
 def check_stored(family: Family, rows: list[dict[str, Any]], root: str) -> None:
-    """SpecError if a graph of `family` differs from the one the store holds under its id
-    (what a store refuses to mix, see Store.write_episodes)."""
+    """SpecError if a body of `family` differs from the one the store holds under its id
+    (what a store refuses to mix, see Store.write_episodes), naming the first field that differs."""
     for row in rows:
         mine = next((m for m in family.morphologies if m.id == row["morphology"]), None)
         if mine is None:
             continue
-        space = mine.design_space
-        if (list(row["nodes"]), [int(p) for p in row["parents"]], list(row["design_names"]),
-                [float(v) for v in row["design_low"]], [float(v) for v in row["design_high"]]) != (
-                list(mine.graph.nodes), list(mine.graph.parents), space.names, space.low.tolist(), space.high.tolist()):
-            raise SpecError(
-                f"{family.source}: morphology {mine.id!r} differs from the {family.name}/{mine.id} the store {root} "
-                "holds (graph or design space); give the changed morphology a new id"
-            )
+        difference = body_difference(row, mine)
+        if difference is not None:
+            raise SpecError(body_conflict(family.name, mine.id, difference, f"the store {root}"))

@@ -50,7 +50,8 @@ def _schema() -> dict[str, Any]:
     return json.loads(resources.files("sgmorph_schemas").joinpath("morphology.schema.json").read_text())
 
 
-def _builtin_path(name: str) -> Path | None:
+def builtin_path(name: str) -> Path | None:
+    """The file of the built-in family `name` (None: no such built-in)."""
     path = Path(str(resources.files("sgmorph.morphology").joinpath("families", f"{name}.json")))
     return path if path.is_file() else None
 
@@ -61,7 +62,7 @@ def search_path(name: str) -> Path | None:
         path = Path(folder) / f"{name}.json"
         if path.is_file():
             return path
-    return _builtin_path(name)
+    return builtin_path(name)
 
 
 def _read_spec(path: Path) -> dict[str, Any]:

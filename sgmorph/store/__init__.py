@@ -7,9 +7,10 @@ from typing import Any
 
 from sgmorph.store.episode import Episode
 from sgmorph.store.maintenance import Report, compact, validate
+from sgmorph.store.provenance import PURPOSES
 from sgmorph.store.store import Store
 
-__all__ = ["Episode", "Report", "Store", "Transitions", "compact", "validate"]
+__all__ = ["PURPOSES", "Episode", "Report", "Store", "Transitions", "compact", "validate"]
 
 
 def __getattr__(name: str) -> Any:

@@ -14,6 +14,7 @@ import pyarrow as pa
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.store.provenance import batch_provenance
 from sgmorph.store.schema import table_schema
 
 GLOBAL_DIM = 5
@@ -140,7 +141,7 @@ def batch_tables(
                 "start.observation.nodes": ep.obs_nodes[0].reshape(-1).tolist(),
                 "created_at": now,
                 "sgmorph_version": sgmorph.__version__,
-                "provenance": json.dumps(ep.provenance, sort_keys=True, default=str),
+                "provenance": json.dumps(batch_provenance(ep.provenance, ep.policy, ep.seed), sort_keys=True, default=str),
             }
             for k, ep in enumerate(eps)
         ],

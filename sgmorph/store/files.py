@@ -21,6 +21,7 @@ import json
 import os
 import re
 import secrets
+import shutil
 import time
 from pathlib import Path
 from typing import Iterator
@@ -108,6 +109,34 @@ def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes
         os.rename(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+def copy_file_atomic(src: Path, path: Path) -> None:
+    """Copy `src` byte for byte to `path` as write_parquet_atomic writes: temporary file, fsync,
+    rename, fsync of the folder, so that `path` appears only complete. Refuses to replace a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
+    try:
+        with open(src, "rb") as source, open(tmp, "wb") as sink:
+            shutil.copyfileobj(source, sink, 1 << 22)
+            sink.flush()
+            os.fsync(sink.fileno())
+        if path.exists():
+            raise StoreError(f"{path}: already exists; store files are never replaced")
+        os.rename(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+def move_to(path: Path, dest: Path) -> None:
+    """Rename `path` to `dest` (same file system: the store's trash or quarantine), durably."""
+    if os.path.lexists(dest):
+        raise StoreError(f"{dest}: exists already; cannot move {path} there")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(path, dest)
+    fsync_dir(dest.parent)
     fsync_dir(path.parent)
 
 

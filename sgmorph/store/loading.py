@@ -7,6 +7,7 @@ steps files whose episodes are all filtered out are not read.
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from datetime import datetime
@@ -23,6 +24,7 @@ from sgmorph.nn.device import to_device
 from sgmorph.store.episode import GLOBAL_DIM, NODE_DIM
 from sgmorph.store.files import open_parquet, reading
 from sgmorph.store.listing import Partition
+from sgmorph.store.provenance import DEFAULT_PURPOSE
 from sgmorph.store.schema import check_version
 
 STEP_COLUMNS = (
@@ -86,7 +88,13 @@ def _as_ns(value: datetime | int | None) -> pa.Scalar | None:
     return pa.scalar(int(value), pa.timestamp("ns", tz="UTC"))
 
 
-FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "created_at", "until": "created_at"}
+FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "created_at", "until": "created_at",
+                  "purpose": "provenance"}
+
+
+def purposes(provenance: pa.ChunkedArray) -> list[str]:
+    """The purpose of each episode from its provenance JSON ("training" where it has none)."""
+    return [json.loads(text or "{}").get("purpose", DEFAULT_PURPOSE) for text in provenance.to_pylist()]
 
 
 def _read(path: Path, table: str, columns: list[str]) -> pa.Table:
@@ -107,6 +115,7 @@ def _keep(table: pa.Table, filters: dict[str, Any]) -> np.ndarray | None:
         "source": lambda v: pc.equal(table["source"], v),
         "since": lambda v: pc.greater_equal(table["created_at"], _as_ns(v)),
         "until": lambda v: pc.less(table["created_at"], _as_ns(v)),
+        "purpose": lambda v: pa.array([p == v for p in purposes(table["provenance"])], pa.bool_()),
     }
     for name, value in filters.items():
         if value is not None:

@@ -15,7 +15,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from sgmorph.errors import StoreError
+from sgmorph.errors import SgmorphError, StoreError
+from sgmorph.morphology.resolve import body_difference
+from sgmorph.morphology.spec import Family, load_family, load_family_file, search_path
 from sgmorph.store.checkpoints import check_checkpoint
 from sgmorph.store.files import (
     FILE_RE,
@@ -37,7 +39,7 @@ from sgmorph.store.files import (
     write_parquet_atomic,
     writers_lock,
 )
-from sgmorph.store.listing import Partition, list_store
+from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import FLAT_TABLES, check_table, table_schema
 from sgmorph.store.store import Store
 
@@ -161,7 +163,47 @@ def _remove_leftovers(store: Store, report: Report) -> None:
     store.refresh()
 
 
-def _check(store: Store) -> Report:
+def _families(listing: Listing, env: str | None) -> dict[str, Family]:
+    """The family spec each stored family is read with: `env`'s (a name or a family file) for
+    its family, else the one found by name (built-in or on $SGMORPH_FAMILY_PATH), if any."""
+    families: dict[str, Family] = {}
+    if env is not None:
+        family = load_family(env)
+        families[family.name] = family
+    for name in sorted({key[0] for key in listing.partitions} - set(families)):
+        path = search_path(name)
+        if path is not None:
+            families[name] = load_family_file(path)
+    return families
+
+
+def _check_bodies(listing: Listing, report: Report, env: str | None) -> None:
+    """A problem for each stored morphology whose body differs from the one the family spec it
+    is read with gives under its id (its episodes were simulated with another body)."""
+    try:
+        families = _families(listing, env)
+    except SgmorphError as exc:
+        report.problems.append(str(exc))
+        return
+    for key in sorted(listing.partitions):
+        part, family = listing.partitions[key], families.get(key[0])
+        mine = next((m for m in family.morphologies if m.id == key[1]), None) if family else None
+        if mine is None or len(part.morphology_files) != 1:
+            continue
+        try:
+            row = read_parquet(part.morphology_files[0]).to_pylist()[0]
+        except DamagedFileError:
+            continue  # listed as damage already
+        difference = body_difference({**row, "morphology": key[1]}, mine)
+        if difference is not None:
+            name, stored, given = difference
+            report.problems.append(
+                f"{part.morphology_files[0]}: the episodes of {key[0]}/{key[1]} were stored with {name} "
+                f"{json.dumps(stored)}, but the family spec {family.source} gives {json.dumps(given)}: "  # type: ignore[union-attr]
+                "read with that spec they describe another body")
+
+
+def _check(store: Store, env: str | None = None) -> Report:
     """What validate finds, changing nothing."""
     report = Report()
     try:
@@ -194,6 +236,7 @@ def _check(store: Store) -> Report:
     if report.unchecked:
         report.notes.append(f"{report.unchecked} files were written without page checksums (by an older sgmorph): "
                             "damage inside them cannot be detected")
+    _check_bodies(listing, report, env)
     report.leftovers = [str(p) for p in listing.leftovers + listing.superseded]
     return report
 
@@ -218,7 +261,7 @@ def _quarantine(store: Store, report: Report) -> None:
     store.refresh()
 
 
-def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
+def validate(store: Store, fix: bool = False, strict: bool = False, env: str | None = None) -> Report:
     """Check every committed file against its schema, its page checksums and the episodes
     metadata, and every registered checkpoint against the hash recorded at registration.
 
@@ -228,15 +271,21 @@ def validate(store: Store, fix: bool = False, strict: bool = False) -> Report:
     each damaged committed batch (its episodes and steps files, or a models/proposals file)
     to <root>/quarantine/, keeping its path, and checks the store again. StoreError if there
     is no store at the root.
+
+    Each stored body is also compared with the family spec it is read with (`env`, a family
+    name or file, for its family; the others by name, where sgmorph finds one): a stored
+    morphology whose body differs from that spec's under its id is a problem.
     """
     store.check_exists()
-    report = _check(store)
+    if env is not None:
+        load_family(env)  # a bad --env is bad input, not a problem of the store
+    report = _check(store, env)
     if fix and report.damaged:
         quarantined: list[str] = []
         for _ in range(10):  # a quarantined compacted file can reveal the batches it superseded
             _quarantine(store, report)
             quarantined += report.quarantined
-            report = _check(store)
+            report = _check(store, env)
             if not report.damaged:
                 break
         report.quarantined = quarantined

@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from datetime import datetime
@@ -22,6 +21,8 @@ import pyarrow as pa
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
+from sgmorph.morphology.graph import body_conflict, identity_hash
+from sgmorph.morphology.resolve import body_difference
 from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str, write_csv
 from sgmorph.store.checkpoints import HASH_KEY, checkpoint_sha256
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
@@ -36,20 +37,20 @@ from sgmorph.store.files import (
     writers_lock,
 )
 from sgmorph.store.listing import Listing, Partition, list_store
+from sgmorph.store.provenance import DEFAULT_PURPOSE, check_purpose
 from sgmorph.store.schema import table_schema
 
 T = TypeVar("T")
+SUMMARY_GROUPS = ("design", "policy")
 
 if TYPE_CHECKING:  # torch is imported only when training data is loaded (fast CLI start)
     from sgmorph.store.loading import Transitions
 
 
 def spec_hash(morphology: Morphology) -> str:
-    """Hash of what fixes the shapes and meaning of a morphology's data: graph and design space."""
-    space = morphology.design_space
-    key = json.dumps([list(morphology.graph.nodes), list(morphology.graph.parents), space.names,
-                      space.low.tolist(), space.high.tolist()])
-    return hashlib.sha1(key.encode()).hexdigest()[:16]
+    """Hash of the body's identity (Morphology.identity: every field that changes the physics or
+    the generalist's inputs); the store names a morphology's file by it."""
+    return identity_hash(morphology.identity())
 
 
 class Store:
@@ -115,11 +116,12 @@ class Store:
         if path.exists():
             return
         others = sorted(folder.glob("m*-v*.parquet")) if folder.is_dir() else []
-        if others:
-            raise StoreError(
-                f"the store holds {morphology.family}/{morphology.id} with a different graph or design "
-                f"space ({others[0].name}); give the changed morphology a new id"
-            )
+        if others:  # one written before identities hashes differently: the same body is accepted
+            row = read_parquet(others[0]).to_pylist()[0]
+            difference = body_difference({**row, "morphology": morphology.id}, morphology)
+            if difference is not None:
+                raise StoreError(body_conflict(morphology.family, morphology.id, difference, f"the store {self.root}"))
+            return
         try:
             write_parquet_atomic(path, morphology_table(morphology, digest))
         except StoreError:
@@ -242,23 +244,28 @@ class Store:
 
     def load_transitions(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
                          source: str | None = None, since: datetime | int | None = None,
-                         until: datetime | int | None = None) -> Transitions:
+                         until: datetime | int | None = None, purpose: str | None = DEFAULT_PURPOSE) -> Transitions:
         """All stored transitions of one morphology as torch tensors, optionally filtered by
-        design ids, source ('sim'/'lab') and creation time (since ≤ created_at < until)."""
+        design ids, source ('sim'/'lab'), creation time (since ≤ created_at < until) and
+        purpose (one of PURPOSES; default training, so evaluation episodes are left out; None:
+        every episode)."""
         from sgmorph.store.loading import load_partition
 
         part, dof = self._partition(family, morphology_id)
-        return load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until)
+        return load_partition(part, dof, design_ids=design_ids, source=source, since=since, until=until,
+                              purpose=None if purpose is None else check_purpose(purpose))
 
     def start_states(self, family: str, morphology_id: str, design_ids: Sequence[str] | None = None,
                      source: str | None = None, since: datetime | int | None = None,
-                     until: datetime | int | None = None) -> tuple[Any, Any]:
+                     until: datetime | int | None = None, purpose: str | None = DEFAULT_PURPOSE) -> tuple[Any, Any]:
         """Step-0 observations (s0_global [E, 5], s0_nodes [E, N, 2]) of all stored episodes of
-        one graph, whatever their design (the s0 of the design objective)."""
+        one graph, whatever their design (the s0 of the design objective); filters as in
+        load_transitions (evaluation episodes are left out unless purpose is given or None)."""
         from sgmorph.store.loading import start_states_of
 
         part, dof = self._partition(family, morphology_id)
-        return start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until)
+        return start_states_of(part, dof, design_ids=design_ids, source=source, since=since, until=until,
+                               purpose=None if purpose is None else check_purpose(purpose))
 
     def morphologies(self, family: str | None = None) -> list[dict[str, Any]]:
         """One dict per stored morphology: family, morphology, dof, designs, episodes, steps."""
@@ -286,8 +293,21 @@ class Store:
             "GROUP BY design_id ORDER BY mean_return DESC, design_id"
         )
 
-    def summary(self) -> list[dict[str, Any]]:
-        """Per morphology and design: episodes, steps, mean and best return, sources (store info)."""
+    def summary(self, by: str = "design") -> list[dict[str, Any]]:
+        """Per morphology and design (by="design") or per morphology and policy (by="policy":
+        the provenance's policy kind and model id, and the purpose): episodes, steps, mean and
+        best return, sources (store info)."""
+        if by not in SUMMARY_GROUPS:
+            raise StoreError(f"store info groups by one of {', '.join(SUMMARY_GROUPS)}, not {by!r}")
+        if by == "policy":
+            return self.query(
+                "SELECT family, morphology, coalesce(json_extract_string(provenance, '$.policy.kind'), policy) AS policy, "
+                "json_extract_string(provenance, '$.policy.model_id') AS model_id, "
+                f"coalesce(json_extract_string(provenance, '$.purpose'), '{DEFAULT_PURPOSE}') AS purpose, "
+                'count(*) AS episodes, sum(num_steps)::BIGINT AS steps, avg("return") AS mean_return, '
+                'max("return") AS best_return, list(DISTINCT source ORDER BY source) AS sources FROM episodes '
+                "GROUP BY ALL ORDER BY family, morphology, policy, model_id NULLS FIRST, purpose"
+            )
         return self.query(
             "SELECT family, morphology, design_id, any_value(design) AS design, count(*) AS episodes, "
             'sum(num_steps)::BIGINT AS steps, avg("return") AS mean_return, max("return") AS best_return, '

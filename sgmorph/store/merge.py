@@ -1,0 +1,239 @@
+"""`store merge SRC... --store DST`: the committed experience and registered models of other
+stores (other runs, machines, collaborators) copied into one (docs/store.md, "Merging stores").
+
+Order of work, so that a refusal writes nothing and a kill at any point leaves DST readable
+with nothing half-visible:
+
+1. every source is listed and every one of its committed files checked: steps files against
+   the sha256 their episodes files recorded, the other files by their page checksums, and
+   every registered checkpoint against the hashes recorded when it was registered;
+2. every body (family/morphology id) is compared with DST's and with the other sources'
+   under the same id (Morphology.identity): a conflict is refused with the message of a write;
+3. the files are copied byte for byte under their own names (batch ids are unique), each as a
+   store write is made (temporary file, fsync, rename): a morphology's file first, then per
+   batch its steps file and last its episodes file, which commits the batch; a checkpoint's
+   folder before the models file that registers it.
+
+What DST holds already is skipped: a file of the same name and the same sha256, or a batch that
+a compaction of DST has merged into another file. Merging twice therefore changes nothing, and
+a merge killed midway completes when it is run again.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+from sgmorph.errors import StoreError
+from sgmorph.morphology.graph import body_conflict
+from sgmorph.morphology.resolve import row_difference
+from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
+from sgmorph.store.files import (
+    FILE_RE,
+    copy_file_atomic,
+    file_sha256,
+    fsync_dir,
+    read_parquet,
+    supersedes,
+    verify_file,
+    verify_steps,
+    writers_lock,
+)
+from sgmorph.store.listing import Key, Listing, list_store
+from sgmorph.store.schema import FLAT_TABLES
+from sgmorph.store.store import Store
+
+
+@dataclass
+class MergeReport:
+    """What a merge copied and what it found DST held already."""
+
+    sources: list[str] = field(default_factory=list)
+    batches: int = 0
+    episodes: int = 0
+    steps: int = 0
+    morphologies: int = 0
+    models: int = 0
+    proposals: int = 0
+    skipped_batches: int = 0
+    skipped_models: int = 0
+    skipped_proposals: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ok": True, **asdict(self)}
+
+
+def _verify(store: Store) -> Listing:
+    """The listing of a source store, every committed file and checkpoint checked (StoreError)."""
+    store.check_exists()
+    listing = list_store(store.root)
+    if listing.missing_steps:
+        raise StoreError(f"{listing.missing_steps[0]}: committed episodes file without its steps file; "
+                         f"check the store with `sgmorph store validate --store {store.root}`")
+    for part in listing.partitions.values():
+        if part.batches and len(part.morphology_files) != 1:
+            raise StoreError(f"{store.root}: {part.family}/{part.morphology}: expected one morphologies file, "
+                             f"found {len(part.morphology_files)}")
+        for path in part.morphology_files:
+            verify_file(path)
+        for episodes, steps in zip(part.episodes, part.steps):
+            verify_file(episodes)
+            verify_steps(episodes, steps)
+    for table in FLAT_TABLES:
+        for path in listing.files(table):
+            verify_file(path)
+    for path in listing.files("models"):
+        for row in read_parquet(path, ["model_id", "path", "extra"]).to_pylist():
+            problems, _ = check_checkpoint(store.root, row)
+            if problems:
+                raise StoreError(problems[0])
+    return listing
+
+
+def _body_row(listing: Listing, key: Key) -> dict[str, Any] | None:
+    part = listing.partitions.get(key)
+    if part is None or not part.morphology_files:
+        return None
+    return {**read_parquet(part.morphology_files[0]).to_pylist()[0], "family": key[0], "morphology": key[1]}
+
+
+def _check_bodies(dst: Listing, sources: list[Listing]) -> None:
+    """StoreError (the message of a refused write) if two stores hold different bodies under one id."""
+    bodies: dict[Key, tuple[dict[str, Any], str]] = {}
+    for key in dst.partitions:
+        row = _body_row(dst, key)
+        if row is not None:
+            bodies[key] = (row, f"the store {dst.root}")
+    for listing in sources:
+        for key, part in sorted(listing.partitions.items()):
+            row = _body_row(listing, key) if part.batches or part.morphology_files else None
+            if row is None:
+                continue
+            if key in bodies:
+                difference = row_difference(bodies[key][0], row)
+                if difference is not None:
+                    raise StoreError(f"{listing.root}: " + body_conflict(key[0], key[1], difference, bodies[key][1]))
+            else:
+                bodies[key] = (row, f"the store {listing.root}")
+
+
+def _same(a: Path, b: Path) -> bool:
+    return file_sha256(a) == file_sha256(b)
+
+
+def _copy_once(src: Path, dest: Path) -> bool:
+    """Copy `src` to `dest` unless `dest` holds the same bytes (False: it did). StoreError if
+    `dest` exists with other bytes (two stores cannot both have written one batch)."""
+    if dest.exists():
+        if not _same(src, dest):
+            raise StoreError(f"{dest}: exists with other content than {src}; the stores cannot be merged")
+        return False
+    copy_file_atomic(src, dest)
+    return True
+
+
+def _copy_checkpoint(src: Path, dest: Path) -> None:
+    """A checkpoint folder (or file) copied whole: into a temporary folder, fsynced, renamed."""
+    if dest.exists():
+        if checkpoint_sha256(src) != checkpoint_sha256(dest):
+            raise StoreError(f"{dest}: a checkpoint of this name exists with other content than {src}")
+        return
+    if src.is_file():
+        copy_file_atomic(src, dest)
+        return
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.parent / f".tmp-{dest.name}-{secrets.token_hex(4)}"
+    tmp.mkdir()
+    try:
+        for path in sorted(src.iterdir()):
+            if path.is_file():
+                shutil.copyfile(path, tmp / path.name)
+                with open(tmp / path.name, "rb") as f:
+                    os.fsync(f.fileno())
+        os.rename(tmp, dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    fsync_dir(dest.parent)
+
+
+def _held_batches(listing: Listing) -> dict[Key, set[str]]:
+    """Per partition of DST: its committed batches and those its compacted files replaced."""
+    held: dict[Key, set[str]] = {}
+    for key, part in listing.partitions.items():
+        batches = set(part.batches)
+        for path in part.episodes:
+            if FILE_RE.match(path.name)["compacted"]:  # type: ignore[index]
+                batches.update(supersedes(path))
+        held[key] = batches
+    return held
+
+
+def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], report: MergeReport) -> None:
+    root = dst.root
+    for key in sorted(listing.partitions):
+        part = listing.partitions[key]
+        if not part.batches:
+            continue
+        rel = part.episodes[0].parent.relative_to(listing.root / "episodes")
+        morph_dir = root / "morphologies" / rel
+        if not (morph_dir.is_dir() and any(morph_dir.glob("m*-v*.parquet"))):
+            copy_file_atomic(part.morphology_files[0], morph_dir / part.morphology_files[0].name)
+            report.morphologies += 1
+        mine = held.setdefault(key, set())
+        for batch, episodes, steps in zip(part.batches, part.episodes, part.steps):
+            dest = root / "episodes" / rel / episodes.name
+            compacted = FILE_RE.match(episodes.name)["compacted"]  # type: ignore[index]
+            replaced = set(supersedes(episodes)) if compacted else set()
+            if not dest.exists() and batch in mine:  # merged before, then compacted in DST
+                report.skipped_batches += 1
+                continue
+            if not dest.exists() and replaced & mine:
+                raise StoreError(f"{episodes}: this compacted file holds batches the store {root} holds already "
+                                 f"({sorted(replaced & mine)[0]}); merge the store before compacting it")
+            _copy_once(steps, root / "steps" / rel / steps.name)
+            if _copy_once(episodes, dest):
+                table = read_parquet(episodes, ["num_steps"])
+                report.batches += 1
+                report.episodes += table.num_rows
+                report.steps += int(sum(table["num_steps"].to_pylist()))
+            else:
+                report.skipped_batches += 1
+            mine.update({batch, *replaced})
+    for table, counted, skipped in (("models", "models", "skipped_models"),
+                                    ("proposals", "proposals", "skipped_proposals")):
+        for path in listing.files(table):
+            if table == "models":
+                for row in read_parquet(path, ["path"]).to_pylist():
+                    rel_path = Path(str(row["path"]))
+                    if not rel_path.is_absolute():
+                        _copy_checkpoint(listing.root / rel_path, root / rel_path)
+            copied = _copy_once(path, root / table / path.name)
+            setattr(report, counted if copied else skipped, getattr(report, counted if copied else skipped) + 1)
+
+
+def merge(sources: Sequence[Store | str | Path], dst: Store) -> MergeReport:
+    """Copy the committed batches and registered models (with their checkpoints) of `sources`
+    into `dst`, as the module docstring says; StoreError (nothing written) for a damaged source
+    file, a checkpoint that fails its hash, or a body that conflicts with DST's or another
+    source's under the same id."""
+    stores = [s if isinstance(s, Store) else Store(s) for s in sources]
+    if not stores:
+        raise StoreError("store merge needs at least one source store")
+    for store in stores:
+        if store.root.resolve() == dst.root.resolve():
+            raise StoreError(f"{store.root}: is the destination store; a store cannot be merged into itself")
+    listings = [_verify(store) for store in stores]
+    dst_listing = list_store(dst.root)
+    _check_bodies(dst_listing, listings)
+    report = MergeReport(sources=[str(s.root) for s in stores])
+    held = _held_batches(dst_listing)
+    with writers_lock(dst.root, exclusive=False):
+        for listing in listings:
+            _merge_source(listing, dst, held, report)
+    dst.refresh()
+    return report

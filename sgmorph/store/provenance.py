@@ -1,0 +1,65 @@
+"""What every batch of episodes records about where it came from (the `provenance` JSON of the
+episodes table, docs/store.md "Provenance"), and its purpose.
+
+Each batch's provenance holds at least:
+
+- `policy`: {"kind": "random" | "sac" | "specialist" | "generalist" | "import", ...}, with the
+  model id of a stored specialist or generalist (`model_id`) and the content hash of an
+  imported file (`file_hash`);
+- `purpose`: one of PURPOSES. Training reads only "training" episodes unless asked
+  (Store.load_transitions(purpose=None)); an episode stored without the key is "training";
+- `seed`, `sgmorph_version`, `command_line` (the process's argv) and `host` ({"name": the
+  host's name, "device": the torch device the policy ran on, "cpu" for one that runs no torch}).
+
+Keys the writer gives win; the store fills in those it leaves out.
+"""
+
+from __future__ import annotations
+
+import platform
+import shlex
+import sys
+from typing import Any
+
+import sgmorph
+from sgmorph.errors import StoreError
+
+PURPOSES = ("training", "evaluation")
+"""Why a batch was collected. Evaluation episodes (a stored policy measured, say) are kept out
+of training unless asked for."""
+DEFAULT_PURPOSE = "training"
+POLICY_KINDS = ("random", "sac", "specialist", "generalist", "import")
+
+
+def check_purpose(purpose: str) -> str:
+    """`purpose` if it is one of PURPOSES, else StoreError naming the choices."""
+    if purpose not in PURPOSES:
+        raise StoreError(f"purpose must be one of {', '.join(PURPOSES)}, got {purpose!r}")
+    return purpose
+
+
+def policy_record(kind: str, provenance: dict[str, Any]) -> dict[str, Any]:
+    """The `policy` entry of a batch whose episodes name the policy `kind` and that records
+    `provenance` (a model id under `model_id` or `model`, an import's `content_hash`)."""
+    if "content_hash" in provenance:
+        return {"kind": "import", "file_hash": provenance["content_hash"], "recorded_as": kind}
+    record: dict[str, Any] = {"kind": kind}
+    model = provenance.get("model_id", provenance.get("model"))
+    if model is not None:
+        record["model_id"] = model
+    return record
+
+
+def batch_provenance(provenance: dict[str, Any], policy: str, seed: int | None = None) -> dict[str, Any]:
+    """`provenance` with every key a batch records (module docstring) filled in where absent;
+    StoreError for a purpose not in PURPOSES."""
+    out = dict(provenance)
+    out["purpose"] = check_purpose(str(out.get("purpose", DEFAULT_PURPOSE)))
+    if not isinstance(out.get("policy"), dict):
+        out["policy"] = policy_record(policy, out)
+    out.setdefault("seed", seed)
+    out.setdefault("sgmorph_version", sgmorph.__version__)
+    out.setdefault("command_line", shlex.join(sys.argv))
+    host = out.get("host") if isinstance(out.get("host"), dict) else {}
+    out["host"] = {"name": platform.node(), "device": "cpu", **host}
+    return out
