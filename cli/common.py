@@ -21,6 +21,8 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import Progress, ProgressColumn
+from rich.table import Table
+from rich.text import Text
 from typer._click.core import Command as ClickCommand
 from typer._click.core import Context
 from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click (>= 0.29)
@@ -157,6 +159,33 @@ def check_choice(value: str | None, allowed: tuple[str, ...], option: str) -> No
 def usage_error(message: str) -> NoReturn:
     """A usage error that no single option's value explains (e.g. options that need another): exit 2."""
     raise UsageError(message)
+
+
+def fitted_table(headers: list[str], rows: list[list[str | tuple[str, str]]], width: int, title: str | None = None,
+                 justify: dict[str, str] | None = None) -> Table:
+    """A table of plain-text cells (or (text, style) pairs) that fits `width` columns: every header
+    whole on one line, long cells cut short with an ellipsis (lists first, then the widest), and
+    the cell padding dropped when the headers alone would not fit with it. `--json` is where
+    long values are shown whole."""
+    texts = [[c if isinstance(c, str) else c[0] for c in row] for row in rows]
+    n = len(headers)
+    natural = [max([len(h), *(len(r[k]) for r in texts)]) for k, h in enumerate(headers)]
+    pad = 1 if sum(len(h) for h in headers) + n * 3 + 1 <= width else 0
+    widths, budget = list(natural), width - (n * (1 + 2 * pad) + 1)
+    lists = [any(r[k].startswith("[") for r in texts) for k in range(n)]  # cut before ids and numbers
+    while sum(widths) > budget:
+        slack = [w - len(h) for w, h in zip(widths, headers)]
+        widest = max(range(n), key=lambda k: (slack[k] > 0, lists[k] and slack[k] > 0, widths[k]))
+        if slack[widest] <= 0:
+            break  # not even the headers fit: the terminal crops the table
+        widths[widest] -= 1
+    table = Table(title=title, title_justify="left", padding=(0, pad))
+    for header, w in zip(headers, widths):
+        table.add_column(header, width=w, no_wrap=True, overflow="ellipsis",
+                         justify=(justify or {}).get(header, "left"))  # type: ignore[arg-type]
+    for row in rows:
+        table.add_row(*(Text(c) if isinstance(c, str) else Text(c[0], style=c[1]) for c in row))
+    return table
 
 
 def print_json(data: Any) -> None:

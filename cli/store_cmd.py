@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
-from rich import box
 from rich.markup import escape
 from rich.table import Table
 
@@ -45,14 +44,11 @@ def _fmt(value: Any) -> str:
 
 
 def _print_rows(rows: list[dict[str, Any]], title: str | None = None) -> None:
-    """Rows as a table that fits the terminal (80 columns without one): headers whole, on one
-    line; a long value cut short with an ellipsis (--json has every value whole)."""
-    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in rows[0] if rows else []:
-        table.add_column(col, no_wrap=True, overflow="ellipsis", min_width=len(col))
-    for row in rows:
-        table.add_row(*(escape(_fmt(v)) for v in row.values()))
-    common.console.print(table)
+    """Rows as a table that fits the terminal (80 columns where it is not one), see
+    common.fitted_table: headers whole, long values cut short (--json has them whole)."""
+    headers = list(rows[0]) if rows else []
+    cells = [[_fmt(v) for v in row.values()] for row in rows]
+    common.console.print(common.fitted_table(headers, cells, common.console.width, title))
 
 
 def _when(value: Any) -> str:

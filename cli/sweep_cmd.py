@@ -29,19 +29,24 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def runs_table(statuses: Sequence[Any], title: str) -> Table:
-    """One row per run: state, cycle (the one running, or designs built), episodes, best so far."""
-    table = Table(title=title, title_justify="left")
-    for name, justify in (("run", "left"), ("state", "left"), ("cycle", "right"), ("episodes", "right"),
-                          ("best so far", "right"), ("note", "left")):
-        table.add_column(name, justify=justify, no_wrap=name != "note", overflow="fold",  # type: ignore[arg-type]
-                         min_width=len(name))
+def runs_table(statuses: Sequence[Any], title: str, width: int = 80) -> Table:
+    """One row per run: state, cycle (the one running, or designs built), episodes, best so far,
+    note; fitted to `width` columns (common.fitted_table: --json has every note whole)."""
+    rows: list[list[str | tuple[str, str]]] = []
     for s in statuses:
         note = s.error or ("finished before" if s.skipped else "")
         best = "–" if s.best is None else f"{s.best:.3f}"
-        table.add_row(s.run_id, f"[{STATE_STYLES[s.state]}]{s.state}[/]", f"{s.cycle}/{s.cycles}", str(s.episodes),
-                      best, note)
-    return table
+        rows.append([s.run_id, (s.state, STATE_STYLES[s.state]), f"{s.cycle}/{s.cycles}", str(s.episodes), best, note])
+    right = {name: "right" for name in ("cycle", "episodes", "best so far")}
+    return common.fitted_table(["run", "state", "cycle", "episodes", "best so far", "note"], rows, width, title, right)
+
+
+def finished_line(status: Any) -> str:
+    """The line a sweep without a terminal prints when a run ends."""
+    best = "–" if status.best is None else f"{status.best:.3f}"
+    line = (f"{status.run_id}: {status.state}, {status.cycle}/{status.cycles} cycles, {status.episodes} episodes, "
+            f"best so far {best}")
+    return line + (f" ({status.error})" if status.error else "") + (" (finished before)" if status.skipped else "")
 
 
 def register(app: typer.Typer) -> None:
@@ -62,13 +67,14 @@ def register(app: typer.Typer) -> None:
         num_gpus: float | None = typer.Option(None, "--num-gpus", min=0, help="GPUs per run as a Ray task (default 0; with --ray)."),
         runs: Path = RunsOption,
         store: Path = typer.Option(None, "--store", help="The store a family given by name was collected into, as coadapt's --store (default: $SGMORPH_STORE or ./sgmorph-store)."),
+        into: Path = typer.Option(None, "--into", help="When the runs finish, merge every finished run's store into this store (as `store merge`), so that their experience trains one generalist."),
         json_out: bool = common.JsonOption,
     ) -> None:
         """Co-adapt every family × method × seed as separate runs; run again with the same command to resume."""
         from sgmorph.coadapt import make_scale
         from sgmorph.coadapt.plan import METHODS
         from sgmorph.coadapt.scales import SCALES, ScaleError
-        from sgmorph.coadapt.sweep import summary_results, sweep, sweep_specs
+        from sgmorph.coadapt.sweep import merge_runs, summary_results, sweep, sweep_specs
         from sgmorph.report.summary import summary_markdown
         from sgmorph.store import Store
 
@@ -96,25 +102,44 @@ def register(app: typer.Typer) -> None:
             if ray is None:
                 common.fail(str(exc))
         folder = runs_path(runs)
+        into_root = common.store_path(into, write=True) if into is not None else None
 
         def work() -> list[Any]:
             specs = sweep_specs(env_list, method_list, seed_list, scale, chosen, precision, Store(common.store_path(store)))
             where = f"Ray ({ray})" if ray is not None else "local pool"
             live = Live(console=common.err_console, transient=True, auto_refresh=False)
+            ended: set[str] = set()
 
             def show(statuses: list[Any]) -> None:
-                live.update(runs_table(statuses, f"sweep of {len(statuses)} runs, {where}"), refresh=True)
+                live.update(runs_table(statuses, f"sweep of {len(statuses)} runs, {where}", common.err_console.width),
+                            refresh=True)
 
-            with contextlib.nullcontext() if json_out else live:  # --json: no table on stderr either
+            def lines(statuses: list[Any]) -> None:  # no terminal (a log file, CI): one line per run that ends
+                for s in statuses:
+                    if s.state in ("finished", "failed") and s.run_id not in ended:
+                        ended.add(s.run_id)
+                        common.err_console.print(finished_line(s), highlight=False, soft_wrap=True, markup=False)
+
+            tty = common.err_console.is_terminal
+            with contextlib.nullcontext() if json_out or not tty else live:  # --json: no table on stderr either
                 return sweep(folder, specs, workers=workers, ray=ray, num_cpus=1.0 if num_cpus is None else num_cpus,
                              num_gpus=0.0 if num_gpus is None else num_gpus, threads=threads, device=device,
-                             on_change=None if json_out else show)
+                             on_change=None if json_out else show if tty else lines)
 
         statuses = common.run(work)
+        merged = None
+        if into_root is not None:
+            merged = common.run(lambda: merge_runs(folder, statuses, Store(into_root)))
         if json_out:
-            common.print_json([s.row() for s in statuses])
+            common.print_json([s.row() for s in statuses] if merged is None else
+                              {"runs": [s.row() for s in statuses], "merged": merged.as_dict()})
         else:
-            common.console.print(runs_table(statuses, f"sweep under {folder}"))
+            common.console.print(runs_table(statuses, f"sweep under {folder}", common.console.width))
+            if merged is not None:
+                common.console.print(
+                    f"merged {len(merged.sources)} finished runs into {into_root}: {merged.batches} batches "
+                    f"({merged.episodes} episodes), {merged.models} models copied; {merged.skipped_batches} "
+                    "batches it held already", highlight=False, soft_wrap=True)
             results = common.run(lambda: summary_results(folder, statuses))
             if results:
                 common.console.print(summary_markdown(results), markup=False, highlight=False, soft_wrap=True)

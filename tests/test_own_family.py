@@ -132,7 +132,7 @@ def test_a_changed_graph_under_the_same_name_and_id_is_refused(lab: Path) -> Non
     changed["morphologies"][0]["nodes"].append({"name": "toe", "parent": "knee"})
     Path("other").mkdir()
     Path("other/labcrawler.json").write_text(json.dumps(changed))
-    with pytest.raises(SpecError, match="morphology 'lc2' differs from the labcrawler/lc2 the store st holds"):
+    with pytest.raises(SpecError, match=r"labcrawler/lc2: nodes is .* here but .* in the store st; a changed body needs a new id"):
         find_family("other/labcrawler.json", Store("st"))
     out = cli("collect", "--env", "other/labcrawler.json", "--morphology", "lc3", "--episodes", "1", "--store", "st", code=1)
     assert "differs" in str(out) and len(store.morphologies()) == 1

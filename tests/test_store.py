@@ -177,7 +177,7 @@ def test_changed_morphology_is_refused(tmp_path: Path) -> None:
     store = Store(tmp_path)
     store.write_episodes(CR3, CR3.design_space.sample(seed=0), [make_episode(3, 3, rng)])
     other = dataclasses.replace(get_morphology("crawler", "cr4"), id="cr3")
-    with pytest.raises(StoreError, match="different graph or design space"):
+    with pytest.raises(StoreError, match=r"crawler/cr3: nodes is .* here but .* in the store .*new id"):
         store.write_episodes(other, other.design_space.sample(seed=0), [make_episode(4, 3, rng)])
 
 

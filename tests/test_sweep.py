@@ -93,7 +93,7 @@ def test_a_failing_run_is_shown_failed_in_the_table_and_the_others_finish(tmp_pa
     assert [s.state for s in statuses] == ["finished", "failed"]
     check_complete(Store(tmp_path / specs[0].run_id), specs[0], run_results(tmp_path / specs[0].run_id))
     console = Console(width=250, record=True)
-    console.print(runs_table(statuses, "sweep"))
+    console.print(runs_table(statuses, "sweep", width=250))
     lines = {line.split()[1]: line for line in console.export_text().splitlines() if "halfcheetah" in line}
     assert "failed" in lines[specs[1].run_id] and "not a co-adaptation run (holds list" in lines[specs[1].run_id]
     assert "finished" in lines[specs[0].run_id]
@@ -176,3 +176,29 @@ def test_a_status_follows_the_events_of_its_run() -> None:
     status.apply({"event": "end", "state": "failed", "error": "boom"})
     status.apply({"event": "episode", "return": 0.75})  # arrived after the end: changes nothing
     assert status.row()["state"] == "failed" and status.row()["error"] == "boom" and status.best == 0.5
+
+
+def test_sweep_into_merges_the_finished_runs_and_prints_one_line_per_run_without_a_terminal(tmp_path: Path) -> None:
+    """Issue 23: `sweep --into STORE` merges every finished run's store into STORE (again: adds
+    nothing); without a TTY the sweep prints one line per finished run, and its table fits 80 columns."""
+    into = tmp_path / "lab"
+    args = ["sweep", "--env", "halfcheetah", "--methods", "random", "--seeds", "0,1", "--scale", "tiny",
+            "--runs", str(tmp_path / "runs"), "--into", str(into), "--workers", "2", *flags(cycles=1)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    specs = micro_specs(["random"], seeds=[0, 1], cycles=1)
+    ended = [line for line in result.output.splitlines() if line.startswith(tuple(s.run_id + ":" for s in specs))]
+    assert sorted(ended) == sorted(set(ended)) and len(ended) == 2 and all("finished" in line for line in ended)
+    assert all(len(line) <= 80 for line in result.output.splitlines() if line.startswith(("┃", "│", "┏", "└")))
+    assert "finished before" not in result.output
+    runs = [Store(tmp_path / "runs" / s.run_id) for s in specs]
+    want = sorted(r["episode_id"] for st in runs for r in st.query("SELECT episode_id FROM episodes"))
+    merged = Store(into)
+    assert sorted(r["episode_id"] for r in merged.query("SELECT episode_id FROM episodes")) == want
+    assert len(merged.models()) == sum(len(st.models()) for st in runs)
+    from sgmorph.store import validate
+
+    assert validate(merged).ok
+    again = CliRunner().invoke(app, [*args, "--json"])
+    assert again.exit_code == 0, again.output
+    assert json.loads(again.stdout)["merged"]["batches"] == 0

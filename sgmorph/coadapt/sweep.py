@@ -7,6 +7,7 @@ pool or as Ray tasks.
     specs = sweep_specs(["halfcheetah"], ["sgmorph", "random"], [0, 1], "tiny", make_scale("tiny"))
     statuses = sweep("out/runs", specs)                 # local pool, one process per run
     statuses = sweep("out/runs", specs, ray="auto")     # one Ray task per run
+    merge_runs("out/runs", statuses, Store("lab-store"))  # every finished run's store into one
 
 A sweep keeps no state of its own: what a run has done is in its store, so a rerun skips the
 finished runs and resumes the others exactly as `coadapt` does. Runs send their progress
@@ -30,8 +31,10 @@ from typing import Any, Callable, Iterator, Sequence
 from sgmorph.coadapt.plan import RUN_FILE, RunError, RunSpec, cycle_at, num_cycles
 from sgmorph.coadapt.results import run_results
 from sgmorph.coadapt.scales import Scale
-from sgmorph.errors import SgmorphError
+from sgmorph.errors import SgmorphError, StoreError
 from sgmorph.morphology.resolve import FamilyStore, find_family
+from sgmorph.store import Store
+from sgmorph.store.merge import MergeReport, merge
 
 RAY_INSTALL = "--ray needs Ray, an optional extra: pip install 'sgmorph[ray]'"
 
@@ -299,6 +302,17 @@ def sweep(runs: str | Path, specs: Sequence[RunSpec], *, workers: int | None = N
 
                 ray_module.shutdown()
     return list(statuses.values())
+
+
+def merge_runs(runs: str | Path, statuses: Sequence[RunStatus], into: Store) -> MergeReport:
+    """Merge the store of every finished run (this sweep's and those finished before) into `into`
+    (sgmorph.store.merge: what it holds already is skipped), so that one generalist can train on
+    the experience of the whole sweep. StoreError, with nothing written, if none finished."""
+    root = Path(runs)
+    finished = [root / s.run_id for s in statuses if s.state == "finished"]
+    if not finished:
+        raise StoreError(f"sweep --into {into.root}: no run finished, so there is nothing to merge")
+    return merge([Store(path) for path in finished], into)
 
 
 def summary_results(runs: str | Path, statuses: Sequence[RunStatus]) -> list[dict[str, Any]]:

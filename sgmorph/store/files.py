@@ -118,9 +118,8 @@ def copy_file_atomic(src: Path, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
     try:
-        with open(src, "rb") as source, open(tmp, "wb") as sink:
-            shutil.copyfileobj(source, sink, 1 << 22)
-            sink.flush()
+        shutil.copyfile(src, tmp)  # in the kernel where it can (sendfile)
+        with open(tmp, "rb") as sink:
             os.fsync(sink.fileno())
         if path.exists():
             raise StoreError(f"{path}: already exists; store files are never replaced")

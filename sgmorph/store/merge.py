@@ -195,14 +195,17 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
             if not dest.exists() and replaced & mine:
                 raise StoreError(f"{episodes}: this compacted file holds batches the store {root} holds already "
                                  f"({sorted(replaced & mine)[0]}); merge the store before compacting it")
-            _copy_once(steps, root / "steps" / rel / steps.name)
-            if _copy_once(episodes, dest):
+            if dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
+                if not _same(episodes, dest):
+                    raise StoreError(f"{dest}: exists with other content than {episodes}; the stores cannot be merged")
+                report.skipped_batches += 1
+            else:
+                _copy_once(steps, root / "steps" / rel / steps.name)  # there already after a killed merge
+                copy_file_atomic(episodes, dest)  # commits the batch
                 table = read_parquet(episodes, ["num_steps"])
                 report.batches += 1
                 report.episodes += table.num_rows
                 report.steps += int(sum(table["num_steps"].to_pylist()))
-            else:
-                report.skipped_batches += 1
             mine.update({batch, *replaced})
     for table, counted, skipped in (("models", "models", "skipped_models"),
                                     ("proposals", "proposals", "skipped_proposals")):
