@@ -50,6 +50,7 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help="Graph-SAC updates (default graph_sac.iterations, 10000)."),
         resume: bool = typer.Option(False, "--resume", help="Continue the newest generalist of the family (weights and optimiser)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the batches and the initial weights."),
+        include_evaluation: bool = typer.Option(False, "--include-evaluation", help="Train on the episodes collected with --purpose evaluation too (left out by default)."),
         threads: int = common.ThreadsOption,
         config_file: Path = ConfigOption,
         overrides: list[str] = SetOption,
@@ -57,7 +58,7 @@ def register(app: typer.Typer) -> None:
         store: Path = common.StoreOption,
         json_out: bool = common.JsonOption,
     ) -> None:
-        """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
+        """Train the generalist (Graph-SAC) of a family offline on all its stored training experience."""
         from sgmorph.rl.families import train_generalists
 
         chosen_device = common.use_device(device)
@@ -74,7 +75,7 @@ def register(app: typer.Typer) -> None:
                     bar.update(tasks[family], completed=it, losses=_losses(metrics))
 
                 return train_generalists(st, env, config_file, overrides or [], iterations, resume, morphology, seed, show,
-                                         chosen_device)
+                                         chosen_device, include_evaluation)
 
         results = common.run(work)
         common.print_device(chosen_device)

@@ -39,9 +39,11 @@ def train_generalists(
     seed: int | None = None,
     progress: FamilyProgress | None = None,
     device: torch.device = CPU,
+    include_evaluation: bool = False,
 ) -> list[dict[str, Any]]:
     """train_generalist for `family`, else for every family in the store (in name order), each
-    with its run_config, on `device`; one result dict per family. NoDataError if the store holds no episodes."""
+    with its run_config, on `device`, on the training episodes (and the evaluation ones with
+    `include_evaluation`); one result dict per family. NoDataError if the store holds no episodes."""
     resolved = find_family(family, store) if family else None  # a path names its family once, here
     families = [resolved.name] if resolved is not None else sorted({r["family"] for r in store.morphologies()})
     if not families:
@@ -56,7 +58,7 @@ def train_generalists(
 
         try:
             results.append(train_generalist(store, resolved or name, config, iterations, resume, morphology_ids, seed,
-                                            show if progress is not None else None, device))
+                                            show if progress is not None else None, device, include_evaluation))
         except KeyboardInterrupt as exc:
             if not results:
                 raise

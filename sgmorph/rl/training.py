@@ -25,6 +25,8 @@ from sgmorph.rl.models import find_model, load_generalist, model_folder, save_mo
 from sgmorph.rl.replay import Bucket, GraphReplay
 from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store, Transitions
+from sgmorph.store.loading import NothingMatches
+from sgmorph.store.provenance import DEFAULT_PURPOSE
 
 LOG_EVERY = 100
 """Updates between two reads of the losses from the device (for the progress bar): a read
@@ -55,9 +57,14 @@ def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions, 
     )
 
 
-def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU) -> list[Bucket]:
-    """All stored transitions of one graph as (G, ξ) buckets on `device`, one per design."""
-    t = store.load_transitions(morphology.family, morphology.id)
+def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU,
+               purpose: str | None = DEFAULT_PURPOSE) -> list[Bucket]:
+    """All stored transitions of one graph as (G, ξ) buckets on `device`, one per design; only
+    those collected for training unless `purpose` says otherwise (None: every episode)."""
+    try:
+        t = store.load_transitions(morphology.family, morphology.id, purpose=purpose)
+    except NothingMatches:  # a graph with evaluation episodes only
+        return []
     if len(t) == 0:
         return []
     designs, inverse = torch.unique(t.design, dim=0, return_inverse=True)
@@ -71,13 +78,14 @@ def resolve_family(family: str | Family, store: Store) -> Family:
 
 
 def family_replay(store: Store, family: str | Family, morphology_ids: Sequence[str] | None = None,
-                  device: torch.device = CPU) -> tuple[GraphReplay, list[str]]:
-    """The generalist's replay over every stored morphology of `family` (or only those listed), on `device`."""
+                  device: torch.device = CPU, purpose: str | None = DEFAULT_PURPOSE) -> tuple[GraphReplay, list[str]]:
+    """The generalist's replay over every stored morphology of `family` (or only those listed), on
+    `device`: their training episodes, or those of `purpose` (None: every episode)."""
     fam = resolve_family(family, store)
     family = fam.name
     stored = [r["morphology"] for r in store.morphologies(family)]
     chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
-    buckets = [b for m in chosen for b in buckets_of(store, fam.morphology(m), device)]
+    buckets = [b for m in chosen for b in buckets_of(store, fam.morphology(m), device, purpose)]
     if not buckets:
         raise NoDataError(
             f"the store {store.root} holds no transitions of family {family!r}"
@@ -129,8 +137,10 @@ def train_generalist(
     seed: int | None = None,
     progress: ProgressFn | None = None,
     device: torch.device = CPU,
+    include_evaluation: bool = False,
 ) -> dict[str, Any]:
-    """Train (or resume) the family's generalist with Graph-SAC on all its stored experience, on
+    """Train (or resume) the family's generalist with Graph-SAC on all its stored training
+    experience (and its evaluation episodes too with `include_evaluation`), on
     `device` (a resumed generalist continues there, whichever device trained it before);
     progress(update, losses) follows every update, the losses read every LOG_EVERY updates.
 
@@ -149,7 +159,8 @@ def train_generalist(
     if seed is not None:
         torch.manual_seed(seed)
     snapshot = store.snapshot()
-    replay, morphologies = family_replay(store, fam, morphology_ids, device)
+    replay, morphologies = family_replay(store, fam, morphology_ids, device,
+                                         None if include_evaluation else DEFAULT_PURPOSE)
     params_per_node = fam.morphology(morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
     if resume:

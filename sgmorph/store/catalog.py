@@ -83,7 +83,7 @@ def check_read_only(sql: str) -> None:
     try:
         statements = duckdb.extract_statements(sql)
     except duckdb.Error as exc:
-        raise StoreError(f"store query: cannot parse SQL: {exc}") from None
+        raise StoreError(f"store query: cannot parse SQL: {first_line(exc)}") from None
     if len(statements) != 1:
         raise StoreError(f"store query runs exactly one statement, got {len(statements)}")
     kind = statements[0].type

@@ -72,10 +72,13 @@ def chosen_episodes(store: Store, where: str) -> list[dict[str, Any]]:
     """The episodes a WHERE clause over the `episodes` view chooses (StoreError for bad SQL)."""
     if not where.strip():
         raise StoreError("store delete needs a WHERE clause (--where), e.g. \"policy = 'specialist'\"")
-    return store.query(
-        'SELECT family, morphology, episode_id, design_id, policy, num_steps, "return" FROM episodes '
-        f"WHERE ({where}) ORDER BY family, morphology, episode_id"
-    )
+    try:
+        return store.query(
+            'SELECT family, morphology, episode_id, design_id, policy, num_steps, "return" FROM episodes '
+            f"WHERE ({where}) ORDER BY family, morphology, episode_id"
+        )
+    except StoreError as exc:
+        raise StoreError(f"store delete --where {where!r}: {exc}") from None
 
 
 def _rewrite(part: Partition, i: int, keep: np.ndarray, dof: int) -> str:

@@ -27,6 +27,10 @@ from sgmorph.store.listing import Partition
 from sgmorph.store.provenance import DEFAULT_PURPOSE
 from sgmorph.store.schema import check_version
 
+class NothingMatches(StoreError):
+    """The filters of a load leave no episode of the morphology (all evaluation ones, say)."""
+
+
 STEP_COLUMNS = (
     "observation.global",
     "observation.nodes",
@@ -156,7 +160,7 @@ def load_partition(part: Partition, num_nodes: int, **filters: Any) -> Transitio
         steps_parts.append(table)
         designs.append(design)
     if not steps_parts:
-        raise StoreError(f"no stored transitions of {part.family}/{part.morphology} match the filters")
+        raise NothingMatches(f"no stored transitions of {part.family}/{part.morphology} match the filters")
     table = pa.concat_tables(steps_parts)
     m, n = table.num_rows, num_nodes
     return Transitions(
@@ -176,7 +180,7 @@ def start_states_of(part: Partition, num_nodes: int, **filters: Any) -> tuple[to
     """(s0_global [E, 5], s0_nodes [E, N, 2]) of the kept episodes of one partition."""
     chosen = read_episodes(part, ["start.observation.global", "start.observation.nodes"], **filters)
     if not chosen:
-        raise StoreError(f"no stored episodes of {part.family}/{part.morphology} match the filters")
+        raise NothingMatches(f"no stored episodes of {part.family}/{part.morphology} match the filters")
     table = pa.concat_tables([meta if keep is None else meta.filter(pa.array(keep)) for _, meta, keep in chosen])
     e = table.num_rows
     g = table["start.observation.global"].combine_chunks().flatten().to_numpy()
