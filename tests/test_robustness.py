@@ -1,0 +1,146 @@
+"""Robustness by property (issue 23, item 8): family JSON files and mapping YAML files edited at
+random (a key or item dropped, a value retyped, a number out of range, an unknown key) are
+refused by `collect` and `import` with one line, exit 1, no traceback and the store unchanged;
+an edit that leaves the file valid is run as usual."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from sgmorph.morphology.spec import builtin_path
+from sgmorph_cli.app import app
+from tests.test_store_identity import tree
+
+DATASETS = Path(__file__).resolve().parent.parent / "datasets"
+SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+OTHER_TYPES: list[Any] = ["text", 7, -2.5, True, None, [1, "a"], {"k": 1}]
+OUT_OF_RANGE = [-1e9, -1.0, 0, 1e9, 1e308]
+
+
+def paths(tree_: Any, prefix: tuple = ()) -> list[tuple]:
+    """Every path (tuple of keys and indices) to a node of a JSON-like tree, the root first."""
+    out = [prefix]
+    if isinstance(tree_, dict):
+        for k, v in tree_.items():
+            out += paths(v, prefix + (k,))
+    elif isinstance(tree_, list):
+        for i, v in enumerate(tree_):
+            out += paths(v, prefix + (i,))
+    return out
+
+
+def get(tree_: Any, path: tuple) -> Any:
+    for key in path:
+        tree_ = tree_[key]
+    return tree_
+
+
+@st.composite
+def edits(draw: st.DrawFn, original: Any) -> tuple[str, Any]:
+    """(kind of edit, the edited tree): drop, retype, out-of-range or unknown key."""
+    spec = json.loads(json.dumps(original))
+    kind = draw(st.sampled_from(["drop", "retype", "out_of_range", "unknown_key"]))
+    nodes = paths(spec)
+    if kind == "unknown_key":
+        dicts = [p for p in nodes if isinstance(get(spec, p), dict)]
+        path = draw(st.sampled_from(dicts))
+        get(spec, path)[draw(st.sampled_from(["colour", "zz_unknown", "Mass"]))] = draw(st.sampled_from(OTHER_TYPES))
+        return f"unknown key under {path}", spec
+    if kind == "out_of_range":
+        numbers = [p for p in nodes if p and isinstance(get(spec, p), (int, float)) and not isinstance(get(spec, p), bool)]
+        path = draw(st.sampled_from(numbers))
+    else:
+        path = draw(st.sampled_from([p for p in nodes if p]))
+    parent, key = get(spec, path[:-1]), path[-1]
+    if kind == "drop":
+        del parent[key]
+    elif kind == "retype":
+        value = parent[key]
+        parent[key] = draw(st.sampled_from([v for v in OTHER_TYPES if type(v) is not type(value)]))
+    else:
+        parent[key] = draw(st.sampled_from(OUT_OF_RANGE))
+    return f"{kind} at {path}", spec
+
+
+def check_refusal(result: Any, store: Path, before: dict[str, bytes], what: str) -> str:
+    assert result.exit_code in (0, 1), (what, result.output)
+    assert "Traceback" not in result.output, (what, result.output)
+    if result.exit_code == 0:
+        return ""
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1, (what, result.output)
+    assert tree(store) == before, what
+    return lines[0]
+
+
+FAMILY = json.loads(builtin_path("crawler").read_text())  # type: ignore[union-attr]
+
+
+@pytest.fixture(scope="module")
+def family_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A store that holds crawler/cr3 (collected from a file), and a folder for edited files."""
+    folder = tmp_path_factory.mktemp("family")
+    path = folder / "fam.json"
+    path.write_text(json.dumps(FAMILY))
+    root = folder / "store"
+    result = CliRunner().invoke(app, ["collect", "--env", str(path), "--morphology", "cr3", "--episodes", "1",
+                                      "--max-steps", "2", "--store", str(root)])
+    assert result.exit_code == 0, result.output
+    return root, folder
+
+
+@SETTINGS
+@given(edit=edits(FAMILY))
+def test_an_edited_family_file_is_one_line_exit_1_and_nothing_written(family_store: tuple[Path, Path],
+                                                                       edit: tuple[str, Any]) -> None:
+    root, folder = family_store
+    what, spec = edit
+    path = folder / "fam.json"
+    path.write_text(json.dumps(spec))
+    before = tree(root)
+    result = CliRunner().invoke(app, ["collect", "--env", str(path), "--morphology", "cr3", "--episodes", "1",
+                                      "--max-steps", "2", "--store", str(root)])
+    line = check_refusal(result, root, before, what)
+    if what.startswith("unknown key"):
+        assert result.exit_code == 1 and str(path) in line, (what, line)
+    if result.exit_code == 0:  # a valid edit: the same body (a default spelled out, say) or an other graph removed
+        assert len(tree(root)) > len(before)
+
+
+MAPPING = yaml.safe_load((DATASETS / "csv.mapping.yaml").read_text())
+
+
+@pytest.fixture(scope="module")
+def import_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A store that holds the import of hc3b-run.csv: a valid edit is then refused as already imported."""
+    folder = tmp_path_factory.mktemp("mapping")
+    root = folder / "store"
+    result = CliRunner().invoke(app, ["import", str(DATASETS / "hc3b-run.csv"), "--mapping",
+                                      str(DATASETS / "csv.mapping.yaml"), "--store", str(root)])
+    assert result.exit_code == 0, result.output
+    return root, folder
+
+
+@SETTINGS
+@given(edit=edits(MAPPING))
+def test_an_edited_mapping_file_is_one_line_exit_1_and_nothing_written(import_store: tuple[Path, Path],
+                                                                        edit: tuple[str, Any]) -> None:
+    root, folder = import_store
+    what, spec = edit
+    path = folder / "edited.mapping.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    before = tree(root)
+    result = CliRunner().invoke(app, ["import", str(DATASETS / "hc3b-run.csv"), "--mapping", str(path),
+                                      "--store", str(root)])
+    line = check_refusal(result, root, before, what)
+    assert result.exit_code == 1, (what, result.output)  # valid or not, the recording is in the store already
+    if what == "unknown key under ()":
+        assert str(path) in line and "already imported" not in line, (what, line)
