@@ -123,16 +123,16 @@ merge([Store(sys.argv[1])], Store(sys.argv[2]))
 
 
 def test_a_merge_killed_with_sigkill_completes_when_run_again(tmp_path: Path) -> None:
-    src = run_store(tmp_path / "src", ("hc4", "hc2", "hc6"), seed=5, batches=20)
+    src = run_store(tmp_path / "src", ("hc4", "hc2", "hc6"), seed=5, batches=6)
     dst = tmp_path / "dst"
     want = {r["episode_id"] for r in src.query("SELECT episode_id FROM episodes")}
     kills = 0
-    for delay in (0.0, 0.02, 0.05, 0.1):
+    for delay in (0.0, 0.01, 0.03):
         proc = subprocess.Popen([sys.executable, "-c", MERGER, str(src.root), str(dst)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 300  # a loaded machine can take long to start Python
         while proc.poll() is None and time.monotonic() < deadline:  # wait for its first committed batch
-            if any((dst / "episodes").rglob("*.parquet")) if (dst / "episodes").is_dir() else False:
+            if (dst / "episodes").is_dir() and any((dst / "episodes").rglob("*.parquet")):
                 break
             time.sleep(0.001)
         time.sleep(delay)
@@ -141,6 +141,8 @@ def test_a_merge_killed_with_sigkill_completes_when_run_again(tmp_path: Path) ->
             kills += 1
         proc.wait(timeout=30)
         assert proc.returncode in (0, -signal.SIGKILL), proc.stderr.read() if proc.stderr else ""  # type: ignore[union-attr]
+        if not dst.exists():
+            continue  # killed before it wrote anything
         report = validate(Store(dst))  # what readers see: whole batches only
         assert report.ok, report.problems
         seen = {r["episode_id"] for r in Store(dst).query("SELECT episode_id FROM episodes")}

@@ -23,6 +23,7 @@ import re
 import secrets
 import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
@@ -127,6 +128,35 @@ def copy_file_atomic(src: Path, path: Path) -> None:
     finally:
         tmp.unlink(missing_ok=True)
     fsync_dir(path.parent)
+
+
+def copy_files_atomic(pairs: list[tuple[Path, Path]], workers: int = 4) -> None:
+    """copy_file_atomic of many (source, path) pairs: the bytes copied and fsynced in parallel
+    (a disk serves several flushes at once), then each file renamed into place (never over a
+    file) and each folder fsynced once. A crash leaves temporary files, or some files in place."""
+    if not pairs:
+        return
+    tmps = [path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}") for _, path in pairs]
+
+    def one(k: int) -> None:
+        src, path = pairs[k]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, tmps[k])
+        with open(tmps[k], "rb") as f:
+            os.fsync(f.fileno())
+
+    try:
+        with ThreadPoolExecutor(max(1, min(workers, len(pairs)))) as pool:
+            list(pool.map(one, range(len(pairs))))
+        for tmp, (_, path) in zip(tmps, pairs):
+            if path.exists():
+                raise StoreError(f"{path}: already exists; store files are never replaced")
+            os.rename(tmp, path)
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+    for folder in sorted({path.parent for _, path in pairs}):
+        fsync_dir(folder)
 
 
 def move_to(path: Path, dest: Path) -> None:

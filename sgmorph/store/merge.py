@@ -35,6 +35,7 @@ from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
 from sgmorph.store.files import (
     FILE_RE,
     copy_file_atomic,
+    copy_files_atomic,
     file_sha256,
     fsync_dir,
     read_parquet,
@@ -185,28 +186,38 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
             copy_file_atomic(part.morphology_files[0], morph_dir / part.morphology_files[0].name)
             report.morphologies += 1
         mine = held.setdefault(key, set())
+        todo = []
         for batch, episodes, steps in zip(part.batches, part.episodes, part.steps):
             dest = root / "episodes" / rel / episodes.name
             compacted = FILE_RE.match(episodes.name)["compacted"]  # type: ignore[index]
             replaced = set(supersedes(episodes)) if compacted else set()
-            if not dest.exists() and batch in mine:  # merged before, then compacted in DST
-                report.skipped_batches += 1
-                continue
-            if not dest.exists() and replaced & mine:
-                raise StoreError(f"{episodes}: this compacted file holds batches the store {root} holds already "
-                                 f"({sorted(replaced & mine)[0]}); merge the store before compacting it")
             if dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
                 if not _same(episodes, dest):
                     raise StoreError(f"{dest}: exists with other content than {episodes}; the stores cannot be merged")
                 report.skipped_batches += 1
+            elif batch in mine:  # merged before, then compacted in DST
+                report.skipped_batches += 1
+            elif replaced & mine:
+                raise StoreError(f"{episodes}: this compacted file holds batches the store {root} holds already "
+                                 f"({sorted(replaced & mine)[0]}); merge the store before compacting it")
             else:
-                _copy_once(steps, root / "steps" / rel / steps.name)  # there already after a killed merge
-                copy_file_atomic(episodes, dest)  # commits the batch
-                table = read_parquet(episodes, ["num_steps"])
-                report.batches += 1
-                report.episodes += table.num_rows
-                report.steps += int(sum(table["num_steps"].to_pylist()))
+                todo.append((episodes, steps, dest))
             mine.update({batch, *replaced})
+        steps_pairs = []
+        for _, steps, _ in todo:  # a steps file is there already after a killed merge
+            target = root / "steps" / rel / steps.name
+            if target.exists():
+                if not _same(steps, target):
+                    raise StoreError(f"{target}: exists with other content than {steps}; the stores cannot be merged")
+            else:
+                steps_pairs.append((steps, target))
+        copy_files_atomic(steps_pairs)  # every steps file first, in parallel: none is committed yet
+        for episodes, _, dest in todo:
+            copy_file_atomic(episodes, dest)  # commits the batch
+            table = read_parquet(episodes, ["num_steps"])
+            report.batches += 1
+            report.episodes += table.num_rows
+            report.steps += int(sum(table["num_steps"].to_pylist()))
     for table, counted, skipped in (("models", "models", "skipped_models"),
                                     ("proposals", "proposals", "skipped_proposals")):
         for path in listing.files(table):
