@@ -14,12 +14,11 @@ from typer.testing import CliRunner
 
 from sgmorph.errors import StoreError
 from sgmorph.morphology import load_family_file
-from sgmorph.morphology.spec import builtin_path
 from sgmorph.store import Episode, Store, validate
 from sgmorph.store.files import read_parquet, write_parquet_atomic
 from sgmorph_cli.app import app
 
-HALFCHEETAH = builtin_path("halfcheetah")
+HALFCHEETAH = Path(__file__).resolve().parent.parent / "sgmorph" / "morphology" / "families" / "halfcheetah.json"
 
 
 def tree(root: Path) -> dict[str, bytes]:
@@ -28,7 +27,7 @@ def tree(root: Path) -> dict[str, bytes]:
 
 
 def family_copy(folder: Path, name: str, change: Callable[[dict[str, Any]], None] | None = None) -> Path:
-    spec = json.loads(HALFCHEETAH.read_text())  # type: ignore[union-attr]
+    spec = json.loads(HALFCHEETAH.read_text())
     spec["name"] = name
     if change is not None:
         change(spec)
