@@ -81,7 +81,7 @@ def _print_report(report: Any, json_out: bool, verb: str) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    store_app = typer.Typer(help="Inspect, query, validate and compact the experience store.", no_args_is_help=True)
+    store_app = typer.Typer(help="Inspect, query, validate, compact, merge and edit the experience store.", no_args_is_help=True)
     app.add_typer(store_app, name="store")
 
     @store_app.command("info")
