@@ -78,6 +78,8 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the design sample, the policy and the resets."),
         max_steps: int = typer.Option(EPISODE_STEPS, "--max-steps", min=1, help="Truncate episodes after this many steps."),
         flush_every: int = typer.Option(10, "--flush-every", min=1, help="Episodes per committed batch file."),
+        purpose: str = typer.Option(None, "--purpose", help="training or evaluation (default: evaluation with --policy specialist --deterministic, else training): evaluation episodes are stored but kept out of training unless asked for."),
+        no_store: bool = typer.Option(False, "--no-store", help="Run the episodes and write nothing to the store (prints their returns)."),
         device: str = typer.Option("auto", "--device", help="With --policy sac: " + options.DeviceOption.help),
         threads: int = options.ThreadsOption,
         store: Path = options.StoreOption,
@@ -92,6 +94,13 @@ def register(app: typer.Typer) -> None:
         check_combinations(policy, {"--from-generalist": from_generalist, "--train-iters": train_iters is not None,
                                     "--model": model is not None, "--deterministic": deterministic,
                                     "--distill-iters": distill_iters is not None, "--device": device != "auto"})
+        from sgmorph.store import PURPOSES
+
+        if purpose is None:  # a stored controller measured without noise is an evaluation of its design
+            purpose = "evaluation" if policy == "specialist" and deterministic else "training"
+        options.check_choice(purpose, PURPOSES, "--purpose")
+        if no_store and (video is not None or (policy == "sac" and save)):
+            errors.usage_error("--no-store writes nothing: it cannot go with --video or --policy sac --save (give --no-save)")
         chosen_device = options.use_device(device) if policy == "sac" else None
         if policy != "random":  # a random policy runs no torch: no need to load it
             options.set_threads(threads)
@@ -102,7 +111,7 @@ def register(app: typer.Typer) -> None:
             from sgmorph.rl.specialist_policy import save_collected
             from sgmorph.sim.render import film_episode, video_path
 
-            root = options.store_path(store, write=True)  # before any episode is simulated
+            root = options.store_path(store, write=not no_store)  # before any episode is simulated
             morph = find_family(env, Store(root)).morphology(morphology)
             if video is not None:
                 video_path(video)  # a bad suffix fails before the episodes run
@@ -114,8 +123,9 @@ def register(app: typer.Typer) -> None:
             with output.progress(*columns, hidden=json_out) as bar:
                 acting = build_policy(policy, st, morph, chosen, settings, config, seed, show_distill(bar, config),
                                       chosen_device)
-                result = collect(Store(root), morph, chosen, episodes, acting, seed, progress=show_episodes(bar, episodes),
-                                 flush_every=flush_every, max_steps=max_steps)
+                result = collect(None if no_store else Store(root), morph, chosen, episodes, acting, seed,
+                                 progress=show_episodes(bar, episodes), flush_every=flush_every, max_steps=max_steps,
+                                 purpose=purpose)
                 if policy == "sac" and save:
                     result["model_id"] = save_collected(Store(root), acting, morph,  # type: ignore[arg-type]
                                                         np.asarray(result["design"]), config, result, seed)

@@ -65,9 +65,10 @@ def register(app: typer.Typer) -> None:
         iterations: int = typer.Option(None, "--iterations", min=1, help=f"Graph-SAC updates (default: graph_sac.iterations, {GraphSACConfig().iterations})."),
         resume: bool = typer.Option(False, "--resume", help="Continue the newest generalist of the family (weights and optimiser)."),
         seed: int = typer.Option(None, "--seed", min=0, help="Seed of the batches and the initial weights."),
+        include_evaluation: bool = typer.Option(False, "--include-evaluation", help="Train on the episodes collected with --purpose evaluation too (left out by default)."),
         given: dict[str, Any] | None = None,  # the options of LearnOptions
     ) -> None:
-        """Train the generalist (Graph-SAC) of a family offline on all its stored experience."""
+        """Train the generalist (Graph-SAC) of a family offline on all its stored training experience."""
         from sgmorph.rl.families import train_generalists
 
         common = LearnOptions(**(given or {}))
@@ -85,7 +86,7 @@ def register(app: typer.Typer) -> None:
                     bar.update(tasks[family], completed=it, losses=_losses(metrics))
 
                 return train_generalists(st, env, common.config_file, common.overrides or [], iterations, resume,
-                                         morphology, seed, show, chosen_device)
+                                         morphology, seed, show, chosen_device, include_evaluation)
 
         results = errors.run(work)
         output.print_device(chosen_device)

@@ -1,4 +1,5 @@
-"""Commands about the experience store: `store info|query|validate|compact`."""
+"""Commands about the experience store: `store info|query|validate|compact|merge|delete|
+empty-trash|models|proposals` and `collect`."""
 
 from __future__ import annotations
 
@@ -10,12 +11,9 @@ from typing import Any
 
 import typer
 from rich.markup import escape
-from rich.table import Table
 
 from sgmorph.store import Store, compact, validate
-from sgmorph_cli import errors
-from sgmorph_cli import options
-from sgmorph_cli import output
+from sgmorph_cli import errors, options, output
 
 
 def jsonable(value: Any) -> Any:
@@ -43,12 +41,16 @@ def fmt_value(value: Any) -> str:
 
 
 def _print_rows(rows: list[dict[str, Any]], title: str | None = None) -> None:
-    table = Table(title=title, title_justify="left")
-    for col in rows[0] if rows else []:
-        table.add_column(col, overflow="fold")
-    for row in rows:
-        table.add_row(*(escape(fmt_value(v)) for v in row.values()))
-    output.console.print(table)
+    """Rows as a table that fits the terminal (80 columns where it is not one), see
+    output.fitted_table: headers whole, long values cut short (--json has them whole)."""
+    headers = list(rows[0]) if rows else []
+    cells = [[fmt_value(v) for v in row.values()] for row in rows]
+    output.console.print(output.fitted_table(headers, cells, output.console.width, title))
+
+
+def _when(value: Any) -> str:
+    """A creation time as 'YYYY-MM-DD HH:MM' (UTC), short enough for a table."""
+    return value.strftime("%Y-%m-%d %H:%M") if hasattr(value, "strftime") else fmt_value(value)
 
 
 def _print_report(report: Any, json_out: bool, verb: str) -> None:
@@ -76,13 +78,20 @@ def _print_report(report: Any, json_out: bool, verb: str) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    store_app = typer.Typer(help="Inspect, query, validate and compact the experience store.", no_args_is_help=True)
+    store_app = typer.Typer(help="Inspect, query, validate, compact, merge and edit the experience store.", no_args_is_help=True)
     app.add_typer(store_app, name="store")
 
     @store_app.command("info")
-    def info(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
-        """Episodes, steps, mean and best return and sources per morphology and design."""
-        rows = errors.run(lambda: Store(options.store_path(store), must_exist=True).summary())
+    def info(
+        store: Path = options.StoreOption,
+        by: str = typer.Option("design", "--by", help="Group each morphology's episodes by design, or by policy (the policy, its model and the purpose of the batches)."),
+        json_out: bool = options.JsonOption,
+    ) -> None:
+        """Episodes, steps, mean and best return and sources per morphology and design (or policy)."""
+        from sgmorph.store.store import SUMMARY_GROUPS
+
+        options.check_choice(by, SUMMARY_GROUPS, "--by")
+        rows = errors.run(lambda: Store(options.store_path(store), must_exist=True).summary(by))
         if json_out:
             output.print_json(jsonable(rows))
             return
@@ -129,10 +138,12 @@ def register(app: typer.Typer) -> None:
         store: Path = options.StoreOption,
         fix: bool = typer.Option(False, "--fix", help="Remove leftovers of interrupted writes; move damaged batches to <store>/quarantine/."),
         strict: bool = typer.Option(False, "--strict", help="Count leftovers as problems."),
+        env: str = typer.Option(None, "--env", help="Family name or .json file the store is read with: a stored body that differs from its spec under the same id is a problem (default: each stored family's own spec, where sgmorph finds it by name)."),
         json_out: bool = options.JsonOption,
     ) -> None:
-        """Check every file (schema, page checksums, episodes metadata) and every registered checkpoint; exit 1 on problems."""
-        report = errors.run(lambda: validate(Store(options.store_path(store), must_exist=True), fix=fix, strict=strict))
+        """Check every file (schema, page checksums, episodes metadata), every registered checkpoint and every stored body against its family spec; exit 1 on problems."""
+        report = errors.run(lambda: validate(Store(options.store_path(store), must_exist=True), fix=fix, strict=strict,
+                                             env=env))
         _print_report(report, json_out, "validate")
 
     @store_app.command("compact")
@@ -140,3 +151,90 @@ def register(app: typer.Typer) -> None:
         """Merge small batch files of each morphology atomically and remove leftovers."""
         report = errors.run(lambda: compact(Store(options.store_path(store), must_exist=True)))
         _print_report(report, json_out, "compact")
+
+    @store_app.command("merge")
+    def merge_cmd(
+        sources: list[Path] = typer.Argument(..., help="Stores to merge into --store (other runs, machines, collaborators)."),
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
+    ) -> None:
+        """Copy the episodes and registered models of SRC... into --store; what it holds already is skipped."""
+        from sgmorph.store.merge import merge
+
+        roots = [options.store_path(src) for src in sources]
+        report = errors.run(lambda: merge([Store(r, must_exist=True) for r in roots],
+                                          Store(options.store_path(store, write=True))))
+        if json_out:
+            output.print_json(report.as_dict())
+            return
+        output.console.print(
+            f"merged {len(roots)} store{'s' if len(roots) != 1 else ''} into {options.store_path(store)}: "
+            f"{report.batches} batches ({report.episodes} episodes, {report.steps} steps), {report.models} models, "
+            f"{report.proposals} proposal files copied; {report.skipped_batches} batches, {report.skipped_models} "
+            f"models and {report.skipped_proposals} proposal files it held already", highlight=False, soft_wrap=True)
+
+    @store_app.command("delete")
+    def delete_cmd(
+        where: str = typer.Option(..., "--where", help="SQL condition over the episodes view, e.g. \"policy = 'specialist'\" or \"batch = '...'\"."),
+        dry_run: bool = typer.Option(False, "--dry-run", help="List the episodes it would remove and change nothing."),
+        store: Path = options.StoreOption,
+        json_out: bool = options.JsonOption,
+    ) -> None:
+        """Remove the episodes --where chooses: their batch files go to <store>/trash/ (see store empty-trash)."""
+        from sgmorph.store.edit import delete
+
+        report = errors.run(lambda: delete(Store(options.store_path(store), must_exist=True), where, dry_run))
+        if json_out:
+            output.print_json(jsonable(report.as_dict()))
+            return
+        if report.episodes:
+            _print_rows(report.episodes, title="would remove" if dry_run else "removed")
+        verb = "would remove" if dry_run else "removed"
+        output.console.print(f"{verb} {len(report.episodes)} episodes ({report.steps} steps)"
+                             + ("" if dry_run or not report.episodes else
+                                f"; {len(report.moved)} files moved to {options.store_path(store) / 'trash'}, "
+                                f"{len(report.rewritten)} batch files rewritten without them"),
+                             highlight=False, soft_wrap=True)
+
+    @store_app.command("empty-trash")
+    def empty_trash_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
+        """Delete for good what store delete moved to <store>/trash/."""
+        from sgmorph.store.edit import empty_trash
+
+        files = errors.run(lambda: empty_trash(Store(options.store_path(store), must_exist=True)))
+        if json_out:
+            output.print_json({"ok": True, "deleted": files})
+        else:
+            output.console.print(f"deleted {len(files)} files from the trash", highlight=False)
+
+    @store_app.command("models")
+    def models_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
+        """Registered models: kind, family, parent, iterations, interrupted or not, device, created."""
+        from sgmorph.store.inventory import model_rows
+
+        rows = errors.run(lambda: model_rows(Store(options.store_path(store), must_exist=True)))
+        if json_out:
+            output.print_json(jsonable(rows))
+        elif not rows:
+            output.console.print(f"the store {options.store_path(store)} holds no models", highlight=False)
+        else:
+            _print_rows([{"model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
+                          "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "",
+                          "device": r["device"], "created": _when(r["created_at"])} for r in rows])
+
+    @store_app.command("proposals")
+    def proposals_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
+        """Proposal sets: the model that scored them, their designs, scores and the selected one."""
+        from sgmorph.store.inventory import proposal_sets
+
+        rows = errors.run(lambda: proposal_sets(Store(options.store_path(store), must_exist=True)))
+        if json_out:
+            output.print_json(jsonable(rows))
+        elif not rows:
+            output.console.print(f"the store {options.store_path(store)} holds no proposals", highlight=False)
+        else:
+            _print_rows([{"set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"],
+                          "best": r["best_score"], "worst": r["worst_score"], "selected": r["selected"],
+                          "created": _when(r["created_at"])} for r in rows])
+
+

@@ -376,6 +376,16 @@ def data_support(store: Store, morphology: Morphology, design: np.ndarray) -> di
     return support
 
 
+def within_trust_region(objective: Objective, stored: np.ndarray, radius: float) -> Callable[[np.ndarray], np.ndarray]:
+    """The score the search maximises in a trust region: the objective less trust_penalty of
+    each design's distance to the nearest stored design."""
+    def score(designs: np.ndarray) -> np.ndarray:
+        distance, _ = nearest_distance(objective.space, designs, stored)
+        return objective(designs) - trust_penalty(distance, radius)
+
+    return score
+
+
 def swarm_start(pinned: PinnedSpace, stored: np.ndarray, particles: int, radius: float, seed: int) -> np.ndarray | None:
     """The initial swarm of a trust-region search: the stored designs' free parameters (in
     turn) plus uniform noise of up to `radius`, so that the search starts inside the region."""
@@ -408,14 +418,9 @@ def optimise_pool(
 
         searched = objective.with_precision(search_precision(s.precision, objective.device))
         stored = np.array([r["design"] for r in stored_designs(store, morphology)], dtype=np.float64)
-        score: Callable[[np.ndarray], np.ndarray] = searched
-        start = None
-        if s.trust_region and len(stored):
-            def score(designs: np.ndarray, f: Objective = searched, known: np.ndarray = stored) -> np.ndarray:
-                distance, _ = nearest_distance(f.space, designs, known)
-                return f(designs) - trust_penalty(distance, s.trust_radius)
-
-            start = swarm_start(pinned, stored, s.particles, s.trust_radius, s.seed + k)
+        trusted = s.trust_region and len(stored) > 0
+        score = within_trust_region(searched, stored, s.trust_radius) if trusted else searched
+        start = swarm_start(pinned, stored, s.particles, s.trust_radius, s.seed + k) if trusted else None
         search = optimise_design(score, pinned, s.particles, s.pso_iters, s.seed + k, tick, s.boundary, start)
         values = objective.evaluate(search.design[None])
         candidates.append(Candidate(morphology, search.design, float(values.score[0]), float(values.uncertainty[0]),

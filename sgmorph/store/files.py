@@ -21,7 +21,9 @@ import json
 import os
 import re
 import secrets
+import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
@@ -108,6 +110,62 @@ def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes
         os.rename(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+def copy_file_atomic(src: Path, path: Path) -> None:
+    """Copy `src` byte for byte to `path` as write_parquet_atomic writes: temporary file, fsync,
+    rename, fsync of the folder, so that `path` appears only complete. Refuses to replace a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
+    try:
+        shutil.copyfile(src, tmp)  # in the kernel where it can (sendfile)
+        with open(tmp, "rb") as sink:
+            os.fsync(sink.fileno())
+        if path.exists():
+            raise StoreError(f"{path}: already exists; store files are never replaced")
+        os.rename(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+def copy_files_atomic(pairs: list[tuple[Path, Path]], workers: int = 4) -> None:
+    """copy_file_atomic of many (source, path) pairs: the bytes copied and fsynced in parallel
+    (a disk serves several flushes at once), then each file renamed into place (never over a
+    file) and each folder fsynced once. A crash leaves temporary files, or some files in place."""
+    if not pairs:
+        return
+    tmps = [path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}") for _, path in pairs]
+
+    def one(k: int) -> None:
+        src, path = pairs[k]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, tmps[k])
+        with open(tmps[k], "rb") as f:
+            os.fsync(f.fileno())
+
+    try:
+        with ThreadPoolExecutor(max(1, min(workers, len(pairs)))) as pool:
+            list(pool.map(one, range(len(pairs))))
+        for tmp, (_, path) in zip(tmps, pairs):
+            if path.exists():
+                raise StoreError(f"{path}: already exists; store files are never replaced")
+            os.rename(tmp, path)
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+    for folder in sorted({path.parent for _, path in pairs}):
+        fsync_dir(folder)
+
+
+def move_to(path: Path, dest: Path) -> None:
+    """Rename `path` to `dest` (same file system: the store's trash or quarantine), durably."""
+    if os.path.lexists(dest):
+        raise StoreError(f"{dest}: exists already; cannot move {path} there")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(path, dest)
+    fsync_dir(dest.parent)
     fsync_dir(path.parent)
 
 

@@ -7,6 +7,7 @@ steps files whose episodes are all filtered out are not read.
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from datetime import datetime
@@ -23,7 +24,12 @@ from sgmorph.nn.device import to_device
 from sgmorph.store.episode import GLOBAL_DIM, NODE_DIM
 from sgmorph.store.files import open_parquet, reading
 from sgmorph.store.listing import Partition
+from sgmorph.store.provenance import DEFAULT_PURPOSE
 from sgmorph.store.schema import check_version
+
+class NothingMatches(StoreError):
+    """The filters of a load leave no episode of the morphology (all evaluation ones, say)."""
+
 
 STEP_COLUMNS = (
     "observation.global",
@@ -86,7 +92,13 @@ def _as_ns(value: datetime | int | None) -> pa.Scalar | None:
     return pa.scalar(int(value), pa.timestamp("ns", tz="UTC"))
 
 
-FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "created_at", "until": "created_at"}
+FILTER_COLUMNS = {"design_ids": "design_id", "source": "source", "since": "created_at", "until": "created_at",
+                  "purpose": "provenance"}
+
+
+def purposes(provenance: pa.ChunkedArray) -> list[str]:
+    """The purpose of each episode from its provenance JSON ("training" where it has none)."""
+    return [json.loads(text or "{}").get("purpose", DEFAULT_PURPOSE) for text in provenance.to_pylist()]
 
 
 def _read(path: Path, table: str, columns: list[str]) -> pa.Table:
@@ -107,6 +119,7 @@ def _keep(table: pa.Table, filters: dict[str, Any]) -> np.ndarray | None:
         "source": lambda v: pc.equal(table["source"], v),
         "since": lambda v: pc.greater_equal(table["created_at"], _as_ns(v)),
         "until": lambda v: pc.less(table["created_at"], _as_ns(v)),
+        "purpose": lambda v: pa.array([p == v for p in purposes(table["provenance"])], pa.bool_()),
     }
     for name, value in filters.items():
         if value is not None:
@@ -147,7 +160,7 @@ def load_partition(part: Partition, num_nodes: int, **filters: Any) -> Transitio
         steps_parts.append(table)
         designs.append(design)
     if not steps_parts:
-        raise StoreError(f"no stored transitions of {part.family}/{part.morphology} match the filters")
+        raise NothingMatches(f"no stored transitions of {part.family}/{part.morphology} match the filters")
     table = pa.concat_tables(steps_parts)
     m, n = table.num_rows, num_nodes
     return Transitions(
@@ -167,7 +180,7 @@ def start_states_of(part: Partition, num_nodes: int, **filters: Any) -> tuple[to
     """(s0_global [E, 5], s0_nodes [E, N, 2]) of the kept episodes of one partition."""
     chosen = read_episodes(part, ["start.observation.global", "start.observation.nodes"], **filters)
     if not chosen:
-        raise StoreError(f"no stored episodes of {part.family}/{part.morphology} match the filters")
+        raise NothingMatches(f"no stored episodes of {part.family}/{part.morphology} match the filters")
     table = pa.concat_tables([meta if keep is None else meta.filter(pa.array(keep)) for _, meta, keep in chosen])
     e = table.num_rows
     g = table["start.observation.global"].combine_chunks().flatten().to_numpy()
