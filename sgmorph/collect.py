@@ -10,7 +10,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
-from sgmorph.design.measures import best_episodic_return
+from sgmorph.measures import best_episodic_return
 from sgmorph.interrupts import Aborted, Interrupted, whole
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.sim import EPISODE_STEPS, MorphEnv

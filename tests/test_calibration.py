@@ -13,7 +13,8 @@ from scipy.stats import spearmanr
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.design.calibration import calibrate, rank_agreement, stored_evaluations
-from sgmorph.design.measures import EVALUATION, best_episodic_return, evaluation_return, purpose_of
+from sgmorph.measures import best_episodic_return, evaluation_return
+from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
 from sgmorph.morphology import load_family
@@ -38,8 +39,6 @@ def test_the_two_measures_are_what_their_names_say():
     assert best_episodic_return([1.0, 2.0, 6.0]) == 6.0
     with pytest.raises(ValueError):
         evaluation_return([])
-    assert purpose_of('{"purpose": "evaluation"}') == EVALUATION
-    assert purpose_of('{"command": "collect"}') == "training" and purpose_of(None) == "training"
 
 
 def test_within_graph_rho_is_not_fooled_by_graph_offsets():
@@ -109,13 +108,12 @@ def test_calibrate_reads_evaluation_returns_from_a_real_store(tmp_path):
     designs = m.design_space.sample(6, seed=0)
     for k, d in enumerate(designs):
         collect(store, m, d, episodes=2, policy=RandomPolicy(m.dof, seed=k), seed=k, max_steps=6)
-        evaluator = RandomPolicy(m.dof, seed=100 + k)
-        evaluator.provenance = {"purpose": EVALUATION}  # type: ignore[attr-defined]
-        collect(store, m, d, episodes=2 if k else 1, policy=evaluator, seed=100 + k, max_steps=6)
-    rows = store.query("SELECT design_id, \"return\", provenance FROM episodes")
+        collect(store, m, d, episodes=2 if k else 1, policy=RandomPolicy(m.dof, seed=100 + k), seed=100 + k,
+                max_steps=6, purpose=EVALUATION)
+    rows = store.query(f'SELECT design_id, "return", {PURPOSE_SQL} AS purpose FROM episodes')
     evaluations: dict[str, list[float]] = {}
     for r in rows:
-        if purpose_of(r["provenance"]) == EVALUATION:
+        if r["purpose"] == EVALUATION:
             evaluations.setdefault(r["design_id"], []).append(r["return"])
     by_design = {tuple(round(v, 6) for v in r["design"]): evaluation_return(evaluations[r["design_id"]])
                  for r in store.designs("halfcheetah", "hc2")}

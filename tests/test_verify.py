@@ -12,7 +12,8 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, collect
-from sgmorph.design.measures import EVALUATION, evaluation_return, purpose_of
+from sgmorph.measures import evaluation_return
+from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
 from sgmorph.design.verify import VERIFY_DIR, Budget, VerifyError, control_designs, job_key
 from sgmorph.morphology import load_family
 from sgmorph.store import Store
@@ -70,9 +71,9 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
             assert d["design"] == pytest.approx(control_designs(m, 1, 0)[0].tolist())
         # the achieved value is the evaluation return of the stored deterministic episodes
         job = Store(root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest() / job_key(m.id, d["design"], 0))
-        episodes = job.query('SELECT "return", num_steps, provenance FROM episodes')
-        evaluation = [e for e in episodes if purpose_of(e["provenance"]) == EVALUATION]
-        training = [e for e in episodes if purpose_of(e["provenance"]) != EVALUATION]
+        episodes = job.query(f'SELECT "return", num_steps, {PURPOSE_SQL} AS purpose FROM episodes')
+        evaluation = [e for e in episodes if e["purpose"] == EVALUATION]
+        training = [e for e in episodes if e["purpose"] != EVALUATION]
         assert len(evaluation) == 2 and len(training) == 2
         assert d["achieved"] == pytest.approx(evaluation_return([e["return"] for e in evaluation]))
         assert all(e["num_steps"] <= 8 for e in episodes)

@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from sgmorph.design.measures import PURPOSE_SQL, TRAINING, best_episodic_return
+from sgmorph.measures import best_episodic_return
+from sgmorph.store.provenance import PURPOSE_SQL, TRAINING
 from sgmorph.store.catalog import sql_str
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import optimise_design

@@ -1,6 +1,6 @@
 """What a co-adaptation run found, read from its store: per cycle the design built, its
 episodic returns in order, and its performance: the paper's best episodic return
-(sgmorph.design.measures.best_episodic_return, as its GNN-predictor dataset and Fig. 3 use it)."""
+(sgmorph.measures.best_episodic_return, as its GNN-predictor dataset and Fig. 3 use it)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from sgmorph.coadapt.plan import (
     EPISODE_STRIDE, RUN_DEVICES, RUN_FILE, RunError, RunSpec, cycle_at, cycle_of_seed, num_cycles, read_run_file,
     recorded_choices,
 )
-from sgmorph.design.measures import best_episodic_return
+from sgmorph.measures import best_episodic_return
 from sgmorph.errors import UnknownMorphologyError
 from sgmorph.morphology import find_family
 from sgmorph.outputs import write_text_atomic

@@ -2,7 +2,7 @@
 stored designs the way their evaluation returns order them?
 
 The calibration of `propose` is *in-sample*: Spearman's ρ between the score under the
-current generalist and the evaluation return (sgmorph.design.measures) of every stored
+current generalist and the evaluation return (sgmorph.measures) of every stored
 design with at least `min_episodes` evaluation episodes, over all of them and within graphs
 (the mean over graphs with at least MIN_DESIGNS_PER_GRAPH such designs; ordering graphs by
 their number of joints alone can make the overall ρ look good), each with a bootstrap
@@ -19,7 +19,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from sgmorph.config import DEFAULT_MIN_EVALUATIONS
-from sgmorph.design.measures import EVALUATION, PURPOSE_SQL, evaluation_return
+from sgmorph.measures import evaluation_return
+from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
 from sgmorph.design.stats import Interval, bootstrap_interval, rank_correlation, within_graph_correlation
 from sgmorph.design.trust import MIN_DESIGNS, verdict
 from sgmorph.morphology import Morphology

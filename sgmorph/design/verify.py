@@ -6,7 +6,7 @@ Every proposed design of a proposal set (or every given design) is trained from 
 with no transfer from the generalist, next to `controls` random designs of the same graph,
 all under one budget (`Budget`: training episodes, SAC updates per episode, steps per
 episode) and with each training seed. Each trained design is then measured by its
-evaluation return (sgmorph.design.measures): the mean of `eval_episodes` deterministic
+evaluation return (sgmorph.measures): the mean of `eval_episodes` deterministic
 episodes. A pair is (proposal, one of its controls, one seed); the proposal wins a pair when
 it achieves more.
 
@@ -30,7 +30,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from sgmorph.design.measures import EVALUATION, TRAINING, evaluation_return
+from sgmorph.measures import evaluation_return
+from sgmorph.store.provenance import EVALUATION, TRAINING
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
 from sgmorph.errors import SgmorphError
@@ -119,7 +120,7 @@ class _Deterministic:
 
     def __init__(self, specialist: Any) -> None:
         self.specialist = specialist
-        self.provenance = {"purpose": EVALUATION, "deterministic": True}
+        self.provenance = {"deterministic": True}
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         import torch
@@ -160,19 +161,18 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     config = LearningConfig()
     specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device)
     policy = SpecialistPolicy(specialist, job.budget.updates, job.seed)
-    policy.provenance = {"purpose": TRAINING}  # type: ignore[attr-defined]
 
     def tick(event: dict[str, Any]) -> None:
         if report is not None:
             report({"run": job.key, "event": "episode", "episode": event["episode"], "return": event["return"]})
 
     trained = collect(store, morphology, x, job.budget.episodes, policy, seed=job.seed * 1000,
-                      progress=tick, flush_every=job.budget.episodes, max_steps=job.budget.max_steps)
+                      progress=tick, flush_every=job.budget.episodes, max_steps=job.budget.max_steps, purpose=TRAINING)
     specialist.actor.eval()
     returns: list[float] = []
     evaluated = collect(store, morphology, x, job.budget.eval_episodes, _Deterministic(specialist),
                         seed=EVAL_SEED_BASE + job.seed * 1000, progress=lambda e: returns.append(float(e["return"])),
-                        flush_every=job.budget.eval_episodes, max_steps=job.budget.max_steps)
+                        flush_every=job.budget.eval_episodes, max_steps=job.budget.max_steps, purpose=EVALUATION)
     result = {"key": job.key, "morphology": job.morphology, "design": list(job.design), "seed": job.seed,
               "achieved": evaluation_return(returns), "eval_returns": returns,
               "train_mean_return": trained["mean_return"], "steps": trained["steps"] + evaluated["steps"]}

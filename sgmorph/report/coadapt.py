@@ -9,7 +9,7 @@ episodes_<env>_<method>.png (episodic returns with design switches marked, one p
 seed), prospective_<env>_<method>.png (the advisor's score of each exploitation design when
 it was chosen against the performance that design then achieved) and summary.md (tables,
 prospective ρ, top-3 designs per method). A design's performance is its best episodic
-return (sgmorph.design.measures.best_episodic_return); "method" is a curve of runs that differ
+return (sgmorph.measures.best_episodic_return); "method" is a curve of runs that differ
 only in their seed (summary.group_runs).
 """
 

@@ -27,7 +27,10 @@ from sgmorph.errors import StoreError
 PURPOSES = ("training", "evaluation")
 """Why a batch was collected. Evaluation episodes (a stored policy measured, say) are kept out
 of training unless asked for."""
-DEFAULT_PURPOSE = "training"
+TRAINING, EVALUATION = PURPOSES
+DEFAULT_PURPOSE = TRAINING
+PURPOSE_SQL = f"coalesce(json_extract_string(provenance, '$.purpose'), '{DEFAULT_PURPOSE}')"
+"""An episode's purpose in SQL over the store's `episodes` view."""
 POLICY_KINDS = ("random", "sac", "specialist", "generalist", "import")
 
 

@@ -37,7 +37,8 @@ from sgmorph.store.files import (
     writers_lock,
 )
 from sgmorph.store.listing import Listing, Partition, list_store
-from sgmorph.store.provenance import DEFAULT_PURPOSE, check_purpose
+from sgmorph.measures import best_episodic_return, evaluation_return
+from sgmorph.store.provenance import DEFAULT_PURPOSE, EVALUATION, PURPOSE_SQL, check_purpose
 from sgmorph.store.schema import table_schema
 
 T = TypeVar("T")
@@ -283,15 +284,10 @@ class Store:
         return self.query(f"SELECT * FROM morphologies {where} ORDER BY created_at DESC, morphology")
 
     def designs(self, family: str, morphology_id: str) -> list[dict[str, Any]]:
-        """One dict per stored design of a morphology: design_id, design, episodes, steps,
-        mean_return, best_return, sources — best mean return first."""
-        return self.query(
-            "SELECT design_id, any_value(design) AS design, count(*) AS episodes, sum(num_steps)::BIGINT AS steps, "
-            'avg("return") AS mean_return, max("return") AS best_return, '
-            "list(DISTINCT source ORDER BY source) AS sources FROM episodes "
-            f"WHERE family = {sql_str(family)} AND morphology = {sql_str(morphology_id)} "
-            "GROUP BY design_id ORDER BY mean_return DESC, design_id"
-        )
+        """One dict per stored design of a morphology, as summary() has it (design_id, design,
+        episodes, steps, mean and best training return, evaluation return, sources), best mean
+        training return first."""
+        return self._design_rows(f"WHERE family = {sql_str(family)} AND morphology = {sql_str(morphology_id)}")
 
     def summary(self, by: str = "design") -> list[dict[str, Any]]:
         """Per morphology and design (by="design") or per morphology and policy (by="policy":
@@ -303,14 +299,30 @@ class Store:
             return self.query(
                 "SELECT family, morphology, coalesce(json_extract_string(provenance, '$.policy.kind'), policy) AS policy, "
                 "json_extract_string(provenance, '$.policy.model_id') AS model_id, "
-                f"coalesce(json_extract_string(provenance, '$.purpose'), '{DEFAULT_PURPOSE}') AS purpose, "
+                f"{PURPOSE_SQL} AS purpose, "
                 'count(*) AS episodes, sum(num_steps)::BIGINT AS steps, avg("return") AS mean_return, '
-                'max("return") AS best_return, list(DISTINCT source ORDER BY source) AS sources FROM episodes '
+                'max("return") AS max_return, list(DISTINCT source ORDER BY source) AS sources FROM episodes '
                 "GROUP BY ALL ORDER BY family, morphology, policy, model_id NULLS FIRST, purpose"
             )
-        return self.query(
+        return self._design_rows("")
+
+    def _design_rows(self, where: str) -> list[dict[str, Any]]:
+        """Per family, morphology and design of the episodes `where` selects: episodes, steps, the
+        mean and best return of its training episodes (best: the paper's best episodic return),
+        its evaluation return and number of evaluation episodes (sgmorph.measures), sources."""
+        rows = self.query(
             "SELECT family, morphology, design_id, any_value(design) AS design, count(*) AS episodes, "
-            'sum(num_steps)::BIGINT AS steps, avg("return") AS mean_return, max("return") AS best_return, '
-            "list(DISTINCT source ORDER BY source) AS sources FROM episodes GROUP BY ALL "
-            "ORDER BY family, morphology, mean_return DESC"
+            f"sum(num_steps)::BIGINT AS steps, list(\"return\") FILTER ({PURPOSE_SQL} <> '{EVALUATION}') AS trained, "
+            f"list(\"return\") FILTER ({PURPOSE_SQL} = '{EVALUATION}') AS evaluated, "
+            f"list(DISTINCT source ORDER BY source) AS sources FROM episodes {where} GROUP BY ALL"
         )
+        out = []
+        for r in rows:
+            trained, evaluated = r.pop("trained") or [], r.pop("evaluated") or []
+            out.append({**r, "mean_return": float(np.mean(trained)) if trained else None,
+                        "best_return": best_episodic_return(trained) if trained else None,
+                        "evaluation_return": evaluation_return(evaluated) if evaluated else None,
+                        "evaluations": len(evaluated)})
+        return sorted(out, key=lambda r: (r["family"], r["morphology"],
+                                          -(r["mean_return"] if r["mean_return"] is not None else -np.inf),
+                                          r["design_id"]))

@@ -10,21 +10,14 @@
   dataset).
 
 Evaluation episodes are stored with the purpose "evaluation" in their provenance
-(`EVALUATION`); training skips them unless asked.
+(sgmorph.store.provenance); training skips them unless asked.
 """
 
 from __future__ import annotations
 
-import json
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
-
-EVALUATION = "evaluation"
-"""The purpose of deterministic evaluation episodes (the provenance key `purpose`)."""
-TRAINING = "training"
-"""The purpose of every other episode (also of episodes stored without a purpose)."""
-
 
 def evaluation_return(returns: Sequence[float]) -> float:
     """A design's evaluation return: the mean return of its deterministic evaluation episodes."""
@@ -38,19 +31,3 @@ def best_episodic_return(returns: Sequence[float]) -> float:
     if len(returns) == 0:
         raise ValueError("a best episodic return needs at least one episode")
     return float(np.max(np.asarray(returns, dtype=np.float64)))
-
-
-def purpose_of(provenance: str | dict[str, Any] | None) -> str:
-    """The purpose recorded in an episode's provenance (JSON text or dict); TRAINING if none."""
-    if isinstance(provenance, str):
-        try:
-            provenance = json.loads(provenance)
-        except json.JSONDecodeError:
-            return TRAINING
-    if not isinstance(provenance, dict):
-        return TRAINING
-    return str(provenance.get("purpose") or TRAINING)
-
-
-PURPOSE_SQL = "coalesce(json_extract_string(provenance, '$.purpose'), 'training')"
-"""The purpose of an episode in SQL over the store's `episodes` view."""
