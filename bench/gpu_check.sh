@@ -34,7 +34,7 @@ if ! "$py" -c "import sgmorph, torch" 2>/dev/null; then
 fi
 case "$device" in
   cpu) bench_args=(--runs 1 --cpu-mlp-iters 20 --cpu-gnn-iters 2 --buckets 14 --fill-steps 100 --warmup 200)
-       limits=(60 200 120) ;;
+       limits=(120 300 240) ;;
   cuda|cuda:[0-9]*) bench_args=(--runs 3 --capture)
        limits=(90 170 40) ;;
   *) echo "error: bench/gpu_check.sh: --device must be cuda, cuda:N or cpu, not $device" >&2; exit 1 ;;

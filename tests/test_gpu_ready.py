@@ -50,32 +50,50 @@ def test_a_paper_scale_replay_finds_its_batch_layouts_cached() -> None:
     replay = GraphReplay([bucket(m, m.design_space.sample(seed=k), 4, g) for k, m in enumerate(morphologies)])
     c = GraphSACConfig()
 
-    def layout(picks: list[int]) -> tuple:
-        return tuple((replay.buckets[i].graph, c.batch_per_graph) for i in picks)
+    def layout(current: int, rng: random.Random) -> tuple:
+        """The layout of the batch sample() makes: the buckets choose() draws, ordered by_graph."""
+        chosen = replay.choose(c.graphs_per_batch, current, rng)
+        return tuple((replay.buckets[chosen[k]].graph, c.batch_per_graph) for k in replay.by_graph(chosen))
 
-    for seed in range(20):  # a batch is laid out as draw orders its buckets
+    for seed in range(20):
         t = replay.sample(c.batch_per_graph, c.graphs_per_batch, current=seed, rng=random.Random(seed))
-        assert t.batch.structure.layout == layout(replay.draw(c.graphs_per_batch, seed, random.Random(seed)))
+        assert t.batch.structure.layout == layout(seed, random.Random(seed))
     graph_structure.cache_clear()
     for update in range(20_000):  # the current design changes every 100 updates, as one per episode
-        graph_structure(layout(replay.draw(c.graphs_per_batch, (update // 100) % PAPER_BUCKETS, rng)))
+        graph_structure(layout((update // 100) % PAPER_BUCKETS, rng))
     info = graph_structure.cache_info()
     assert info.maxsize == 512
     assert info.hits / (info.hits + info.misses) >= 0.95, info
 
 
-def test_a_batch_mixes_the_buckets_drawn_grouped_by_graph() -> None:
+def test_a_batch_holds_the_rows_drawn_grouped_by_graph() -> None:
     family, g = load_family("halfcheetah"), torch.Generator().manual_seed(1)
     hc2, hc6 = family.morphology("hc2"), family.morphology("hc6")
-    buckets = [bucket(m, m.design_space.sample(seed=k), 4, g) for k, m in enumerate((hc6, hc2, hc6, hc2))]
+    buckets = [bucket(m, m.design_space.sample(seed=k), 50, g) for k, m in enumerate((hc6, hc2, hc6, hc2))]
     replay = GraphReplay(buckets)
+    assert replay.by_graph([1, 0, 3, 2]) == [1, 3, 0, 2]  # hc6 (first among the buckets), then hc2
     for seed in range(5):
-        assert sorted(replay.draw(4, 3, random.Random(seed))) == [0, 1, 2, 3]
-        t = replay.sample(3, 4, current=3, rng=random.Random(seed))
+        t = replay.sample(3, 4, current=3, rng=random.Random(seed), generator=torch.Generator().manual_seed(seed))
         assert [graph for graph, _ in t.batch.structure.layout] == [hc6.graph, hc6.graph, hc2.graph, hc2.graph]
-        rewards = t.reward.reshape(4, 3)
-        assert {b.key for b in buckets} == {next(b.key for b in buckets if set(r.tolist()) <= set(b.reward.tolist()))
-                                            for r in rewards}  # every bucket, once
+        chosen, rows = replay.choose(4, 3, random.Random(seed)), torch.Generator().manual_seed(seed)
+        idx = [torch.randint(len(buckets[i]), (3,), generator=rows) for i in chosen]  # drawn in the order chosen
+        expected = torch.cat([buckets[chosen[k]].reward[idx[k]] for k in replay.by_graph(chosen)])
+        torch.testing.assert_close(t.reward, expected, rtol=0, atol=0)
+
+
+def test_designs_scored_then_ascended_on_the_same_layout() -> None:
+    hc3 = load_family("halfcheetah").morphology("hc3b")
+    torch.manual_seed(0)
+    generalist = Generalist(hc3.design_space.params_per_node, SMALL)
+    g = torch.Generator().manual_seed(0)
+    objective = Objective(generalist, hc3, torch.randn(16, 5, generator=g), torch.randn(16, hc3.dof, 2, generator=g))
+    designs = hc3.design_space.sample(4, seed=0)
+    graph_structure.cache_clear()
+    scores = objective.evaluate(designs).score  # 4 designs x 16 states under inference mode: the ascent's layout
+    result = gradient_ascent(objective, PinnedSpace(hc3.design_space, {}), starts=4, steps=3, lr=0.05)
+    assert graph_structure.cache_info().hits > 0  # the ascent met the layout cached by the scores
+    assert np.isfinite(scores).all() and np.isfinite(result.final_scores).all()
+    assert not np.allclose(result.finals, result.finals[0])
 
 
 @pytest.fixture

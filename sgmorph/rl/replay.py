@@ -156,10 +156,10 @@ class GraphReplay:
             chosen += others + rng.choices(range(len(self.buckets)), k=need - len(others))
         return chosen
 
-    def draw(self, count: int, current: int | None, rng: random.Random) -> list[int]:
-        """The buckets of one batch in the batch's order: choose's, ordered by graph (stable:
-        in the order drawn within a graph)."""
-        return sorted(self.choose(count, current, rng), key=self._graph_rank.__getitem__)
+    def by_graph(self, chosen: Sequence[int]) -> list[int]:
+        """The positions in `chosen` (bucket indices) in the order of a batch's groups: by
+        graph, and in the order chosen within a graph."""
+        return sorted(range(len(chosen)), key=lambda k: self._graph_rank[chosen[k]])
 
     def sample(
         self,
@@ -169,14 +169,16 @@ class GraphReplay:
         rng: random.Random | None = None,
         generator: torch.Generator | None = None,
     ) -> GraphTransitions:
-        """`per_bucket` random transitions from each of `buckets` buckets (draw), as one
-        GraphTransitions with its groups ordered by graph; the buckets are chosen on the host (`rng`),
-        the rows on the buckets' device (`generator` is on that device), so no index crosses
-        between them."""
+        """`per_bucket` random transitions from each of `buckets` buckets (choose), as one
+        GraphTransitions with its groups ordered by graph (by_graph); the buckets are chosen on
+        the host (`rng`), the rows on the buckets' device (`generator` is on that device, the
+        rows drawn in the order the buckets were chosen), so no index crosses between them."""
         rng = rng or random.Random()
-        picks = [self.buckets[i] for i in self.draw(buckets, current, rng)]
+        chosen = self.choose(buckets, current, rng)
+        picks = [self.buckets[i] for i in chosen]
         idx = [torch.randint(len(b), (per_bucket,), generator=generator, device=b.device) for b in picks]
-        return transitions_of(picks, idx)
+        order = self.by_graph(chosen)
+        return transitions_of([picks[k] for k in order], [idx[k] for k in order])
 
 
 def transitions_of(buckets: Sequence[Bucket], idx: Sequence[Tensor]) -> GraphTransitions:
