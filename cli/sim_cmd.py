@@ -26,7 +26,8 @@ def resolve_design(morphology: Morphology, text: str, seed: int | None) -> list[
 
 
 def envs_json(families: list[Family]) -> list[dict]:
-    """The `envs --json` shape of DESIGN.md, with each node's joint (`joints`, Morphology.joints)."""
+    """The `envs --json` document (docs/cli.md, schemas/cli/envs.schema.json), with each node's
+    joint (`joints`, Morphology.joints)."""
     out = []
     for fam in families:
         out.append(

@@ -1,4 +1,4 @@
-"""The small things of the command line a user meets (issue 17): --version, help that shows
+"""The small things of the command line a user meets: --version, help that shows
 flags as flags and --debug everywhere, --threads on every learning command reaching torch,
 the README's import from any directory, and gymnasium.make of every shipped family."""
 

@@ -1,4 +1,4 @@
-"""Co-adaptation (issue 7): the plan, a micro run of every method, the GNN prior and the predictor."""
+"""Co-adaptation: the plan, a micro run of every method, the GNN prior and the predictor."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The same updates, objective, checkpoints and co-adaptation on a CUDA GPU (issue 18). Runs only
+"""The same updates, objective, checkpoints and co-adaptation on a CUDA GPU. Runs only
 where torch sees a CUDA device; the CPU path is the same code with device="cpu" (test_device.py).
 The update loops run under torch's sync debug mode: an operation that makes the host wait for
 the GPU inside them is an error."""

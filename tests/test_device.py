@@ -1,4 +1,4 @@
-"""--device (issue 18) on the CPU: the setting resolves or is refused before any work, the device
+"""--device on the CPU: the setting resolves or is refused before any work, the device
 is recorded, checkpoints round-trip through device-aware loading, and update loops that read
 their losses from the device once report the losses of reading them after every update."""
 

@@ -1,4 +1,4 @@
-"""Import as labs record (issue 17, item 2): duplicates by content, position targets through a
+"""Import as labs record: duplicates by content, position targets through a
 PD law, joint angles outside the motor range, the time source in errors, the joints that
 `envs` lists, and the worked examples of docs/importing.md."""
 

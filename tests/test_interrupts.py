@@ -1,4 +1,4 @@
-"""Ctrl-C says what it kept (issue 16, row 5): a real SIGINT sent to a real `sgmorph` process
+"""Ctrl-C says what it kept: a real SIGINT sent to a real `sgmorph` process
 while it works, then the exit status, the line it printed and the store it left."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A family that does not ship with sgmorph (issue 17, item 1): once collected from its JSON
+"""A family that does not ship with sgmorph: once collected from its JSON
 file, every command on the store knows it by name, from the spec the store keeps."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Checks before work (issue 16, rows 3, 4, 9, 10): a bad store, runs or output path, a file
+"""Checks before work: a bad store, runs or output path, a file
 that is not UTF-8 text, a float that is not a number, an env asked for what it cannot do. Each
 is one line with the right exit status, before any episode is simulated, and writes nothing."""
 
@@ -132,7 +132,7 @@ def test_a_folder_is_checked_without_leaving_anything(tmp_path: Path, robot_png:
     check_folder("/proc", "store")  # reading it is fine
 
 
-# -- row 4: files that are not UTF-8 text ---------------------------------------------------
+# -- files that are not UTF-8 text ---------------------------------------------------
 
 def test_a_config_that_is_not_text_is_one_line(runner: CliRunner, tmp_path: Path, trained_store: Path) -> None:
     config = tmp_path / "bin.yaml"
@@ -167,7 +167,7 @@ def test_a_checkpoint_description_that_is_not_text_is_one_line(runner: CliRunner
     assert len(Store(trained_store).models()) == 1
 
 
-# -- row 9: NaN and infinity in float options -------------------------------------------------
+# -- NaN and infinity in float options -------------------------------------------------
 
 def float_options() -> list[tuple[str, str]]:
     """(command path, option) of every float option of the app."""
@@ -216,7 +216,7 @@ def test_a_finite_float_passes_and_the_bad_one_is_named(runner: CliRunner, tmp_p
     assert "'--gnn-start-fraction': must be a finite number, not nan" in line
 
 
-# -- row 10: the env refuses what it cannot do ------------------------------------------------
+# -- the env refuses what it cannot do ------------------------------------------------
 
 @pytest.mark.parametrize("mode", ["human", "rgb", "ansi"])
 def test_env_refuses_a_render_mode_it_does_not_have(mode: str) -> None:

@@ -1,4 +1,4 @@
-"""Nothing corrupted silently (issue 16): damaged steps files, damaged or missing checkpoints,
+"""Nothing corrupted silently: damaged steps files, damaged or missing checkpoints,
 a folder in a file's place, non-finite JSON, huge and endless query results.
 
 Every case uses a real store of real Parquet files and the real `sgmorph` commands."""
@@ -72,7 +72,7 @@ def _one_line(result: Result, expected: str, code: int = 1) -> None:
     assert result.output.strip().splitlines() == [expected]
 
 
-# -- row 1: flipped bytes in a steps file ----------------------------------------------------
+# -- flipped bytes in a steps file ----------------------------------------------------
 
 def test_a_byte_flip_is_seen_by_validate_reads_and_compact(root: Path, runner: CliRunner) -> None:
     path = _steps(root)[0]
@@ -124,7 +124,7 @@ def test_reads_before_the_damage_are_unchanged(root: Path) -> None:
     assert Store(root).query("SELECT count(*) AS n FROM episodes") == [{"n": 6}]
 
 
-# -- row 2: registered checkpoints ----------------------------------------------------------
+# -- registered checkpoints ----------------------------------------------------------
 
 def _register(root: Path) -> Path:
     config = LearningConfig.from_dict({"sac": {"hidden": [8]}})
@@ -172,7 +172,7 @@ def test_a_checkpoint_registered_without_a_hash_is_noted(root: Path) -> None:
                                           "its files are present and complete, changes to them cannot be detected"]
 
 
-# -- row 6: JSON without NaN -----------------------------------------------------------------
+# -- JSON without NaN -----------------------------------------------------------------
 
 def test_json_has_null_for_nan_and_infinity(root: Path, runner: CliRunner) -> None:
     sql = "SELECT 'nan'::double AS a, 'inf'::double AS b, '-inf'::float AS c, [1.5, 'nan'::double] AS d"
@@ -185,7 +185,7 @@ def test_json_has_null_for_nan_and_infinity(root: Path, runner: CliRunner) -> No
     assert json.loads(result.stdout, parse_constant=refuse) == [{"a": None, "b": None, "c": None, "d": [1.5, None]}]
 
 
-# -- row 7: big and endless query results -----------------------------------------------------
+# -- big and endless query results -----------------------------------------------------
 
 def test_the_table_view_is_capped_and_says_how_many_rows_are_left_out(root: Path, runner: CliRunner) -> None:
     sql = "SELECT frame_index, reward FROM steps"
@@ -223,7 +223,7 @@ def test_a_query_stops_at_its_timeout(root: Path, runner: CliRunner, tmp_path: P
     assert runner.invoke(app, ["store", "query", "SELECT 1", "--timeout", "nan", "--store", str(root)]).exit_code == 2
 
 
-# -- row 8: a folder where a Parquet file belongs -----------------------------------------------
+# -- a folder where a Parquet file belongs -----------------------------------------------
 
 @pytest.mark.parametrize("table", ["episodes", "steps"])
 def test_a_folder_in_place_of_a_file_is_one_line(root: Path, runner: CliRunner, table: str) -> None:

@@ -1,4 +1,4 @@
-"""The store is readable by others as docs/store.md says (issue 16, row 11): its recipes for
+"""The store is readable by others as docs/store.md says: its recipes for
 pandas, polars, DuckDB and pyarrow, run as written, read exactly the committed transitions
 of one morphology and the committed episodes of all, on a store with more than one
 morphology, an uncommitted steps file and the leftovers of an interrupted compaction."""

@@ -1,4 +1,4 @@
-"""`sgmorph sweep` (issue 18): runs of a product of methods × seeds in a local pool and under a
+"""`sgmorph sweep`: runs of a product of methods × seeds in a local pool and under a
 real local Ray, each the run `coadapt` makes; resumable after SIGKILL without duplicate
 episodes; a failing run is reported and does not stop the others."""
 

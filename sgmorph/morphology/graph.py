@@ -302,7 +302,7 @@ class Morphology:
         """Export the graph to a DGL graph: edge features in edata['direction'] and edata['mount_offset'],
         the body layout f^i in ndata['body'].
 
-        DGL is optional (see DESIGN.md); it is imported only here.
+        DGL is optional (it is no dependency of sgmorph); it is imported only here.
         """
         try:
             import dgl  # type: ignore[import-not-found]

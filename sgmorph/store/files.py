@@ -214,7 +214,7 @@ def steps_hash_error(steps: Path) -> DamagedFileError:
 
 def verify_steps(episodes: Path, steps: Path) -> None:
     """Check a committed steps file, footer included, against the sha256 its episodes file
-    recorded (a whole-file hash is ~5x cheaper than reading every page); a batch written
+    recorded (a whole-file hash is cheaper than reading every page); a batch written
     before hashes by its page checksums. DamagedFileError otherwise, with pyarrow's words where
     pyarrow sees the damage."""
     recorded = recorded_steps_sha256(episodes)
