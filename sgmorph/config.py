@@ -100,14 +100,14 @@ class SACConfig(SoftActorCritic):
 class GraphSACConfig(SoftActorCritic):
     """Graph-SAC, the generalist (paper, Appendix table (b))."""
 
-    output_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layers of the per-node output networks (action, Q)."""
     batch_per_graph: int = 128
     """Transitions a batch takes from each of its (G, ξ) pairs."""
     graphs_per_batch: int = 5
     """(G, ξ) pairs in a batch: the current design's and random others."""
     hidden_state: int = 64
     """Size of a node's hidden state h^i (sgmorph.nn.gnn)."""
+    output_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layers of the per-node output networks (action, Q)."""
     message_size: int = 64
     """Size of the messages between neighbouring nodes."""
     rounds: int = 4
