@@ -63,7 +63,10 @@ def test_objective_on_a_real_checkpoint_matches_the_generalist(stores):
         mean, _ = gen.policy(batch)
         per_pair = gen.q(batch, torch.tanh(mean)).reshape(len(designs), -1)  # [P, K], min of twins
     np.testing.assert_allclose(values.score, per_pair.mean(dim=1).numpy(), rtol=1e-5, atol=1e-6)
-    assert np.all(values.uncertainty >= 0) and np.any(values.uncertainty > 0)
+    with torch.no_grad():  # the twin gap max_k Q_k - min_k Q_k of two heads, from their mean and min
+        twin_gap = 2 * (gen.q(batch, torch.tanh(mean), reduce="mean") - gen.q(batch, torch.tanh(mean)))
+    np.testing.assert_allclose(values.uncertainty, twin_gap.reshape(len(designs), -1).mean(dim=1).numpy(),
+                               rtol=1e-5, atol=1e-6)
     assert len(set(np.round(values.score, 7))) == 5  # the design changes the value
     low = Objective(gen, m, s0_global, s0_nodes, precision="bfloat16").evaluate(designs)
     np.testing.assert_allclose(low.score, values.score, atol=2e-3)
