@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from sgmorph.coadapt import coadapt
 from sgmorph.report.coadapt import ReportError, best_so_far, write_report
@@ -73,14 +75,32 @@ def test_report_compares_each_choice_with_what_it_achieved(tmp_path: Path) -> No
     result = write_report(runs, tmp_path / "report")
     from sgmorph.coadapt import run_results
 
-    cycles = [c for p in sorted(runs.iterdir()) for c in run_results(p)["cycles"]]
-    exploit = [c for c in cycles if c["kind"] == "exploit"]
-    assert len(exploit) == 6 and all(isinstance(c["predicted_score"], float) for c in exploit)
-    assert all(c["predicted_score"] is None for c in cycles if c["kind"] != "exploit")
+    from sgmorph.coadapt.plan import cycle_of_seed, recorded_choice
+    from sgmorph.store import Store
+
+    pairs = []
+    for folder in sorted(runs.iterdir()):
+        results, store = run_results(folder), Store(folder)
+        returns: dict[int, list[float]] = {}
+        for row in store.query('SELECT seed, design, "return" FROM episodes'):
+            returns.setdefault(cycle_of_seed(int(row["seed"])), []).append(float(row["return"]))
+        for c in results["cycles"]:
+            choice = recorded_choice(store, results["run_id"], c["cycle"])
+            if c["kind"] != "exploit":
+                assert c["predicted_score"] is None and choice is None
+                continue
+            # the score the advisor gave the design it selected, beside the best return that design then had
+            assert json.loads(choice["extra"])["selected"] and c["predicted_score"] == pytest.approx(choice["score"])
+            assert c["design"] == pytest.approx(list(choice["design"]))
+            assert c["best_return"] == pytest.approx(max(returns[c["cycle"]]))
+            pairs.append((c["predicted_score"], c["best_return"]))
+    assert len(pairs) == 6
     png = tmp_path / "report" / "prospective_halfcheetah_sgmorph.png"
     assert str(png) in result["files"] and png.read_bytes()[:4] == b"\x89PNG"
     summary = (tmp_path / "report" / "summary.md").read_text()
-    assert "### Prospective calibration" in summary and "| sgmorph | 6 |" in summary
+    (row,) = [line for line in summary.splitlines() if line.startswith("| sgmorph | 6 |")]
+    raw = scipy.stats.spearmanr(*zip(*pairs)).statistic  # the recorded scores pooled, against what they achieved
+    assert row.split("|")[6].strip() == f"{raw:+.2f}"
 
 
 def test_the_generalist_is_pretrained_before_it_first_advises(tmp_path: Path) -> None:
