@@ -135,7 +135,7 @@ def test_a_changed_graph_under_the_same_name_and_id_is_refused(lab: Path) -> Non
     with pytest.raises(SpecError, match=r"labcrawler/lc2: nodes is .* here but .* in the store st; a changed body needs a new id"):
         find_family("other/labcrawler.json", Store("st"))
     out = cli("collect", "--env", "other/labcrawler.json", "--morphology", "lc3", "--episodes", "1", "--store", "st", code=1)
-    assert "differs" in str(out) and len(store.morphologies()) == 1
+    assert "a changed body needs a new id" in str(out) and len(store.morphologies()) == 1
 
 
 def test_a_graph_missing_from_the_newest_stored_spec_is_kept(lab: Path, tmp_path: Path) -> None:
