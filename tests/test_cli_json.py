@@ -44,7 +44,8 @@ def outputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 def session(tmp: Path) -> dict[str, Any]:
     """The --json output of every command, from one small real session: a store collected,
-    a generalist and a specialist trained, designs proposed, a co-adaptation run and sweep."""
+    a generalist and a specialist trained, designs proposed and verified, the store merged into
+    a second one and an episode deleted there, a co-adaptation run and sweep."""
     runner = CliRunner()
     st = ["--store", str(tmp / "store")]
     hc2 = ["--env", "halfcheetah", "--morphology", "hc2"]
@@ -63,6 +64,7 @@ def session(tmp: Path) -> dict[str, Any]:
                              str(DATASETS / "csv.mapping.yaml"), *st)
     out["render"] = run_json(runner, "render", *hc2, "--design", "0.4,0.4", "--out", str(tmp / "robot.png"))
     out["store info"] = run_json(runner, "store", "info", *st)
+    out["store info --by policy"] = run_json(runner, "store", "info", "--by", "policy", *st)
     out["store query"] = run_json(runner, "store", "query", "SELECT family, morphology, count(*) AS n FROM episodes "
                                   "GROUP BY ALL ORDER BY ALL", *st)
     out["train-generalist"] = run_json(runner, "train-generalist", "--env", "halfcheetah", "--iterations", "2",
@@ -73,11 +75,23 @@ def session(tmp: Path) -> dict[str, Any]:
                              str(tmp / "policy.onnx"), *st)
     search = ["--particles", "2", "--pso-iters", "1", "--start-states", "2"]
     out["propose"] = run_json(runner, "propose", "--env", "halfcheetah", "--top", "2", *search, *st)
+    out["export robot"] = run_json(runner, "export", "--proposal", out["propose"][0]["proposal_set"], "--format", "urdf",
+                                   "--out", str(tmp / "robot.urdf"), *st)
     out["score"] = run_json(runner, "score", *hc2, "--design", "0.4,0.4", "--start-states", "2", *st)
     out["landscape"] = run_json(runner, "landscape", *hc2, "--out", str(tmp / "map.png"), "--resolution", "2",
                                 *search, *st)
+    out["verify"] = run_json(runner, "verify", "--controls", "1", "--seeds", "0", "--episodes", "1", "--updates",
+                             "1", "--max-steps", "8", "--eval-episodes", "1", "--workers", "1", *st)
     out["store validate"] = run_json(runner, "store", "validate", *st)
     out["store compact"] = run_json(runner, "store", "compact", *st)
+    out["store models"] = run_json(runner, "store", "models", *st)
+    out["store proposals"] = run_json(runner, "store", "proposals", *st)
+    merged = ["--store", str(tmp / "merged")]
+    out["store merge"] = run_json(runner, "store", "merge", str(tmp / "store"), *merged)
+    one = f"episode_id = '{out['import']['episode_ids'][0]}'"
+    out["store delete --dry-run"] = run_json(runner, "store", "delete", "--where", one, "--dry-run", *merged)
+    out["store delete"] = run_json(runner, "store", "delete", "--where", one, *merged)
+    out["store empty-trash"] = run_json(runner, "store", "empty-trash", *merged)
     out["coadapt"] = run_json(runner, "coadapt", "--method", "random", *micro)
     out["sweep"] = run_json(runner, "sweep", "--methods", "random", "--workers", "1", *micro)
     out["report"] = run_json(runner, "report", "--runs", str(tmp / "runs"), "--out", str(tmp / "report"))
@@ -99,6 +113,28 @@ def test_json_output_has_the_shape_of_its_schema(outputs: dict[str, Any], name: 
     schema = json.loads((SCHEMAS / f"{name.replace(' ', '_')}.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     jsonschema.validate(outputs[name], schema, cls=jsonschema.Draft202012Validator)
+
+
+def test_store_delete_removes_what_its_dry_run_lists_and_empty_trash_deletes_it(outputs: dict[str, Any]) -> None:
+    schema = json.loads((SCHEMAS / "store_delete.schema.json").read_text())
+    jsonschema.validate(outputs["store delete --dry-run"], schema, cls=jsonschema.Draft202012Validator)
+    dry, done = outputs["store delete --dry-run"], outputs["store delete"]
+    assert [e["episode_id"] for e in dry["episodes"]] == [e["episode_id"] for e in done["episodes"]]
+    assert len(done["episodes"]) == 1 and dry["dry_run"] and not done["dry_run"]
+    assert outputs["store empty-trash"]["deleted"]
+
+
+def test_store_info_by_policy_has_the_policy_shape_of_the_store_info_schema(outputs: dict[str, Any]) -> None:
+    schema = json.loads((SCHEMAS / "store_info.schema.json").read_text())
+    jsonschema.validate(outputs["store info --by policy"], schema, cls=jsonschema.Draft202012Validator)
+    assert {r["purpose"] for r in outputs["store info --by policy"]} == {"training"}
+    assert all("design_id" in r for r in outputs["store info"])
+
+
+def test_export_of_a_robot_has_the_robot_shape_of_the_export_schema(outputs: dict[str, Any]) -> None:
+    schema = json.loads((SCHEMAS / "export.schema.json").read_text())
+    jsonschema.validate(outputs["export robot"], schema, cls=jsonschema.Draft202012Validator)
+    assert outputs["export robot"]["format"] == "urdf" and Path(outputs["export robot"]["path"]).is_file()
 
 
 def test_a_schema_refuses_an_output_of_another_shape(outputs: dict[str, Any]) -> None:
