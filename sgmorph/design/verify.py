@@ -37,6 +37,7 @@ from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_corre
 from sgmorph.errors import SgmorphError
 from sgmorph.jobs import Event, one_line, run_jobs
 from sgmorph.morphology import Family, Morphology, design_id, find_family
+from sgmorph.morphology.task import observation_size
 from sgmorph.outputs import write_text_atomic
 
 VERIFY_DIR = "verify"
@@ -159,7 +160,7 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     device = resolve_device(job.device)
     torch.manual_seed(job.seed)
     config = LearningConfig()
-    specialist = Specialist(5 + 2 * morphology.dof, morphology.dof, config.sac, device)
+    specialist = Specialist(observation_size(morphology.dof), morphology.dof, config.sac, device)
     policy = SpecialistPolicy(specialist, job.budget.updates, job.seed)
 
     def tick(event: dict[str, Any]) -> None:
