@@ -70,7 +70,7 @@ def register(app: typer.Typer) -> None:
         workers: int | None = typer.Option(None, "--workers", min=1, help="Trainings at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run the trainings on Ray: auto or a cluster address."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each training."),
-        store: Path = typer.Option(None, "--store", help="Store (default: $SGMORPH_STORE or ./sgmorph-store)."),
+        store: Path = options.StoreOption,
         json_out: bool = options.JsonOption,
     ) -> None:
         """Check advice before building: train each proposal and random controls from scratch, compare."""
