@@ -35,7 +35,10 @@ def micro_specs(methods: list[str], seeds: list[int] = [0], **changes: int):  # 
 
 
 def flags(**changes: int) -> list[str]:
-    return [a for k, v in {**MICRO, **changes}.items() for a in (f"--{k.replace('_', '-')}", str(v))]
+    """MICRO (and changes) as sweep's flags: a count per flag, the learning overrides as --set."""
+    values = {**MICRO, **changes}
+    counts = [a for k, v in values.items() if k != "learning" for a in (f"--{k.replace('_', '-')}", str(v))]
+    return counts + [a for k, v in values.get("learning", {}).items() for a in ("--set", f"{k}={v}")]
 
 
 def returns(root: Path) -> list[list[float]]:
