@@ -53,7 +53,8 @@ step() {
   echo "== $title (limit ${limit}s): $*" >>"$part"
   timeout --kill-after=10 "$limit" "$@" >>"$part" 2>&1
   status=$?
-  if [ "$status" -ne 0 ]; then failed=1; fi
+  # pytest's 5 (no test ran) is the CPU dry run's test_cuda.py, which skips itself without a GPU
+  if [ "$status" -ne 0 ] && ! { [ "$status" -eq 5 ] && [ "$device" = cpu ]; }; then failed=1; fi
   case "$status" in 124|137) status="$status (out of time)" ;; esac
   echo "== $title: exit $status after $((SECONDS - start)) s" >>"$part"
   echo >>"$part"
@@ -75,7 +76,8 @@ import sys
 from sgmorph_cli.app import main
 sys.argv = ['sgmorph', 'coadapt', '--env', 'halfcheetah', '--method', 'sgmorph', '--scale', 'tiny', '--graphs', '2',
             '--initial-episodes', '1', '--episodes-per-design', '2', '--cycles', '2', '--max-steps', '100',
-            '--mlp-iters', '50', '--gnn-iters', '5', '--device', sys.argv[1], '--runs', sys.argv[2]]
+            '--set', 'sac.train_iters=50', '--set', 'graph_sac.iters_per_episode=5', '--device', sys.argv[1],
+            '--runs', sys.argv[2]]
 main()
 " "$device" "$runs"
 run_file=$(find "$runs" -name coadapt.json | head -n 1)
