@@ -53,6 +53,18 @@ def _when(value: Any) -> str:
     return value.strftime("%Y-%m-%d %H:%M") if hasattr(value, "strftime") else fmt_value(value)
 
 
+def _print_listing(store: Path | None, json_out: bool, what: str, read: Any, shown: Any) -> None:
+    """`store models` and `store proposals`: the rows `read(store)` gives, as JSON or as a table of
+    `shown(row)` (or one line when there are none)."""
+    rows = errors.run(lambda: read(Store(options.store_path(store), must_exist=True)))
+    if json_out:
+        output.print_json(jsonable(rows))
+    elif not rows:
+        output.console.print(f"the store {options.store_path(store)} holds no {what}", highlight=False)
+    else:
+        _print_rows([shown(r) for r in rows])
+
+
 def _print_report(report: Any, json_out: bool, verb: str) -> None:
     if json_out:
         output.print_json(report.as_dict())
@@ -212,29 +224,18 @@ def register(app: typer.Typer) -> None:
         """Registered models: kind, family, parent, iterations, interrupted or not, device, created."""
         from sgmorph.store.inventory import model_rows
 
-        rows = errors.run(lambda: model_rows(Store(options.store_path(store), must_exist=True)))
-        if json_out:
-            output.print_json(jsonable(rows))
-        elif not rows:
-            output.console.print(f"the store {options.store_path(store)} holds no models", highlight=False)
-        else:
-            _print_rows([{"model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
-                          "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "",
-                          "device": r["device"], "created": _when(r["created_at"])} for r in rows])
+        _print_listing(store, json_out, "models", model_rows, lambda r: {
+            "model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
+            "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "", "device": r["device"],
+            "created": _when(r["created_at"])})
 
     @store_app.command("proposals")
     def proposals_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
         """Proposal sets: the model that scored them, their designs, scores and the selected one."""
         from sgmorph.store.inventory import proposal_sets
 
-        rows = errors.run(lambda: proposal_sets(Store(options.store_path(store), must_exist=True)))
-        if json_out:
-            output.print_json(jsonable(rows))
-        elif not rows:
-            output.console.print(f"the store {options.store_path(store)} holds no proposals", highlight=False)
-        else:
-            _print_rows([{"set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"],
-                          "best": r["best_score"], "worst": r["worst_score"], "selected": r["selected"],
-                          "created": _when(r["created_at"])} for r in rows])
+        _print_listing(store, json_out, "proposals", proposal_sets, lambda r: {
+            "set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"], "best": r["best_score"],
+            "worst": r["worst_score"], "selected": r["selected"], "created": _when(r["created_at"])})
 
 
