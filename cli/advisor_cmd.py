@@ -18,6 +18,7 @@ from sgmorph.config import (
     DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, LANDSCAPE_PSO_ITERS, OBJECTIVE_STATES,
     PRECISIONS, PSO_BOUNDARIES, TWIN_REDUCTIONS,
 )
+from sgmorph.design.trust import FAR_FROM_DATA
 from sgmorph_cli import errors, options, output
 
 StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
@@ -189,7 +190,7 @@ def register(app: typer.Typer) -> None:
         if any(r["within_twin_gap"] for r in rows):
             captions.append("≈ score within the twin gap of the next rank's: their order is not resolved")
         if any(r["far_from_data"] for r in rows):
-            captions.append(FAR_CAPTION.format(far=_far()))
+            captions.append(FAR_CAPTION.format(far=FAR_FROM_DATA))
         print_designs(rows, f"{proposal.family}: candidates ranked by the advisor's score (model {proposal.model_id})",
                       "\n".join(captions))
         if shortfall:
@@ -242,7 +243,7 @@ def register(app: typer.Typer) -> None:
         if any(r["within_twin_gap"] for r in rows):
             captions.append("≈ score within the twin gap of another design's: the generalist does not resolve their order")
         if any(r["far_from_data"] for r in rows):
-            captions.append(FAR_CAPTION.format(far=_far()))
+            captions.append(FAR_CAPTION.format(far=FAR_FROM_DATA))
         print_designs(shown, f"{env}/{morphology}: the advisor's score of the given designs (model {rows[0]['model']})",
                       "\n".join(captions) or None)
 
@@ -295,12 +296,6 @@ def register(app: typer.Typer) -> None:
             if land.tie_level is not None:
                 output.console.print(f"dashed red line: scores above {land.tie_level:.4g} are within the twin gap "
                                      "of the best design's (not resolved)", highlight=False, soft_wrap=True)
-
-
-def _far() -> float:
-    from sgmorph.design.trust import FAR_FROM_DATA
-
-    return FAR_FROM_DATA
 
 
 def _generalist_warnings(info: dict[str, Any], family: str) -> list[str]:

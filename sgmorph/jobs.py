@@ -68,7 +68,7 @@ def _pool_process(execute: Execute, job: Any, events: Any, parent: int) -> None:
     events.put(execute(job, events.put))
 
 
-def run_pool(jobs: Sequence[Any], execute: Execute, workers: int) -> Iterator[Event]:
+def run_pool(jobs: Sequence[Job], execute: Execute, workers: int) -> Iterator[Event]:
     """The jobs in at most `workers` processes at a time, one fresh process per job; yields their
     events. A process that dies without its end event (a crash, a kill) fails its job only."""
     context = multiprocessing.get_context("spawn")  # no inherited torch or DuckDB state
@@ -126,7 +126,7 @@ def connect_ray(address: str) -> bool:
     return True
 
 
-def run_ray(jobs: Sequence[Any], execute: Execute, num_cpus: float, num_gpus: float) -> Iterator[Event]:
+def run_ray(jobs: Sequence[Job], execute: Execute, num_cpus: float, num_gpus: float) -> Iterator[Event]:
     """Each job as one Ray task of `num_cpus` CPUs and `num_gpus` GPUs; yields their events."""
     import ray
     from ray.exceptions import RayError
@@ -154,7 +154,7 @@ def run_ray(jobs: Sequence[Any], execute: Execute, num_cpus: float, num_gpus: fl
         events.shutdown()
 
 
-def run_jobs(jobs: Sequence[Any], execute: Execute, *, workers: int | None = None, ray: str | None = None,
+def run_jobs(jobs: Sequence[Job], execute: Execute, *, workers: int | None = None, ray: str | None = None,
              num_cpus: float = 1.0, num_gpus: float = 0.0) -> Iterator[Event]:
     """Every job's events: in a local pool of `workers` processes (default one per core) or, with
     `ray` ("auto" or a cluster address), as Ray tasks (joined here, and left afterwards if this

@@ -357,15 +357,10 @@ def trust_penalty(distance: np.ndarray, radius: float) -> np.ndarray:
     return TRUST_PENALTY * np.maximum(0.0, np.asarray(distance) - radius)
 
 
-def stored_designs(store: Store, morphology: Morphology) -> list[dict[str, Any]]:
-    """The graph's stored designs (Store.designs): design_id, design, episodes, ..."""
-    return store.designs(morphology.family, morphology.id)
-
-
 def data_support(store: Store, morphology: Morphology, design: np.ndarray) -> dict[str, Any]:
     """How much stored experience backs a design: episodes and designs of its graph, and the
     nearest stored design of the graph (distance: RMS over parameters in [-1, 1] units)."""
-    stored = stored_designs(store, morphology)
+    stored = store.designs(morphology.family, morphology.id)
     support: dict[str, Any] = {"episodes": sum(int(r["episodes"]) for r in stored), "designs": len(stored),
                                "nearest": None}
     if stored:
@@ -417,7 +412,7 @@ def optimise_pool(
                 progress(mid, i + 1, s.pso_iters)
 
         searched = objective.with_precision(search_precision(s.precision, objective.device))
-        stored = np.array([r["design"] for r in stored_designs(store, morphology)], dtype=np.float64)
+        stored = np.array([r["design"] for r in store.designs(morphology.family, morphology.id)], dtype=np.float64)
         trusted = s.trust_region and len(stored) > 0
         score = within_trust_region(searched, stored, s.trust_radius) if trusted else searched
         start = swarm_start(pinned, stored, s.particles, s.trust_radius, s.seed + k) if trusted else None
@@ -530,7 +525,7 @@ def map_design_space(
     info, (morphology,), generalist = _generalist_for(store, family, model_id, [morphology_id], device)
     objectives = pool_objectives(generalist, store, [morphology], settings, device)
     (best,) = optimise_pool(objectives, store, None, settings, progress)
-    stored = np.array([r["design"] for r in stored_designs(store, morphology)], dtype=np.float64)
+    stored = np.array([r["design"] for r in store.designs(morphology.family, morphology.id)], dtype=np.float64)
     land = design_landscape(
         objectives[0].with_precision(search_precision(settings.precision, device)),
         morphology.design_space,
