@@ -2,7 +2,7 @@
 on HalfCheetah hc6 (6 DoF), 1,000 specialist (MLP SAC) updates and 100 generalist
 (Graph-SAC) updates on batches of 128 transitions from 5 (G, ξ) (hc2, hc3b, hc4, hc5f, hc6),
 through the same code the coadapt loop runs (run_episode, SpecialistPolicy.observe,
-GeneralistLearner.refresh/train). Target (issue 7): ≤ 12 s per episode. It also prints the
+GeneralistLearner.refresh/train). Target: ≤ 12 s per episode. It also prints the
 float32 ceiling: the GFLOP of the episode's updates divided by this host's float32 product
 rate, i.e. the least time any float32 implementation of them could take here, and the time
 of the updates' own matrix products replayed alone (this implementation with no other work).
@@ -12,7 +12,6 @@ of the updates' own matrix products replayed alone (this implementation with no 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -21,6 +20,7 @@ import time
 
 import torch
 
+from bench.args import arguments
 from bench.update_rates import gflop_per_call, peak_matmul_gflops, products_only_rate
 from sgmorph.coadapt.learner import GeneralistLearner
 from sgmorph.coadapt.loop import learning_config
@@ -36,12 +36,7 @@ MORPHOLOGIES = ("hc2", "hc3b", "hc4", "hc5f", "hc6")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--mlp-iters", type=int, default=1000)
-    parser.add_argument("--gnn-iters", type=int, default=100)
-    args = parser.parse_args()
+    args = arguments(__doc__, runs=3, threads=1, mlp_iters=1000, gnn_iters=100)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     config = learning_config(SCALES["paper"])

@@ -1,4 +1,4 @@
-"""Env steps per second vs raw stepSimulation on the same robot (issue 2).
+"""Env steps per second vs raw stepSimulation on the same robot.
 
     python -m bench.env_steps [--family halfcheetah --morphology hc6 --steps 3000 --repeats 5]
 

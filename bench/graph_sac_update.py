@@ -13,7 +13,6 @@ critic step, then an actor step with the critics frozen; one foreach Polyak upda
 
 from __future__ import annotations
 
-import argparse
 import random
 from functools import partial
 from typing import Callable
@@ -21,7 +20,8 @@ from typing import Callable
 import torch
 from torch import nn
 
-from bench.update_rates import compare, plain_adam, plain_polyak, plain_tanh_gaussian
+from bench.args import arguments
+from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian
 from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import design_features
@@ -101,18 +101,13 @@ def plain_graph_sac(sample: GraphTransitions) -> Callable[[GraphTransitions], No
             next_q = torch.min(*(node_mean(q) for q in target(next_x, next_action, *graph)))
             y = t.reward[owner] + gamma * (1 - t.terminated[owner]) * (next_q[owner] - alpha * next_log_prob)
         q_loss = sum(node_mean((q - y).square()).mean() for q in critic(x, t.action, *graph))
-        q_opt.zero_grad()
-        q_loss.backward()
-        q_opt.step()
-        critic.requires_grad_(False)
-        action, log_prob = policy(x, *graph)
-        q_pi = torch.min(*(node_mean(q) for q in critic(x, action, *graph)))
-        pi_loss = (alpha * node_mean(log_prob) - q_pi).mean()
-        a_opt.zero_grad()
-        pi_loss.backward()
-        a_opt.step()
-        critic.requires_grad_(True)
-        plain_polyak(target_params, critic_params, tau)
+
+        def actor_loss() -> torch.Tensor:
+            action, log_prob = policy(x, *graph)
+            q_pi = torch.min(*(node_mean(q) for q in critic(x, action, *graph)))
+            return (alpha * node_mean(log_prob) - q_pi).mean()
+
+        plain_steps(critic, q_loss, q_opt, actor_loss, a_opt, target_params, critic_params, tau)
 
     return update
 
@@ -131,11 +126,7 @@ def replay() -> GraphReplay:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--runs", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=20)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
+    args = arguments(__doc__, runs=5, updates=20, threads=2)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     data, rng = replay(), random.Random(0)

@@ -1,6 +1,6 @@
 """Benchmark: import a 1-hour ROS 2 recording of a 6-joint robot (HalfCheetah hc6):
 JointState at 500 Hz, Imu at 200 Hz, Odometry, a custom command topic and rewards at the
-control rate. Target (issue 6): ≤ 60 s end to end, store write included.
+control rate. Target: ≤ 60 s end to end, store write included.
 
     python -m bench.import_rosbag [--storage sqlite3|mcap] [--minutes 60] [--runs 3] [--cache DIR]
 

@@ -12,7 +12,6 @@ for them), and one foreach Polyak update of the targets.
 
 from __future__ import annotations
 
-import argparse
 from functools import partial
 from typing import Callable
 
@@ -20,7 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bench.update_rates import compare, plain_adam, plain_polyak, plain_tanh_gaussian
+from bench.args import arguments
+from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian
 from sgmorph.config import SACConfig
 from sgmorph.rl.replay import ReplayBuffer
 from sgmorph.rl.sac import Specialist
@@ -74,28 +74,18 @@ def plain_sac(obs_dim: int, act_dim: int, buffer: ReplayBuffer, batch: int) -> C
             y = b.reward + (1 - b.terminated) * gamma * (torch.min(*target(b.next_obs, next_action)) - alpha * next_log_prob)
         q1, q2 = critic(b.obs, b.action)
         q_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
-        q_opt.zero_grad()
-        q_loss.backward()
-        q_opt.step()
-        critic.requires_grad_(False)
-        action, log_prob = actor(b.obs)
-        pi_loss = (alpha * log_prob - torch.min(*critic(b.obs, action))).mean()
-        a_opt.zero_grad()
-        pi_loss.backward()
-        a_opt.step()
-        critic.requires_grad_(True)
-        plain_polyak(target_params, critic_params, tau)
+
+        def actor_loss() -> torch.Tensor:
+            action, log_prob = actor(b.obs)
+            return (alpha * log_prob - torch.min(*critic(b.obs, action))).mean()
+
+        plain_steps(critic, q_loss, q_opt, actor_loss, a_opt, target_params, critic_params, tau)
 
     return update
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--runs", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=200)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--dof", type=int, default=6)
-    args = parser.parse_args()
+    args = arguments(__doc__, runs=5, updates=200, threads=2, dof=6)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     obs_dim, act_dim = 5 + 2 * args.dof, args.dof

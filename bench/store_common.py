@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import statistics
+import tempfile
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -34,6 +36,19 @@ def fill(store: Store, morphology: Morphology, designs: int, per_design: int, st
         design = morphology.design_space.sample(seed=d)
         for start in range(0, per_design, batch):
             store.write_episodes(morphology, design, episodes(morphology, min(batch, per_design - start), steps, d))
+
+
+def scratch_folder() -> Path:
+    """A new temporary folder for a benchmark's stores (removed by the benchmark at its end)."""
+    return Path(tempfile.mkdtemp(prefix="sgmorph-bench-"))
+
+
+def filled_store(root: Path, transitions: int, per_design: int) -> Store:
+    """The store `root` filled with at least `transitions` hc6 transitions: 600-step episodes,
+    `per_design` of them per random design, in one file."""
+    designs = -(-transitions // (600 * per_design))
+    fill(Store(root), HC6, designs, per_design, 600, per_design)
+    return Store(root)
 
 
 def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float]]:

@@ -1,4 +1,4 @@
-"""Load transitions of one morphology into torch tensors (issue 3: 1,000,000 in <= 1 s).
+"""Load transitions of one morphology into torch tensors (target: 1,000,000 in <= 1 s).
 
     python -m bench.store_load [--transitions 1000000] [--episodes-per-batch 100] [--repeats 5]
 
@@ -13,30 +13,22 @@ plain DuckDB.
 
 from __future__ import annotations
 
-import argparse
 import shutil
-import tempfile
-from pathlib import Path
 
 import duckdb
 import pyarrow.parquet as pq
 
-from bench.store_common import HC6, fill, median_time
+from bench.args import arguments
+from bench.store_common import filled_store, median_time, scratch_folder
 from sgmorph.store import Store, compact
 from sgmorph.store.loading import STEP_COLUMNS
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--transitions", type=int, default=1_000_000)
-    ap.add_argument("--episodes-per-batch", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=5)
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="sgmorph-bench-"))
+    args = arguments(__doc__, transitions=1_000_000, episodes_per_batch=100, repeats=5)
+    tmp = scratch_folder()
     root = tmp / "store"
-    per_design = args.episodes_per_batch
-    designs = -(-args.transitions // (600 * per_design))
-    fill(Store(root), HC6, designs, per_design, 600, args.episodes_per_batch)
+    filled_store(root, args.transitions, args.episodes_per_batch)
 
     def load() -> int:
         t = Store(root).load_transitions("halfcheetah", "hc6")

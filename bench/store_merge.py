@@ -13,28 +13,21 @@ and the same copy with each file fsynced (durable, as the merge's files are). Ta
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
-from bench.store_common import HC6, fill, median_time
+from bench.args import arguments
+from bench.store_common import filled_store, median_time, scratch_folder
 from sgmorph.store import Store
 from sgmorph.store.merge import merge
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--transitions", type=int, default=1_000_000)
-    ap.add_argument("--episodes-per-batch", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="sgmorph-bench-"))
+    args = arguments(__doc__, transitions=1_000_000, episodes_per_batch=100, repeats=3)
+    tmp = scratch_folder()
     src = tmp / "store"
-    per_design = args.episodes_per_batch
-    designs = -(-args.transitions // (600 * per_design))
-    fill(Store(src), HC6, designs, per_design, 600, args.episodes_per_batch)
+    batches = len(filled_store(src, args.transitions, args.episodes_per_batch).listing.partitions[("halfcheetah", "hc6")].steps)
     n = int(Store(src).query("SELECT sum(num_steps)::BIGINT AS n FROM episodes")[0]["n"])
     size = sum(p.stat().st_size for p in src.rglob("*") if p.is_file())
     runs = iter(range(1_000_000))
@@ -63,7 +56,7 @@ def main() -> None:
     t_synced, _ = median_time(copy_synced, args.repeats)
     again = Store(tmp / "dst0")
     t_again, _ = median_time(lambda: merge([Store(src)], again), args.repeats)
-    print(f"{n} transitions of halfcheetah/hc6 in {designs} batch files, {size / 1e6:.0f} MB:")
+    print(f"{n} transitions of halfcheetah/hc6 in {batches} batch files, {size / 1e6:.0f} MB:")
     print(f"  store merge into an empty store: {t_merge:.3f} s median of {args.repeats} "
           f"({', '.join(f'{t:.3f}' for t in merges)})")
     print(f"  plain copy (shutil.copytree): {t_copy:.3f} s ({', '.join(f'{t:.3f}' for t in copies)}); "

@@ -1,4 +1,4 @@
-"""Start states of one graph from a store of 100 designs x 100 episodes (issue 3: <= 50 ms).
+"""Start states of one graph from a store of 100 designs x 100 episodes (target: <= 50 ms).
 
     python -m bench.store_start_states [--designs 100] [--episodes 100] [--steps 600] [--repeats 7]
 
@@ -10,23 +10,16 @@ Reference in the same run: the same step-0 rows selected from the steps table wi
 
 from __future__ import annotations
 
-import argparse
 import shutil
-import tempfile
-from pathlib import Path
 
-from bench.store_common import HC6, fill, median_time
+from bench.args import arguments
+from bench.store_common import HC6, fill, median_time, scratch_folder
 from sgmorph.store import Store, compact
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--designs", type=int, default=100)
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--repeats", type=int, default=7)
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="sgmorph-bench-"))
+    args = arguments(__doc__, designs=100, episodes=100, steps=600, repeats=7)
+    tmp = scratch_folder()
     root = tmp / "store"
     fill(Store(root), HC6, args.designs, args.episodes, args.steps, args.episodes)
 

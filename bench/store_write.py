@@ -1,4 +1,4 @@
-"""Store write throughput, 6-DoF transitions (issue 3: >= 500,000 transitions/s).
+"""Store write throughput, 6-DoF transitions (target: >= 500,000 transitions/s).
 
     python -m bench.store_write [--episodes-per-batch 10 100] [--steps 600] [--batches 20] [--repeats 5]
 

@@ -32,6 +32,23 @@ def plain_polyak(targets: list[torch.Tensor], sources: list[torch.Tensor], tau: 
         torch._foreach_lerp_(targets, sources, tau)
 
 
+def plain_steps(critic: torch.nn.Module, q_loss: torch.Tensor, q_opt: torch.optim.Optimizer,
+                actor_loss: Callable[[], torch.Tensor], a_opt: torch.optim.Optimizer, targets: list[torch.Tensor],
+                sources: list[torch.Tensor], tau: float) -> None:
+    """The references' steps once the critic loss is built: a critic step, an actor step on
+    actor_loss() with the critics frozen (no weight gradients are computed for them), Polyak."""
+    q_opt.zero_grad()
+    q_loss.backward()
+    q_opt.step()
+    critic.requires_grad_(False)
+    pi_loss = actor_loss()
+    a_opt.zero_grad()
+    pi_loss.backward()
+    a_opt.step()
+    critic.requires_grad_(True)
+    plain_polyak(targets, sources, tau)
+
+
 def plain_tanh_gaussian(mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The references' policy sample, element-wise: a = tanh(u), u = mean + std ε, and
     log π(a) = log N(u; mean, std) - log(1 - a² + 1e-6) (CleanRL's correction)."""

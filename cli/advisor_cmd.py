@@ -4,6 +4,7 @@ designs, `landscape` maps a graph's design space (docs/advisor.md)."""
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -21,35 +22,60 @@ from sgmorph.config import (
 from sgmorph.design.trust import FAR_FROM_DATA
 from sgmorph_cli import errors, options, output
 
-StatesOption = typer.Option(DEFAULT_OBJECTIVE_STATES, "--states",
-                            help="What the objective averages over: start (step-0 states, the paper's), trajectory "
-                                 "(states along stored episodes) or both.")
-StartStatesOption = typer.Option(DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective.")
-TwinOption = typer.Option(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
-GapPenaltyOption = typer.Option(DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
-                                help="Conservatism: the score subtracts this many twin gaps.")
-TrustRadiusOption = typer.Option(DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
-                                 help="Search within this distance of a stored design (RMS, [-1, 1] units; 0: anywhere).")
-BoundaryOption = typer.Option(DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest.")
-ParticlesOption = typer.Option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
+def _option(default: Any, option: Any) -> Any:
+    """A field of an option record (options.field_options): its default and its option."""
+    return field(default=default, metadata={"option": option})
+
+
+@dataclass(frozen=True)
+class ScoringOptions:
+    """How a design is scored: the options of propose, score and landscape (the fields of
+    SearchSettings of the same names)."""
+
+    start_states: int = _option(DEFAULT_START_STATES, typer.Option(
+        DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective."))
+    states: str = _option(DEFAULT_OBJECTIVE_STATES, typer.Option(
+        DEFAULT_OBJECTIVE_STATES, "--states", help="What the objective averages over: start (step-0 states, the "
+        "paper's), trajectory (states along stored episodes) or both."))
+    twin: str = _option(DEFAULT_TWIN, typer.Option(
+        DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean."))
+    gap_penalty: float = _option(DEFAULT_GAP_PENALTY, typer.Option(
+        DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
+        help="Conservatism: the score subtracts this many twin gaps."))
+
+
+@dataclass(frozen=True)
+class SwarmOptions:
+    """How the designs are searched: the options of propose and landscape (SearchSettings'
+    fields of the same names; --pso-iters differs in default, so each command has its own)."""
+
+    particles: int = _option(DEFAULT_PARTICLES, typer.Option(
+        DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph."))
+    trust_radius: float = _option(DEFAULT_TRUST_RADIUS, typer.Option(
+        DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
+        help="Search within this distance of a stored design (RMS, [-1, 1] units; 0: anywhere)."))
+    boundary: str = _option(DEFAULT_BOUNDARY, typer.Option(
+        DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest."))
+    precision: str | None = _option(None, typer.Option(
+        None, "--precision", help="Objective precision in the search: auto, float32 or bfloat16 (auto, the "
+        "default: bfloat16 where the CPU or GPU has it natively)."))
+
+
 SeedOption = typer.Option(0, "--seed", min=0, help="Seed of PSO, the state subset and selection.")
 ModelOption = typer.Option(None, "--model", help="Generalist model id (default: latest for the family).")
-PrecisionOption = typer.Option(None, "--precision", help="Objective precision in the search: auto, float32 or "
-                               "bfloat16 (auto, the default: bfloat16 where the CPU or GPU has it natively).")
 
 
-def search_settings(states: str, start_states: int, twin: str, gap_penalty: float, trust_radius: float,
-                    boundary: str, seed: int, precision: str | None = None, particles: int = DEFAULT_PARTICLES,
+def search_settings(scoring: dict[str, Any], seed: int, swarm: dict[str, Any] | None = None,
                     pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS) -> Any:
     """The SearchSettings of the options (a value outside a choice is a usage error)."""
     from sgmorph.design.advisor import SearchSettings
 
-    options.check_choice(states, OBJECTIVE_STATES, "--states")
-    options.check_choice(twin, TWIN_REDUCTIONS, "--twin")
-    options.check_choice(boundary, PSO_BOUNDARIES, "--boundary")
-    options.check_choice(precision, PRECISIONS, "--precision")
-    return errors.run(lambda: SearchSettings(particles, pso_iters, start_states, states, twin, gap_penalty,
-                                             trust_radius, boundary, seed, precision, min_episodes))
+    given = {**scoring, **(swarm or {})}
+    options.check_choice(given["states"], OBJECTIVE_STATES, "--states")
+    options.check_choice(given["twin"], TWIN_REDUCTIONS, "--twin")
+    options.check_choice(given.get("boundary"), PSO_BOUNDARIES, "--boundary")
+    options.check_choice(given.get("precision"), PRECISIONS, "--precision")
+    return errors.run(lambda: SearchSettings(**given, pso_iters=pso_iters, seed=seed, min_episodes=min_episodes))
 
 
 def print_warnings(lines: list[str]) -> None:
@@ -126,6 +152,8 @@ FAR_CAPTION = ("! nearest stored design farther than {far} (RMS over parameters 
 
 def register(app: typer.Typer) -> None:
     @app.command("propose")
+    @options.field_options(ScoringOptions, "scoring")
+    @options.field_options(SwarmOptions, "swarm")
     def propose(
         env: str = typer.Option(None, "--env", help="Family (default: that of the latest generalist)."),
         top: int = typer.Option(3, "--top", min=1, help="Show and record the best K candidates."),
@@ -134,18 +162,12 @@ def register(app: typer.Typer) -> None:
         fix: list[str] = typer.Option([], "--fix", help="Pin a design parameter, NAME=VALUE (repeatable)."),
         graphs: str = typer.Option(None, "--graphs", help="Candidate graphs ID,ID,... (default: all with data)."),
         model: str = ModelOption,
-        particles: int = ParticlesOption,
         pso_iters: int = typer.Option(DEFAULT_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations per graph."),
-        start_states: int = StartStatesOption,
-        states: str = StatesOption,
-        twin: str = TwinOption,
-        gap_penalty: float = GapPenaltyOption,
-        trust_radius: float = TrustRadiusOption,
-        boundary: str = BoundaryOption,
+        scoring: dict[str, Any] | None = None,  # the options of ScoringOptions
+        swarm: dict[str, Any] | None = None,  # the options of SwarmOptions
         min_episodes: int = typer.Option(DEFAULT_MIN_EVALUATIONS, "--min-episodes", min=1,
                                          help="Evaluation episodes a stored design needs to count in the calibration."),
         seed: int = SeedOption,
-        precision: str = PrecisionOption,
         threads: int = options.ThreadsOption,
         device: str = options.DeviceOption,
         store: Path = options.StoreOption,
@@ -157,8 +179,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store import Store
 
         options.check_choice(select, ("greedy", "rank"), "--select")
-        settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
-                                   particles, pso_iters, min_episodes)
+        settings = search_settings(scoring or {}, seed, swarm, pso_iters, min_episodes)
         options.set_threads(threads)
         chosen_device = options.use_device(device)
 
@@ -200,15 +221,13 @@ def register(app: typer.Typer) -> None:
                              f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
 
     @app.command("score")
+    @options.field_options(ScoringOptions, "scoring")
     def score(
         env: str = typer.Option(..., "--env", help="Family."),
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) of the designs."),
         design: list[str] = typer.Option(..., "--design", help="A design v1,v2,... (repeatable)."),
         model: str = ModelOption,
-        start_states: int = StartStatesOption,
-        states: str = StatesOption,
-        twin: str = TwinOption,
-        gap_penalty: float = GapPenaltyOption,
+        scoring: dict[str, Any] | None = None,  # the options of ScoringOptions
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the state subset."),
         threads: int = options.ThreadsOption,
         device: str = options.DeviceOption,
@@ -219,7 +238,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import score_designs
         from sgmorph.store import Store
 
-        settings = search_settings(states, start_states, twin, gap_penalty, DEFAULT_TRUST_RADIUS, DEFAULT_BOUNDARY, seed)
+        settings = search_settings(scoring or {}, seed)
         options.set_threads(threads)
         designs = []
         for text in design:
@@ -248,22 +267,18 @@ def register(app: typer.Typer) -> None:
                       "\n".join(captions) or None)
 
     @app.command("landscape")
+    @options.field_options(ScoringOptions, "scoring")
+    @options.field_options(SwarmOptions, "swarm")
     def landscape(
         env: str = typer.Option(..., "--env", help="Family."),
         morphology: str = typer.Option(..., "--morphology", help="Morphology id (graph) to map."),
         out: Path = typer.Option(Path("landscape.png"), "-o", "--out", help="PNG file to write."),
         model: str = ModelOption,
-        particles: int = ParticlesOption,
         pso_iters: int = typer.Option(LANDSCAPE_PSO_ITERS, "--pso-iters", min=1, help="PSO iterations."),
-        start_states: int = StartStatesOption,
-        states: str = StatesOption,
-        twin: str = TwinOption,
-        gap_penalty: float = GapPenaltyOption,
-        trust_radius: float = TrustRadiusOption,
-        boundary: str = BoundaryOption,
+        scoring: dict[str, Any] | None = None,  # the options of ScoringOptions
+        swarm: dict[str, Any] | None = None,  # the options of SwarmOptions
         resolution: int = typer.Option(60, "--resolution", min=2, help="Grid points per axis of the map."),
         seed: int = SeedOption,
-        precision: str = PrecisionOption,
         threads: int = options.ThreadsOption,
         device: str = options.DeviceOption,
         store: Path = options.StoreOption,
@@ -274,8 +289,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.design.advisor import map_design_space
         from sgmorph.store import Store
 
-        settings = search_settings(states, start_states, twin, gap_penalty, trust_radius, boundary, seed, precision,
-                                   particles, pso_iters)
+        settings = search_settings(scoring or {}, seed, swarm, pso_iters)
         options.set_threads(threads)
         chosen_device = options.use_device(device)
 

@@ -60,10 +60,6 @@ DEFAULT_START_STATES = 32
 """States per graph the objective averages over (a seeded random subset of the stored ones)."""
 DEFAULT_MIN_EVALUATIONS = 1
 """Evaluation episodes a stored design needs to count in the advisor's calibration."""
-GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
-"""The graph_sac settings that shape the generalist's weights (fixed once it is trained)."""
-
-
 def setting(default: Any, help: str) -> Any:
     """A dataclass field with its default and the help of the flag it becomes
     (sgmorph.coadapt.scales.Scale, sgmorph.quickstart.QuickstartPlan)."""
@@ -117,18 +113,20 @@ class GraphSACConfig(SoftActorCritic):
     """Transitions a batch takes from each of its (G, ξ) pairs."""
     graphs_per_batch: int = 5
     """(G, ξ) pairs in a batch: the current design's and random others."""
+    # The network (sgmorph.nn.gnn): a node's hidden state h^i, the hidden layers of the per-node
+    # outputs (action, Q), the messages between neighbouring nodes and the message-passing rounds.
     hidden_state: int = 64
-    """Size of a node's hidden state h^i (sgmorph.nn.gnn)."""
     output_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layers of the per-node output networks (action, Q)."""
     message_size: int = 64
-    """Size of the messages between neighbouring nodes."""
     rounds: int = 4
-    """Message-passing rounds."""
     iterations: int = 10_000
     """Updates made by one `train-generalist` run."""
     iters_per_episode: int = 100
     """Updates after each episode of a co-adaptation run."""
+
+
+GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
+"""The graph_sac settings that shape the generalist's weights (fixed once it is trained)."""
 
 
 @dataclass
@@ -138,6 +136,7 @@ class DistillConfig(Learner):
     iterations: int = 20_000
     """Transfer updates for one new design."""
     batch_size: int = 256
+    """Imagined (s, a) pairs per transfer update."""
     dataset_size: int = 200_000
     """Number of imagined states (stored states of the same graph, design replaced)."""
     stored_action_fraction: float = 0.5

@@ -15,7 +15,7 @@ from sgmorph.design.advisor import (SearchSettings, nearest_distance, optimise_p
                                     trust_penalty)
 from sgmorph.design.objective import Objective
 from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.pso import pso_maximise
+from sgmorph.design.pso import PSOSettings, pso_maximise
 from sgmorph.design.trust import CONVERGED, critic_convergence, updates_to_converge
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import load_family
@@ -78,14 +78,14 @@ def test_reflective_boundaries_do_not_wrap_to_the_other_bound():
 
     wrapped = {}
     for boundary in ("periodic", "reflective", "nearest"):
-        best, value, positions, _ = pso_maximise(f, 3, particles=30, iterations=25, seed=1, boundary=boundary)
+        best, value, positions, _ = pso_maximise(f, 3, PSOSettings(30, 25, seed=1, boundary=boundary))
         wrapped[boundary] = float(np.mean(positions[5:] < -0.8))
         assert np.all(np.abs(positions) <= 1.0 + 1e-12)
         if boundary != "periodic":
             assert value > 2.85
     assert wrapped["periodic"] > 2 * max(wrapped["reflective"], 0.01)
     with pytest.raises(ValueError, match="boundary"):
-        pso_maximise(f, 3, boundary="sticky")
+        PSOSettings(boundary="sticky")
 
 
 def test_gap_penalty_and_twin_mean_change_the_score_as_defined(scene):

@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ from sgmorph.coadapt.plan import cycle_at, num_cycles, open_run
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.models import model_folder
 from sgmorph.store import Store
+from tests.processes import kill_when
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_coadapt import MICRO, micro  # noqa: E402
@@ -89,16 +88,7 @@ def test_sigkill_then_rerun_completes_the_run(tmp_path: Path) -> None:
             f"coadapt({str(tmp_path)!r}, RunSpec('halfcheetah', 'no-transfer', 'tiny', make_scale('tiny', **{changes!r}), 0, 0.0), threads=1)\n")
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONUNBUFFERED": "1"})
     root = tmp_path / spec.run_id
-    deadline = time.time() + 180
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            if (root / "episodes").is_dir() and len(list((root / "episodes").rglob("*.parquet"))) >= 6:
-                break
-            time.sleep(0.2)
-        assert proc.poll() is None, "the run finished before it could be killed"
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
+    kill_when(proc, lambda: len(list((root / "episodes").rglob("*.parquet"))) >= 6, 180, "the run")
     killed_at = Store(root).query("SELECT count(*) AS n FROM episodes")[0]["n"]
     assert 6 <= killed_at < 12
     result = coadapt(tmp_path, spec, threads=1)

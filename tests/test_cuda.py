@@ -121,6 +121,15 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Store:
     return Store(root)
 
 
+def gpu_specialist(store: Store, config: LearningConfig) -> SpecialistPolicy:
+    """A specialist of crawler/cr3 on the GPU (seeded), its replay filled with the store's transitions."""
+    torch.manual_seed(0)
+    policy = SpecialistPolicy(Specialist(11, 3, config.sac, GPU), 0, seed=1)
+    t = store.load_transitions("crawler", "cr3")
+    policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
+    return policy
+
+
 def test_auto_picks_the_gpu_and_tf32() -> None:
     assert resolve_device("auto") == GPU == torch.device("cuda:0")
     assert torch.cuda.current_device() == 0
@@ -165,10 +174,7 @@ def test_one_generalist_update_on_the_gpu_is_the_update_on_the_cpu(store: Store,
 
 def test_the_real_update_loops_wait_for_the_gpu_only_to_read_their_losses(store: Store) -> None:
     config = LearningConfig.from_dict(SMALL)
-    torch.manual_seed(0)
-    policy = SpecialistPolicy(Specialist(11, 3, config.sac, GPU), 0, seed=1)
-    t = store.load_transitions("crawler", "cr3")
-    policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
+    policy = gpu_specialist(store, config)
     policy.train(3)  # cuBLAS and the allocator set themselves up
     with host_syncs() as syncs:
         metrics = policy.train(200)
@@ -176,7 +182,8 @@ def test_the_real_update_loops_wait_for_the_gpu_only_to_read_their_losses(store:
 
     learner = GeneralistLearner(store, "crawler", LearningConfig.from_dict(SMALL), "gpu", 0, GPU)
     learner.restore()
-    key = learner.refresh(get_morphology("crawler", "cr3"), t.design[0].double().numpy())
+    design = store.load_transitions("crawler", "cr3").design[0]
+    key = learner.refresh(get_morphology("crawler", "cr3"), design.double().numpy())
     learner.train(3, key, 2)
     with host_syncs() as syncs:  # new layouts included: their index tensors go up without a wait
         metrics = learner.train(100, key, 2)
@@ -185,11 +192,7 @@ def test_the_real_update_loops_wait_for_the_gpu_only_to_read_their_losses(store:
 
 @pytest.mark.parametrize("precision", ["float32", "auto"])
 def test_the_specialist_learns_on_the_gpu_without_waiting_for_it(store: Store, precision: str) -> None:
-    config = LearningConfig.from_dict({**SMALL, "sac": {**SMALL["sac"], "precision": precision}})
-    torch.manual_seed(0)
-    policy = SpecialistPolicy(Specialist(11, 3, config.sac, GPU), 0, seed=1)
-    t = store.load_transitions("crawler", "cr3")
-    policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
+    policy = gpu_specialist(store, LearningConfig.from_dict({**SMALL, "sac": {**SMALL["sac"], "precision": precision}}))
     assert policy.replay.obs.device == GPU
     batch = policy.replay.sample(64, policy.generator)
     first = to_floats(policy.specialist.update(batch))
@@ -198,7 +201,7 @@ def test_the_specialist_learns_on_the_gpu_without_waiting_for_it(store: Store, p
             stats = policy.specialist.update(batch)
     assert to_floats(stats)["q_loss"] < first["q_loss"]  # it fits the fixed batch
     assert all(p.device == GPU for p in policy.specialist.actor.parameters())
-    action = policy.act(t.obs_global.new_zeros(11).numpy())
+    action = policy.act(torch.zeros(11).numpy())
     assert action.shape == (3,) and abs(action).max() <= 1
 
 
@@ -248,10 +251,7 @@ def test_the_objective_on_the_gpu_is_the_objective_on_the_cpu(store: Store, tmp_
 
 def test_a_gpu_checkpoint_loads_on_the_cpu_and_back(store: Store) -> None:
     config = LearningConfig.from_dict(SMALL)
-    torch.manual_seed(0)
-    policy = SpecialistPolicy(Specialist(11, 3, config.sac, GPU), 0, seed=1)
-    t = store.load_transitions("crawler", "cr3")
-    policy.add(t.obs_global, t.obs_nodes, t.action, t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated)
+    policy = gpu_specialist(store, config)
     policy.train(5)
     model_id = save_model(store, "specialist", policy.specialist, {"family": "crawler", "morphology": "cr3"}, config)
     folder = model_folder(store, {"path": f"checkpoints/{model_id}"})

@@ -9,7 +9,7 @@ import torch
 from sgmorph.design.gradient import gradient_ascent
 from sgmorph.design.objective import Objective
 from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.pso import optimise_design
+from sgmorph.design.pso import PSOSettings, optimise_design
 from sgmorph.errors import AdvisorError
 from sgmorph.morphology import load_family
 from tests.test_design_support import KnownQ, start_states
@@ -50,7 +50,7 @@ def test_chunking_does_not_change_the_value(hc3):
 
 
 def test_pso_finds_the_optimum(hc3, objective):
-    result = optimise_design(objective, PinnedSpace(hc3.design_space, {}), particles=30, iterations=40, seed=3)
+    result = optimise_design(objective, PinnedSpace(hc3.design_space, {}), PSOSettings(30, 40, seed=3))
     np.testing.assert_allclose(hc3.design_space.normalise(result.design), OPT, atol=0.05)
     assert result.evaluated.shape == (30 * 40, 3)
     assert result.score == pytest.approx(result.scores.max())
@@ -59,16 +59,16 @@ def test_pso_finds_the_optimum(hc3, objective):
 
 def test_pso_is_seeded(hc3, objective):
     space = PinnedSpace(hc3.design_space, {})
-    a = optimise_design(objective, space, particles=10, iterations=5, seed=7)
-    b = optimise_design(objective, space, particles=10, iterations=5, seed=7)
-    c = optimise_design(objective, space, particles=10, iterations=5, seed=8)
+    a = optimise_design(objective, space, PSOSettings(10, 5, seed=7))
+    b = optimise_design(objective, space, PSOSettings(10, 5, seed=7))
+    c = optimise_design(objective, space, PSOSettings(10, 5, seed=8))
     np.testing.assert_array_equal(a.evaluated, b.evaluated)
     assert not np.array_equal(a.evaluated, c.evaluated)
 
 
 def test_pso_respects_pins(hc3, objective):
     name = hc3.design_space.names[1]
-    result = optimise_design(objective, PinnedSpace(hc3.design_space, {name: 0.55}), particles=30, iterations=40, seed=0)
+    result = optimise_design(objective, PinnedSpace(hc3.design_space, {name: 0.55}), PSOSettings(30, 40, seed=0))
     assert np.all(result.evaluated[:, 1] == 0.55)
     unit = hc3.design_space.normalise(result.design)
     np.testing.assert_allclose(unit[[0, 2]], OPT[[0, 2]], atol=0.05)
@@ -115,6 +115,6 @@ def test_pso_leaves_logging_and_the_working_folder_alone(hc3, objective, tmp_pat
 
     monkeypatch.chdir(tmp_path)
     handlers = list(logging.getLogger().handlers)
-    optimise_design(objective, PinnedSpace(hc3.design_space, {}), particles=4, iterations=2)
+    optimise_design(objective, PinnedSpace(hc3.design_space, {}), PSOSettings(4, 2))
     assert not (tmp_path / "report.log").exists()
     assert logging.getLogger().handlers == handlers

@@ -66,6 +66,14 @@ class Running:
     def interrupt(self) -> None:
         self.proc.send_signal(signal.SIGINT)
 
+    def interrupted(self) -> str:
+        """Ctrl-C, then the end: exit status 130, nothing on stdout, and the one line it said."""
+        self.interrupt()
+        status, out, said = self.finish()
+        assert status == 130 and out == "", (status, out)
+        (line,) = said
+        return line
+
     def finish(self) -> tuple[int, str, list[str]]:
         """Exit status, stdout and the lines after the progress bar (what it said it kept)."""
         assert self.proc.stdout is not None
@@ -95,10 +103,7 @@ def test_ctrl_c_in_collect_commits_the_finished_episodes_and_says_how_many(tmp_p
     run = Running("collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "100000",
                   "--max-steps", "40", "--flush-every", "3", "--seed", "1", "--store", str(root))
     run.wait_for(r"committed 3 episodes")
-    run.interrupt()
-    status, out, said = run.finish()
-    assert status == 130 and out == ""
-    (line,) = said
+    line = run.interrupted()
     match = re.fullmatch(r"interrupted: collect stopped after (\d+) of 100000 episodes: committed (\d+) finished "
                          rf"episodes? to the store {re.escape(str(root))} \(the episode being run is dropped\)", line)
     assert match and match[1] == match[2], line
@@ -132,13 +137,10 @@ def test_ctrl_c_in_train_generalist_registers_the_network_marked_interrupted_and
         small_store: Path, runner: CliRunner) -> None:
     run = Running("train-generalist", "--iterations", "1000000", "--seed", "0", "--store", str(small_store))
     run.wait_for(r"train-generalist halfcheetah\s+[1-9]\d*/1000000")
-    run.interrupt()
-    status, out, said = run.finish()
-    assert status == 130 and out == ""
-    (line,) = said
+    line = run.interrupted()
     match = re.fullmatch(r"interrupted: train-generalist halfcheetah: stopped after (\d+) of 1000000 updates; "
                          r"saved and registered the generalist (\S+) as it stands \(marked interrupted\); "
-                         rf"`sgmorph train-generalist --env halfcheetah --resume` makes the (\d+) updates left", line)
+                         r"`sgmorph train-generalist --env halfcheetah --resume` makes the (\d+) updates left", line)
     assert match, line
     done, model_id = int(match[1]), match[2]
     assert int(match[3]) == 1000000 - done
@@ -161,10 +163,7 @@ def test_ctrl_c_in_distill_says_a_rerun_distills_again(small_store: Path) -> Non
                   "--iterations", "1000000", "--dataset-size", "60", "--store", str(small_store))
     run.wait_for(r"distill halfcheetah/hc2")
     time.sleep(0.5)
-    run.interrupt()
-    status, out, said = run.finish()
-    assert status == 130 and out == ""
-    (line,) = said
+    line = run.interrupted()
     # "distill stopped after N of 1000000 transfer updates; " if it came in the transfer updates
     assert re.fullmatch(r"interrupted: (distill stopped after \d+ of 1000000 transfer updates; )?no specialist was "
                         r"saved; the same command distills it again from the start", line), line
@@ -177,10 +176,7 @@ def test_ctrl_c_in_coadapt_says_where_the_same_command_resumes(tmp_path: Path) -
     run = Running("coadapt", "--env", "halfcheetah", "--scale", "tiny", "--initial-episodes", "9999",
                   "--max-steps", "30", "--runs", str(runs))
     run.wait_for(r"episodes\s+[1-9]\d*/9999")
-    run.interrupt()
-    status, out, said = run.finish()
-    assert status == 130 and out == ""
-    (line,) = said
+    line = run.interrupted()
     (folder,) = runs.iterdir()
     match = re.search(rf"coadapt run {folder.name} keeps its (\d+) committed episodes and the checkpoints saved so "
                       rf"far in {re.escape(str(folder))}; the same command resumes it at cycle 1 of \d+, episode (\d+) "

@@ -1,4 +1,4 @@
-"""Robustness by property (issue 23, item 8): family JSON files and mapping YAML files edited at
+"""Robustness by property: family JSON files and mapping YAML files edited at
 random (a key or item dropped, a value retyped, a number out of range, an unknown key) are
 refused by `collect` and `import` with one line, exit 1, no traceback and the store unchanged;
 an edit that leaves the file valid is run as usual."""
@@ -70,15 +70,37 @@ def edits(draw: st.DrawFn, original: Any) -> tuple[str, Any]:
     return f"{kind} at {path}", spec
 
 
-def check_refusal(result: Any, store: Path, before: dict[str, bytes], what: str) -> str:
+def run_edited(root: Path, path: Path, text: str, args: list[str], what: str) -> tuple[Any, str]:
+    """Write the edited file to `path`, run the command (`args`) on the store `root` and check
+    that it either runs or refuses in one line, exit 1, no traceback, the store unchanged:
+    the result and that line ("" when it ran)."""
+    path.write_text(text)
+    before = tree(root)
+    result = CliRunner().invoke(app, [*args, "--store", str(root)])
     assert result.exit_code in (0, 1), (what, result.output)
     assert "Traceback" not in result.output, (what, result.output)
     if result.exit_code == 0:
-        return ""
+        return result, ""
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1, (what, result.output)
-    assert tree(store) == before, what
-    return lines[0]
+    assert tree(root) == before, what
+    return result, lines[0]
+
+
+def made_store(folder: Path, args: list[str]) -> Path:
+    """The store `folder`/store after one successful run of the command `args`."""
+    root = folder / "store"
+    result = CliRunner().invoke(app, [*args, "--store", str(root)])
+    assert result.exit_code == 0, result.output
+    return root
+
+
+def collect_args(family: Path) -> list[str]:
+    return ["collect", "--env", str(family), "--morphology", "cr3", "--episodes", "1", "--max-steps", "2"]
+
+
+def import_args(mapping: Path) -> list[str]:
+    return ["import", str(DATASETS / "hc3b-run.csv"), "--mapping", str(mapping)]
 
 
 FAMILY = json.loads(builtin_path("crawler").read_text())  # type: ignore[union-attr]
@@ -86,33 +108,23 @@ FAMILY = json.loads(builtin_path("crawler").read_text())  # type: ignore[union-a
 
 @pytest.fixture(scope="module")
 def family_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A store that holds crawler/cr3 (collected from a file), and a folder for edited files."""
-    folder = tmp_path_factory.mktemp("family")
-    path = folder / "fam.json"
+    """A store that holds crawler/cr3, collected from the family file that the test then edits."""
+    path = tmp_path_factory.mktemp("family") / "fam.json"
     path.write_text(json.dumps(FAMILY))
-    root = folder / "store"
-    result = CliRunner().invoke(app, ["collect", "--env", str(path), "--morphology", "cr3", "--episodes", "1",
-                                      "--max-steps", "2", "--store", str(root)])
-    assert result.exit_code == 0, result.output
-    return root, folder
+    return made_store(path.parent, collect_args(path)), path
 
 
 @SETTINGS
 @given(edit=edits(FAMILY))
 def test_an_edited_family_file_is_one_line_exit_1_and_nothing_written(family_store: tuple[Path, Path],
                                                                        edit: tuple[str, Any]) -> None:
-    root, folder = family_store
-    what, spec = edit
-    path = folder / "fam.json"
-    path.write_text(json.dumps(spec))
-    before = tree(root)
-    result = CliRunner().invoke(app, ["collect", "--env", str(path), "--morphology", "cr3", "--episodes", "1",
-                                      "--max-steps", "2", "--store", str(root)])
-    line = check_refusal(result, root, before, what)
+    (root, path), (what, spec) = family_store, edit
+    files_before = len(tree(root))
+    result, line = run_edited(root, path, json.dumps(spec), collect_args(path), what)
     if what.startswith("unknown key"):
         assert result.exit_code == 1 and str(path) in line, (what, line)
     if result.exit_code == 0:  # a valid edit: the same body (a default spelled out, say) or an other graph removed
-        assert len(tree(root)) > len(before)
+        assert len(tree(root)) > files_before
 
 
 MAPPING = yaml.safe_load((DATASETS / "csv.mapping.yaml").read_text())
@@ -120,27 +132,18 @@ MAPPING = yaml.safe_load((DATASETS / "csv.mapping.yaml").read_text())
 
 @pytest.fixture(scope="module")
 def import_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A store that holds the import of hc3b-run.csv: a valid edit is then refused as already imported."""
+    """A store that holds the import of hc3b-run.csv (a valid edit is then refused as already
+    imported), and the path of the edited mapping."""
     folder = tmp_path_factory.mktemp("mapping")
-    root = folder / "store"
-    result = CliRunner().invoke(app, ["import", str(DATASETS / "hc3b-run.csv"), "--mapping",
-                                      str(DATASETS / "csv.mapping.yaml"), "--store", str(root)])
-    assert result.exit_code == 0, result.output
-    return root, folder
+    return made_store(folder, import_args(DATASETS / "csv.mapping.yaml")), folder / "edited.mapping.yaml"
 
 
 @SETTINGS
 @given(edit=edits(MAPPING))
 def test_an_edited_mapping_file_is_one_line_exit_1_and_nothing_written(import_store: tuple[Path, Path],
                                                                         edit: tuple[str, Any]) -> None:
-    root, folder = import_store
-    what, spec = edit
-    path = folder / "edited.mapping.yaml"
-    path.write_text(yaml.safe_dump(spec))
-    before = tree(root)
-    result = CliRunner().invoke(app, ["import", str(DATASETS / "hc3b-run.csv"), "--mapping", str(path),
-                                      "--store", str(root)])
-    line = check_refusal(result, root, before, what)
+    (root, path), (what, spec) = import_store, edit
+    result, line = run_edited(root, path, yaml.safe_dump(spec), import_args(path), what)
     assert result.exit_code == 1, (what, result.output)  # valid or not, the recording is in the store already
     if what == "unknown key under ()":
         assert str(path) in line and "already imported" not in line, (what, line)

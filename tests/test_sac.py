@@ -11,7 +11,7 @@ from sgmorph.config import SACConfig
 from sgmorph.nn.heads import gaussian_kl
 from sgmorph.rl.replay import Batch, ReplayBuffer
 from sgmorph.nn.heads import sample_tanh_gaussian
-from sgmorph.rl.sac import Specialist, sac_policy_loss, sac_q_loss, sac_q_target
+from sgmorph.rl.sac import Specialist
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -89,15 +89,18 @@ def test_update_gives_each_network_the_gradient_of_its_own_loss(penalty) -> None
     batch, c = _batch(), oracle.config
     torch.manual_seed(7)
     logged = sac.update(batch, penalty, 0.5)
-    torch.manual_seed(7)
+    torch.manual_seed(7)  # the equations written out, not the module's loss functions
     with torch.no_grad():
-        next_action, next_log_prob = sample_tanh_gaussian(*oracle.policy(batch.next_obs))
-        next_q = oracle.q(batch.next_obs, next_action, target=True).min(dim=0).values
-        target = sac_q_target(batch.reward, batch.terminated, next_q, next_log_prob.sum(-1), c.gamma, oracle.alpha)
-    q_loss = sac_q_loss(oracle.q(batch.obs, batch.action), target)
+        a_next, logp_next = sample_tanh_gaussian(*oracle.policy(batch.next_obs))
+        q1_next, q2_next = oracle.q(batch.next_obs, a_next, target=True)
+        soft_value = torch.minimum(q1_next, q2_next) - oracle.alpha * logp_next.sum(-1)
+        y = batch.reward + c.gamma * (1 - batch.terminated) * soft_value
+    q1, q2 = oracle.q(batch.obs, batch.action)
+    q_loss = 0.5 * ((q1 - y) ** 2).mean() + 0.5 * ((q2 - y) ** 2).mean()
     mean, log_std = oracle.policy(batch.obs)
     action, log_prob = sample_tanh_gaussian(mean, log_std)
-    policy_loss = sac_policy_loss(oracle.q(batch.obs, action).min(dim=0).values, log_prob.sum(-1), oracle.alpha)
+    q1_pi, q2_pi = oracle.q(batch.obs, action)
+    policy_loss = (oracle.alpha * log_prob.sum(-1) - torch.minimum(q1_pi, q2_pi)).mean()
     if penalty is not None:
         policy_loss = policy_loss + 0.5 * penalty(mean, log_std)
     critic_grads = torch.autograd.grad(q_loss, list(oracle.critic.parameters()))

@@ -1,4 +1,4 @@
-"""Provenance, purpose and editing a store (issue 23, items 2, 4, 5 and 7): every batch records
+"""Provenance, purpose and editing a store: every batch records
 its policy, seed, version, command line and device; evaluation episodes stay out of training
 unless asked for; `collect --no-store` writes nothing; `store delete` lists, removes into the
 trash and `store info` and a query agree; `store models` and `store proposals` list the registry

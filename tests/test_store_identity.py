@@ -1,4 +1,4 @@
-"""Body identity (issue 23, item 1): a changed body under an id the store holds is refused with
+"""Body identity: a changed body under an id the store holds is refused with
 one line naming the family, the id and the first field that differs, and the store is left
 byte-identical; stores written before identities are read and written as they were."""
 

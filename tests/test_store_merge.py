@@ -1,4 +1,4 @@
-"""`store merge` (issue 23, item 3): two runs' stores merged into a third hold the sum of their
+"""`store merge`: two runs' stores merged into a third hold the sum of their
 episodes and models, a second merge adds nothing, a conflicting body or a damaged source file
 is refused before anything is written, and a merge killed with SIGKILL completes when run again
 with nothing half-visible in between."""

@@ -5,8 +5,6 @@ episodes; a failing run is reported and does not stop the others."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -22,6 +20,7 @@ from sgmorph.coadapt.sweep import RunStatus, sweep, sweep_specs
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 from sgmorph_cli.sweep_cmd import runs_table
+from tests.processes import kill_when
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_coadapt import MICRO  # noqa: E402
@@ -123,16 +122,7 @@ def test_sweep_killed_with_sigkill_resumes_without_duplicate_episodes(tmp_path: 
     args = [SGMORPH, "sweep", "--env", "halfcheetah", "--methods", "random", "--seeds", "0,1", "--scale", "tiny",
             "--runs", str(tmp_path), "--workers", "2", "--json", *flags(**changes)]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            if len(list(tmp_path.glob("*/episodes/**/*.parquet"))) >= 8:
-                break
-            time.sleep(0.2)
-        assert proc.poll() is None, "the sweep finished before it could be killed"
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
+    kill_when(proc, lambda: len(list(tmp_path.glob("*/episodes/**/*.parquet"))) >= 8, 240, "the sweep")
     time.sleep(1.0)  # the runs' processes end with the sweep that started them
     killed_at = stored_episodes(tmp_path)
     time.sleep(1.5)
@@ -182,7 +172,7 @@ def test_a_status_follows_the_events_of_its_run() -> None:
 
 
 def test_sweep_into_merges_the_finished_runs_and_prints_one_line_per_run_without_a_terminal(tmp_path: Path) -> None:
-    """Issue 23: `sweep --into STORE` merges every finished run's store into STORE (again: adds
+    """`sweep --into STORE` merges every finished run's store into STORE (again: adds
     nothing); without a TTY the sweep prints one line per finished run, and its table fits 80 columns."""
     into = tmp_path / "lab"
     args = ["sweep", "--env", "halfcheetah", "--methods", "random", "--seeds", "0,1", "--scale", "tiny",

@@ -21,7 +21,7 @@ from sgmorph.measures import best_episodic_return
 from sgmorph.store.provenance import PURPOSE_SQL, TRAINING
 from sgmorph.store.catalog import sql_str
 from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.pso import optimise_design
+from sgmorph.design.pso import PSOSettings, optimise_design
 from sgmorph.design.selection import rank_order, select_rank
 from sgmorph.morphology import Morphology
 from sgmorph.nn.gnn import MessagePassing
@@ -107,7 +107,8 @@ def rank_by_predictor(data: Sequence[tuple[Morphology, np.ndarray, float]], grap
         def objective(designs: np.ndarray, m: Morphology = morphology) -> np.ndarray:
             return (model(design_batch([(m, designs)])) * std + mean).numpy().astype(np.float64)
 
-        result = optimise_design(objective, PinnedSpace(morphology.design_space, {}), particles, pso_iters, seed + k)
+        result = optimise_design(objective, PinnedSpace(morphology.design_space, {}),
+                                 PSOSettings(particles, pso_iters, seed + k))
         rows.append({"morphology": morphology, "design": result.design, "score": result.score})
     ranked = [rows[i] for i in rank_order([r["score"] for r in rows])]
     return ranked, select_rank(len(ranked), "rank", np.random.default_rng(seed))

@@ -37,7 +37,7 @@ from sgmorph.design.calibration import Calibration, calibrate
 from sgmorph.design.generalist import find_generalist
 from sgmorph.design.objective import GeneralistNets, Objective, search_precision
 from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.pso import PSOResult, optimise_design
+from sgmorph.design.pso import PSOResult, PSOSettings, optimise_design
 from sgmorph.design.selection import SelectMode, rank_order, select_rank
 from sgmorph.design.trust import FAR_FROM_DATA, Convergence, convergence_of
 from sgmorph.design.verify import latest_verify
@@ -92,6 +92,10 @@ class SearchSettings:
     @property
     def trust_region(self) -> bool:
         return self.trust_radius > 0
+
+    def pso(self, graph: int) -> PSOSettings:
+        """The PSO of the graph-th candidate graph (seeded seed + graph)."""
+        return PSOSettings(self.particles, self.pso_iters, self.seed + graph, self.boundary)
 
     def to_json(self) -> dict[str, Any]:
         return {"states": self.states, "start_states": self.start_states, "twin": self.twin,
@@ -416,7 +420,7 @@ def optimise_pool(
         trusted = s.trust_region and len(stored) > 0
         score = within_trust_region(searched, stored, s.trust_radius) if trusted else searched
         start = swarm_start(pinned, stored, s.particles, s.trust_radius, s.seed + k) if trusted else None
-        search = optimise_design(score, pinned, s.particles, s.pso_iters, s.seed + k, tick, s.boundary, start)
+        search = optimise_design(score, pinned, s.pso(k), tick, start)
         values = objective.evaluate(search.design[None])
         candidates.append(Candidate(morphology, search.design, float(values.score[0]), float(values.uncertainty[0]),
                                     data_support(store, morphology, search.design), search))

@@ -24,11 +24,28 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from sgmorph.config import DEFAULT_BOUNDARY, PSO_BOUNDARIES
+from sgmorph.config import DEFAULT_BOUNDARY, DEFAULT_PARTICLES, DEFAULT_PSO_ITERS, PSO_BOUNDARIES
 from sgmorph.design.pinning import PinnedSpace
 
 PSO_OPTIONS = {"c1": 0.5, "c2": 0.3, "w": 0.9}
 """Cognitive, social and inertia weights (Coadaptation's PSO_batch)."""
+
+
+@dataclass(frozen=True)
+class PSOSettings:
+    """The settings of one PSO run."""
+
+    particles: int = DEFAULT_PARTICLES
+    iterations: int = DEFAULT_PSO_ITERS
+    seed: int = 0
+    boundary: str = DEFAULT_BOUNDARY
+    """What a particle that leaves the box does: reflective, periodic or nearest (module docstring)."""
+
+    def __post_init__(self) -> None:
+        if self.particles < 1 or self.iterations < 1:
+            raise ValueError("PSO needs at least one particle and one iteration")
+        if self.boundary not in PSO_BOUNDARIES:
+            raise ValueError(f"PSO boundary must be one of {', '.join(PSO_BOUNDARIES)}, not {self.boundary!r}")
 
 
 @dataclass(frozen=True)
@@ -78,30 +95,20 @@ def _seeded_numpy(seed: int) -> Iterator[None]:
         np.random.set_state(state)
 
 
-def pso_maximise(
-    f: Callable[[np.ndarray], np.ndarray],
-    dim: int,
-    particles: int = 80,
-    iterations: int = 50,
-    seed: int = 0,
-    on_iteration: Callable[[int, float], None] | None = None,
-    boundary: str = DEFAULT_BOUNDARY,
-    start: np.ndarray | None = None,
-) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+def pso_maximise(f: Callable[[np.ndarray], np.ndarray], dim: int, settings: PSOSettings = PSOSettings(),
+                 on_iteration: Callable[[int, float], None] | None = None,
+                 start: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Maximise f over [-1, 1]^dim; f maps positions [particles, dim] to values [particles].
     `start` [particles, dim], if given, is the initial swarm (else uniform in the box).
 
     Returns (best position [dim], best value, positions [iterations, particles, dim],
     values [iterations, particles]). on_iteration(i, best) is called after each iteration.
     """
-    if particles < 1 or iterations < 1:
-        raise ValueError("PSO needs at least one particle and one iteration")
-    if boundary not in PSO_BOUNDARIES:
-        raise ValueError(f"PSO boundary must be one of {', '.join(PSO_BOUNDARIES)}, not {boundary!r}")
+    particles, iterations = settings.particles, settings.iterations
     bounds = (-np.ones(dim), np.ones(dim))
     positions = np.empty((iterations, particles, dim))
     values = np.empty((iterations, particles))
-    with _seeded_numpy(seed), _pyswarms(boundary) as ps:
+    with _seeded_numpy(settings.seed), _pyswarms(settings.boundary) as ps:
         ops = ps["operators"]
         top, bh, vh = ps["topology"], ps["boundary"], ps["velocity"]
         init = None if start is None else np.clip(np.asarray(start, dtype=np.float64).reshape(particles, dim), -1, 1)
@@ -123,16 +130,9 @@ def pso_maximise(
     return swarm.pbest_pos[best].copy(), float(-swarm.pbest_cost[best]), positions, values
 
 
-def optimise_design(
-    objective: Callable[[np.ndarray], np.ndarray],
-    pinned: PinnedSpace,
-    particles: int = 80,
-    iterations: int = 50,
-    seed: int = 0,
-    on_iteration: Callable[[int, float], None] | None = None,
-    boundary: str = DEFAULT_BOUNDARY,
-    start: np.ndarray | None = None,
-) -> PSOResult:
+def optimise_design(objective: Callable[[np.ndarray], np.ndarray], pinned: PinnedSpace,
+                    settings: PSOSettings = PSOSettings(), on_iteration: Callable[[int, float], None] | None = None,
+                    start: np.ndarray | None = None) -> PSOResult:
     """PSO of objective(designs [P, dim]) -> scores [P] over the free parameters of `pinned`,
     from `start` (free parameters in [-1, 1], [particles, free]) if given.
 
@@ -142,9 +142,7 @@ def optimise_design(
         design = pinned.designs(np.zeros((1, 0)))
         score = np.asarray(objective(design), dtype=np.float64)
         return PSOResult(design[0], float(score[0]), design, score)
-    best, score, positions, values = pso_maximise(
-        lambda unit: objective(pinned.designs(unit)), pinned.num_free, particles, iterations, seed, on_iteration,
-        boundary, start,
-    )
+    best, score, positions, values = pso_maximise(lambda unit: objective(pinned.designs(unit)), pinned.num_free,
+                                                  settings, on_iteration, start)
     evaluated = pinned.designs(positions.reshape(-1, pinned.num_free))
     return PSOResult(pinned.designs(best[None])[0], score, evaluated, values.reshape(-1))

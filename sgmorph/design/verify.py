@@ -114,25 +114,6 @@ def job_key(morphology: str, design: Sequence[float], seed: int) -> str:
     return f"{morphology}-{design_id(np.asarray(design, dtype=np.float64))}-s{seed}"
 
 
-class _Deterministic:
-    """A trained specialist acting with its mean action, for evaluation episodes."""
-
-    name = "specialist"
-
-    def __init__(self, specialist: Any) -> None:
-        self.specialist = specialist
-        self.provenance = {"deterministic": True}
-
-    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        import torch
-
-        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0).to(self.specialist.device)
-        return self.specialist.act(x, True)[0].cpu().numpy()
-
-    def observe(self, episode: Any) -> None:
-        return None
-
-
 def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None = None) -> dict[str, Any]:
     """Train the job's design from scratch (a fresh specialist, `budget.episodes` episodes with
     `budget.updates` SAC updates after each), then run `budget.eval_episodes` deterministic
@@ -145,7 +126,7 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     from sgmorph.config import LearningConfig
     from sgmorph.nn.device import resolve_device
     from sgmorph.rl.sac import Specialist
-    from sgmorph.rl.specialist_policy import SpecialistPolicy
+    from sgmorph.rl.specialist_policy import SpecialistPolicy, TrainedSpecialistPolicy
     from sgmorph.store import Store
 
     if job.threads > 0:
@@ -171,7 +152,7 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
                       progress=tick, flush_every=job.budget.episodes, max_steps=job.budget.max_steps, purpose=TRAINING)
     specialist.actor.eval()
     returns: list[float] = []
-    evaluated = collect(store, morphology, x, job.budget.eval_episodes, _Deterministic(specialist),
+    evaluated = collect(store, morphology, x, job.budget.eval_episodes, TrainedSpecialistPolicy(specialist, None, deterministic=True),
                         seed=EVAL_SEED_BASE + job.seed * 1000, progress=lambda e: returns.append(float(e["return"])),
                         flush_every=job.budget.eval_episodes, max_steps=job.budget.max_steps, purpose=EVALUATION)
     result = {"key": job.key, "morphology": job.morphology, "design": list(job.design), "seed": job.seed,

@@ -105,8 +105,13 @@ def design_landscape(
     if space.dim < 2:
         raise AdvisorError("a design-space map needs at least two design parameters")
     raw = {k: np.asarray(v, dtype=np.float64).reshape(-1, space.dim) for k, v in evaluated.items()}
-    if space.dim == 2:
-        return parameter_landscape(objective, space, raw, best, title, resolution)
+    if space.dim == 2:  # the parameters as axes, over their whole bounds
+        gx = np.linspace(space.low[0], space.high[0], resolution)
+        gy = np.linspace(space.low[1], space.high[1], resolution)
+        xx, yy = np.meshgrid(gx, gy)
+        values = np.asarray(objective(np.stack([xx.reshape(-1), yy.reshape(-1)], axis=1))).reshape(xx.shape)
+        return Landscape(title, list(space.names), None, None, None, gx, gy, values, np.ones(xx.shape, dtype=bool),
+                         raw, np.asarray(best, dtype=np.float64))
     unit = {k: space.normalise(v) for k, v in raw.items()}
     every = np.concatenate(list(unit.values()))
     mean, axes, explained = pca_plane(every)
@@ -124,23 +129,6 @@ def design_landscape(
     values = np.asarray(objective(space.denormalise(np.clip(plane, -1.0, 1.0)))).reshape(xx.shape)
     best_xy = (space.normalise(np.asarray(best, dtype=np.float64)) - mean) @ axes.T
     return Landscape(title, list(space.names), mean, axes, explained, gx, gy, values, inside, coords, best_xy)
-
-
-def parameter_landscape(
-    objective: Callable[[np.ndarray], np.ndarray],
-    space: DesignSpace,
-    evaluated: dict[str, np.ndarray],
-    best: np.ndarray,
-    title: str,
-    resolution: int = 60,
-) -> Landscape:
-    """The map of a 2-parameter design space over its whole bounds, the parameters as axes."""
-    gx = np.linspace(space.low[0], space.high[0], resolution)
-    gy = np.linspace(space.low[1], space.high[1], resolution)
-    xx, yy = np.meshgrid(gx, gy)
-    values = np.asarray(objective(np.stack([xx.reshape(-1), yy.reshape(-1)], axis=1))).reshape(xx.shape)
-    return Landscape(title, list(space.names), None, None, None, gx, gy, values, np.ones(xx.shape, dtype=bool),
-                     evaluated, np.asarray(best, dtype=np.float64))
 
 
 def plot_landscape(land: Landscape, path: str | Path) -> Path:

@@ -1,7 +1,7 @@
 """The specialist as a `collect` policy: acts with the MLP SAC actor and trains online after
 every episode (`--train-iters` updates; paper: 1,000), optionally warm-started by distillation;
 saved and registered after collect (`save_collected`), and run again, without training, as
-`collect --policy specialist --model ID` (`StoredSpecialistPolicy`)."""
+`collect --policy specialist --model ID` and verify's evaluation episodes (`TrainedSpecialistPolicy`)."""
 
 from __future__ import annotations
 
@@ -64,27 +64,28 @@ class SpecialistPolicy:
         return None if metrics is None else to_floats(metrics)
 
 
-class StoredSpecialistPolicy:
-    """A saved specialist acting without training (`collect --policy specialist --model ID`):
-    the mean action with `deterministic`, else a sample (torch's global generator, seeded by collect)."""
+class TrainedSpecialistPolicy:
+    """A trained specialist acting without training: a saved one (`collect --policy specialist
+    --model ID`, `model_id` its id) or one just trained (verify's evaluation, no id). The mean
+    action with `deterministic`, else a sample (torch's global generator, seeded by collect)."""
 
     name = "specialist"
 
-    def __init__(self, specialist: Specialist, model_id: str, deterministic: bool) -> None:
+    def __init__(self, specialist: Specialist, model_id: str | None, deterministic: bool) -> None:
         self.specialist, self.model_id, self.deterministic = specialist, model_id, deterministic
-        self.provenance = {"model": model_id, "deterministic": deterministic}
+        self.provenance = {**({} if model_id is None else {"model": model_id}), "deterministic": deterministic}
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """An action [N] in [-1, 1] for a flat observation [5 + 2N]."""
-        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
-        return self.specialist.act(x, self.deterministic or deterministic)[0].numpy()
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0).to(self.specialist.device)
+        return self.specialist.act(x, self.deterministic or deterministic)[0].cpu().numpy()
 
     def observe(self, episode: Episode) -> dict[str, float] | None:
         return None
 
 
 def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str, deterministic: bool,
-                             seed: int | None = None) -> StoredSpecialistPolicy:
+                             seed: int | None = None) -> TrainedSpecialistPolicy:
     """The policy of `collect --policy specialist --model ID`; CheckpointError unless the model is a
     specialist of this family and morphology (its observations and actions have their sizes)."""
     record = specialist_record(store, model_id)
@@ -95,7 +96,7 @@ def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str
         torch.manual_seed(seed)
     specialist, _ = load_specialist(model_folder(store, record))
     specialist.actor.eval()
-    return StoredSpecialistPolicy(specialist, model_id, deterministic)
+    return TrainedSpecialistPolicy(specialist, model_id, deterministic)
 
 
 def specialist_record(store: Store, model_id: str) -> dict[str, Any]:

@@ -116,22 +116,12 @@ def write_parquet_atomic(path: Path, table: pa.Table, extra_metadata: dict[bytes
 def copy_file_atomic(src: Path, path: Path) -> None:
     """Copy `src` byte for byte to `path` as write_parquet_atomic writes: temporary file, fsync,
     rename, fsync of the folder, so that `path` appears only complete. Refuses to replace a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}")
-    try:
-        shutil.copyfile(src, tmp)  # in the kernel where it can (sendfile)
-        with open(tmp, "rb") as sink:
-            os.fsync(sink.fileno())
-        if path.exists():
-            raise StoreError(f"{path}: already exists; store files are never replaced")
-        os.rename(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    fsync_dir(path.parent)
+    copy_files_atomic([(src, path)], workers=1)
 
 
 def copy_files_atomic(pairs: list[tuple[Path, Path]], workers: int = 4) -> None:
-    """copy_file_atomic of many (source, path) pairs: the bytes copied and fsynced in parallel
+    """copy_file_atomic of many (source, path) pairs: the bytes copied (in the kernel where it
+    can: sendfile) and fsynced in parallel
     (a disk serves several flushes at once), then each file renamed into place (never over a
     file) and each folder fsynced once. A crash leaves temporary files, or some files in place."""
     if not pairs:

@@ -28,7 +28,7 @@ from sgmorph.store.files import (
     compact_lock,
     file_name,
     file_sha256,
-    fsync_dir,
+    move_to,
     new_batch_id,
     open_parquet,
     read_parquet,
@@ -251,12 +251,7 @@ def _quarantine(store: Store, report: Report) -> None:
                 if not os.path.lexists(path):
                     continue
                 dest = store.root / QUARANTINE / path.relative_to(store.root)
-                if os.path.lexists(dest):
-                    raise StoreError(f"{dest}: exists already; cannot move {path} into quarantine")
-                dest.parent.mkdir(parents=True, exist_ok=True)
-                os.rename(path, dest)
-                fsync_dir(dest.parent)
-                fsync_dir(path.parent)
+                move_to(path, dest)
                 report.quarantined.append(f"{path} -> {dest}")
     store.refresh()
 
