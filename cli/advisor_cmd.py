@@ -22,9 +22,10 @@ from sgmorph.config import (
 from sgmorph.design.trust import FAR_FROM_DATA
 from sgmorph_cli import errors, options, output
 
-def _option(default: Any, option: Any) -> Any:
-    """A field of an option record (options.field_options): its default and its option."""
-    return field(default=default, metadata={"option": option})
+def _option(default: Any, *flags: str, **settings: Any) -> Any:
+    """A field of an option record (options.field_options): its default, and the option of
+    `flags` with that default and `settings` (help, limits, parser)."""
+    return field(default=default, metadata={"option": typer.Option(default, *flags, **settings)})
 
 
 @dataclass(frozen=True)
@@ -32,16 +33,14 @@ class ScoringOptions:
     """How a design is scored: the options of propose, score and landscape (the fields of
     SearchSettings of the same names)."""
 
-    start_states: int = _option(DEFAULT_START_STATES, typer.Option(
-        DEFAULT_START_STATES, "--start-states", min=1, help="States per graph in the objective."))
-    states: str = _option(DEFAULT_OBJECTIVE_STATES, typer.Option(
-        DEFAULT_OBJECTIVE_STATES, "--states", help="What the objective averages over: start (step-0 states, the "
-        "paper's), trajectory (states along stored episodes) or both."))
-    twin: str = _option(DEFAULT_TWIN, typer.Option(
-        DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean."))
-    gap_penalty: float = _option(DEFAULT_GAP_PENALTY, typer.Option(
-        DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
-        help="Conservatism: the score subtracts this many twin gaps."))
+    start_states: int = _option(DEFAULT_START_STATES, "--start-states", min=1,
+                                help="States per graph in the objective.")
+    states: str = _option(DEFAULT_OBJECTIVE_STATES, "--states",
+                          help="What the objective averages over: start (step-0 states, the paper's), trajectory "
+                               "(states along stored episodes) or both.")
+    twin: str = _option(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
+    gap_penalty: float = _option(DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
+                                 help="Conservatism: the score subtracts this many twin gaps.")
 
 
 @dataclass(frozen=True)
@@ -49,16 +48,14 @@ class SwarmOptions:
     """How the designs are searched: the options of propose and landscape (SearchSettings'
     fields of the same names; --pso-iters differs in default, so each command has its own)."""
 
-    particles: int = _option(DEFAULT_PARTICLES, typer.Option(
-        DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph."))
-    trust_radius: float = _option(DEFAULT_TRUST_RADIUS, typer.Option(
-        DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
-        help="Search within this distance of a stored design (RMS, [-1, 1] units; 0: anywhere)."))
-    boundary: str = _option(DEFAULT_BOUNDARY, typer.Option(
-        DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest."))
-    precision: str | None = _option(None, typer.Option(
-        None, "--precision", help="Objective precision in the search: auto, float32 or bfloat16 (auto, the "
-        "default: bfloat16 where the CPU or GPU has it natively)."))
+    particles: int = _option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
+    trust_radius: float = _option(DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
+                                  help="Search within this distance of a stored design (RMS, [-1, 1] units; "
+                                       "0: anywhere).")
+    boundary: str = _option(DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest.")
+    precision: str | None = _option(None, "--precision",
+                                    help="Objective precision in the search: auto, float32 or bfloat16 (auto, the "
+                                         "default: bfloat16 where the CPU or GPU has it natively).")
 
 
 SeedOption = typer.Option(0, "--seed", min=0, help="Seed of PSO, the state subset and selection.")
