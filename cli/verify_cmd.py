@@ -11,11 +11,12 @@ from rich import box
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.design.verify import Budget
+from sgmorph.design.verify import Budget, VerifyRequest
 from sgmorph_cli import errors, options, output
 from sgmorph_cli.sweep_cmd import parse_seeds
 
-_DEFAULT = Budget()
+_REQUEST = VerifyRequest()
+_DEFAULT = _REQUEST.budget
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -59,9 +60,9 @@ def register(app: typer.Typer) -> None:
         env: str | None = typer.Option(None, "--env", help="Family (needed with --design)."),
         morphology: str | None = typer.Option(None, "--morphology", help="Graph of the --design values."),
         designs: list[str] = typer.Option([], "--design", help="Design values v1,v2,... to check instead of a proposal set (repeatable)."),
-        controls: int = typer.Option(2, "--controls", min=1, help="Random designs of the same graph per proposal."),
-        control_seed: int = typer.Option(0, "--control-seed", min=0, help="Seed of the controls' draw (recorded)."),
-        seeds: str = typer.Option("0,1", "--seeds", help="Training seeds, comma-separated: every design is trained once per seed."),
+        controls: int = typer.Option(_REQUEST.controls, "--controls", min=1, help="Random designs of the same graph per proposal."),
+        control_seed: int = typer.Option(_REQUEST.control_seed, "--control-seed", min=0, help="Seed of the controls' draw (recorded)."),
+        seeds: str = typer.Option(",".join(map(str, _REQUEST.seeds)), "--seeds", help="Training seeds, comma-separated: every design is trained once per seed."),
         episodes: int = typer.Option(_DEFAULT.episodes, "--episodes", min=1, help="Training episodes per design."),
         updates: int = typer.Option(_DEFAULT.updates, "--updates", min=1, help="SAC updates after each training episode."),
         max_steps: int = typer.Option(_DEFAULT.max_steps, "--max-steps", min=1, help="Steps per episode (training and evaluation)."),
@@ -74,7 +75,7 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Check advice before building: train each proposal and random controls from scratch, compare."""
-        from sgmorph.design.verify import VerifyRequest, plot_verify, prepare, run_verify
+        from sgmorph.design.verify import plot_verify, prepare, run_verify
         from sgmorph.store import Store
 
         if plot is not None:

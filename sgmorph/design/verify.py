@@ -358,7 +358,9 @@ class VerifyRequest:
     morphology: str | None = None
     designs: list[list[float]] = field(default_factory=list)
     controls: int = 2
-    seeds: list[int] = field(default_factory=lambda: [0])
+    """Random designs of the proposal's graph per proposal."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    """Training seeds: every design is trained once per seed."""
     control_seed: int = 0
     budget: Budget = field(default_factory=Budget)
 
