@@ -120,6 +120,23 @@ def print_designs(rows: list[dict[str, Any]], title: str, caption: str | None) -
     output.console.print(table)
 
 
+def print_proposal(proposal: Any, rows: list[dict[str, Any]], title: str, shortfall: str | None = None) -> None:
+    """A proposal as propose and quickstart show it: the table and what its marks mean, a
+    shortfall of candidates, the calibration and the proposal set it was recorded as."""
+    captions = ["* selected to build next"]
+    if any(r["within_twin_gap"] for r in rows):
+        captions.append("≈ score within the twin gap of the next rank's: their order is not resolved")
+    if any(r["far_from_data"] for r in rows):
+        captions.append(FAR_CAPTION.format(far=FAR_FROM_DATA))
+    print_designs(rows, title, "\n".join(captions))
+    if shortfall:
+        output.console.print(shortfall, highlight=False)
+    if proposal.calibration is not None:
+        output.console.print(calibration_line(proposal.calibration.to_json()), highlight=False, soft_wrap=True)
+    output.console.print(f"recorded as proposal set {proposal.proposal_set} "
+                         f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
+
+
 def calibration_line(calibration: dict[str, Any]) -> str:
     """The footer of propose: how well the score orders the evaluated stored designs (in-sample),
     with its intervals and verdict, and the latest verify result of the generalist."""
@@ -204,18 +221,8 @@ def register(app: typer.Typer) -> None:
             if shortfall:
                 output.err_console.print(f"note: {shortfall}", highlight=False, soft_wrap=True)
             return
-        captions = ["* selected to build next"]
-        if any(r["within_twin_gap"] for r in rows):
-            captions.append("≈ score within the twin gap of the next rank's: their order is not resolved")
-        if any(r["far_from_data"] for r in rows):
-            captions.append(FAR_CAPTION.format(far=FAR_FROM_DATA))
-        print_designs(rows, f"{proposal.family}: candidates ranked by the advisor's score (model {proposal.model_id})",
-                      "\n".join(captions))
-        if shortfall:
-            output.console.print(shortfall, highlight=False)
-        output.console.print(calibration_line(calibration), highlight=False, soft_wrap=True)
-        output.console.print(f"recorded as proposal set {proposal.proposal_set} "
-                             f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
+        print_proposal(proposal, rows,
+                       f"{proposal.family}: candidates ranked by the advisor's score (model {proposal.model_id})", shortfall)
 
     @app.command("score")
     @options.field_options(ScoringOptions, "scoring")

@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         """Build a small store, train a generalist on it and propose the best designs."""
         from sgmorph.quickstart import run_quickstart
         from sgmorph.store import Store
-        from sgmorph_cli.advisor_cmd import calibration_line, print_designs
+        from sgmorph_cli.advisor_cmd import print_proposal, print_warnings
 
         options.set_threads(threads)
         plan = QuickstartPlan(env, designs_per_graph, episodes, iterations, top, particles, pso_iters, seed)
@@ -53,11 +53,9 @@ def register(app: typer.Typer) -> None:
                 bar.update(tasks[key], completed=done, note=note)
 
             proposal = errors.run(lambda: run_quickstart(Store(root), plan, step))
+        print_warnings(proposal.generalist.warnings(proposal.family))
         rows = proposal.rows(top)
         if json_out:
             output.print_json(rows)
             return
-        print_designs(rows, f"Which {env} to build next (generalist {proposal.model_id}, store {root})",
-                      "* selected to build next")
-        if proposal.calibration is not None:
-            output.console.print(calibration_line(proposal.calibration.to_json()), highlight=False)
+        print_proposal(proposal, rows, f"Which {env} to build next (generalist {proposal.model_id}, store {root})")
