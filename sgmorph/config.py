@@ -60,6 +60,8 @@ DEFAULT_START_STATES = 32
 """States per graph the objective averages over (a seeded random subset of the stored ones)."""
 DEFAULT_MIN_EVALUATIONS = 1
 """Evaluation episodes a stored design needs to count in the advisor's calibration."""
+
+
 def setting(default: Any, help: str) -> Any:
     """A dataclass field with its default and the help of the flag it becomes
     (sgmorph.coadapt.scales.Scale, sgmorph.quickstart.QuickstartPlan)."""

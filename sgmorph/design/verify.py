@@ -152,9 +152,10 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
                       progress=tick, flush_every=job.budget.episodes, max_steps=job.budget.max_steps, purpose=TRAINING)
     specialist.actor.eval()
     returns: list[float] = []
-    evaluated = collect(store, morphology, x, job.budget.eval_episodes, TrainedSpecialistPolicy(specialist, None, deterministic=True),
-                        seed=EVAL_SEED_BASE + job.seed * 1000, progress=lambda e: returns.append(float(e["return"])),
-                        flush_every=job.budget.eval_episodes, max_steps=job.budget.max_steps, purpose=EVALUATION)
+    acting = TrainedSpecialistPolicy(specialist, None, deterministic=True)
+    evaluated = collect(store, morphology, x, job.budget.eval_episodes, acting, seed=EVAL_SEED_BASE + job.seed * 1000,
+                        progress=lambda e: returns.append(float(e["return"])), flush_every=job.budget.eval_episodes,
+                        max_steps=job.budget.max_steps, purpose=EVALUATION)
     result = {"key": job.key, "morphology": job.morphology, "design": list(job.design), "seed": job.seed,
               "achieved": evaluation_return(returns), "eval_returns": returns,
               "train_mean_return": trained["mean_return"], "steps": trained["steps"] + evaluated["steps"]}

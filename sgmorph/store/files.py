@@ -121,9 +121,8 @@ def copy_file_atomic(src: Path, path: Path) -> None:
 
 def copy_files_atomic(pairs: list[tuple[Path, Path]], workers: int = 4) -> None:
     """copy_file_atomic of many (source, path) pairs: the bytes copied (in the kernel where it
-    can: sendfile) and fsynced in parallel
-    (a disk serves several flushes at once), then each file renamed into place (never over a
-    file) and each folder fsynced once. A crash leaves temporary files, or some files in place."""
+    can: sendfile) and fsynced in parallel (a disk serves several flushes at once), then each
+    file renamed into place (never over a file) and each folder fsynced once. A crash leaves temporary files, or some files in place."""
     if not pairs:
         return
     tmps = [path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}-{path.name}{TMP_SUFFIX}") for _, path in pairs]
