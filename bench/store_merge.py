@@ -27,7 +27,8 @@ def main() -> None:
     args = arguments(__doc__, transitions=1_000_000, episodes_per_batch=100, repeats=3)
     tmp = scratch_folder()
     src = tmp / "store"
-    batches = len(filled_store(src, args.transitions, args.episodes_per_batch).listing.partitions[("halfcheetah", "hc6")].steps)
+    store = filled_store(src, args.transitions, args.episodes_per_batch)
+    batches = len(store.listing.partitions[("halfcheetah", "hc6")].steps)
     n = int(Store(src).query("SELECT sum(num_steps)::BIGINT AS n FROM episodes")[0]["n"])
     size = sum(p.stat().st_size for p in src.rglob("*") if p.is_file())
     runs = iter(range(1_000_000))

@@ -4,7 +4,7 @@ designs, `landscape` maps a graph's design space (docs/advisor.md)."""
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -22,25 +22,19 @@ from sgmorph.config import (
 from sgmorph.design.trust import FAR_FROM_DATA
 from sgmorph_cli import errors, options, output
 
-def _option(default: Any, *flags: str, **settings: Any) -> Any:
-    """A field of an option record (options.field_options): its default, and the option of
-    `flags` with that default and `settings` (help, limits, parser)."""
-    return field(default=default, metadata={"option": typer.Option(default, *flags, **settings)})
-
-
 @dataclass(frozen=True)
 class ScoringOptions:
     """How a design is scored: the options of propose, score and landscape (the fields of
     SearchSettings of the same names)."""
 
-    start_states: int = _option(DEFAULT_START_STATES, "--start-states", min=1,
-                                help="States per graph in the objective.")
-    states: str = _option(DEFAULT_OBJECTIVE_STATES, "--states",
-                          help="What the objective averages over: start (step-0 states, the paper's), trajectory "
-                               "(states along stored episodes) or both.")
-    twin: str = _option(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
-    gap_penalty: float = _option(DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
-                                 help="Conservatism: the score subtracts this many twin gaps.")
+    start_states: int = options.option_field(DEFAULT_START_STATES, "--start-states", min=1,
+                                             help="States per graph in the objective.")
+    states: str = options.option_field(DEFAULT_OBJECTIVE_STATES, "--states",
+                                       help="What the objective averages over: start (step-0 states, the paper's), "
+                                            "trajectory (states along stored episodes) or both.")
+    twin: str = options.option_field(DEFAULT_TWIN, "--twin", help="How the score combines the two Q heads: min or mean.")
+    gap_penalty: float = options.option_field(DEFAULT_GAP_PENALTY, "--gap-penalty", parser=options.at_least_zero,
+                                              help="Conservatism: the score subtracts this many twin gaps.")
 
 
 @dataclass(frozen=True)
@@ -48,14 +42,16 @@ class SwarmOptions:
     """How the designs are searched: the options of propose and landscape (SearchSettings'
     fields of the same names; --pso-iters differs in default, so each command has its own)."""
 
-    particles: int = _option(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
-    trust_radius: float = _option(DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
-                                  help="Search within this distance of a stored design (RMS, [-1, 1] units; "
-                                       "0: anywhere).")
-    boundary: str = _option(DEFAULT_BOUNDARY, "--boundary", help="PSO at the bounds: reflective, periodic or nearest.")
-    precision: str | None = _option(None, "--precision",
-                                    help="Objective precision in the search: auto, float32 or bfloat16 (auto, the "
-                                         "default: bfloat16 where the CPU or GPU has it natively).")
+    particles: int = options.option_field(DEFAULT_PARTICLES, "--particles", min=1, help="PSO particles per graph.")
+    trust_radius: float = options.option_field(DEFAULT_TRUST_RADIUS, "--trust-radius", parser=options.at_least_zero,
+                                               help="Search within this distance of a stored design (RMS, [-1, 1] "
+                                                    "units; 0: anywhere).")
+    boundary: str = options.option_field(DEFAULT_BOUNDARY, "--boundary",
+                                         help="PSO at the bounds: reflective, periodic or nearest.")
+    precision: str | None = options.option_field(None, "--precision",
+                                                 help="Objective precision in the search: auto, float32 or bfloat16 "
+                                                      "(auto, the default: bfloat16 where the CPU or GPU has it "
+                                                      "natively).")
 
 
 SeedOption = typer.Option(0, "--seed", min=0, help="Seed of PSO, the state subset and selection.")

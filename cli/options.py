@@ -153,6 +153,12 @@ def make_scale(name: str, settings: list[str] | None, counts: dict[str, Any] | N
         usage_error(str(exc))
 
 
+def option_field(default: Any, *flags: str, **settings: Any) -> Any:
+    """A field of an option record for field_options: its default, and the option of `flags`
+    with that default and `settings` (help, limits, parser)."""
+    return dataclasses.field(default=default, metadata={"option": typer.Option(default, *flags, **settings)})
+
+
 def field_options(cls: type, into: str, default_help: str = "Default: {}.") -> Callable[[Command], Command]:
     """Decorate a command with one option per field of the dataclass `cls` that has an option
     (metadata["option"], used as it is) or a help (metadata["help"]: `--field-name`, underscores

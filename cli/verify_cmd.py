@@ -16,7 +16,7 @@ from sgmorph_cli import errors, options, output
 from sgmorph_cli.sweep_cmd import parse_seeds
 
 _REQUEST = VerifyRequest()
-_DEFAULT = _REQUEST.budget
+_BUDGET = _REQUEST.budget
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -63,10 +63,10 @@ def register(app: typer.Typer) -> None:
         controls: int = typer.Option(_REQUEST.controls, "--controls", min=1, help="Random designs of the same graph per proposal."),
         control_seed: int = typer.Option(_REQUEST.control_seed, "--control-seed", min=0, help="Seed of the controls' draw (recorded)."),
         seeds: str = typer.Option(",".join(map(str, _REQUEST.seeds)), "--seeds", help="Training seeds, comma-separated: every design is trained once per seed."),
-        episodes: int = typer.Option(_DEFAULT.episodes, "--episodes", min=1, help="Training episodes per design."),
-        updates: int = typer.Option(_DEFAULT.updates, "--updates", min=1, help="SAC updates after each training episode."),
-        max_steps: int = typer.Option(_DEFAULT.max_steps, "--max-steps", min=1, help="Steps per episode (training and evaluation)."),
-        eval_episodes: int = typer.Option(_DEFAULT.eval_episodes, "--eval-episodes", min=1, help="Deterministic evaluation episodes per trained design."),
+        episodes: int = typer.Option(_BUDGET.episodes, "--episodes", min=1, help="Training episodes per design."),
+        updates: int = typer.Option(_BUDGET.updates, "--updates", min=1, help="SAC updates after each training episode."),
+        max_steps: int = typer.Option(_BUDGET.max_steps, "--max-steps", min=1, help="Steps per episode (training and evaluation)."),
+        eval_episodes: int = typer.Option(_BUDGET.eval_episodes, "--eval-episodes", min=1, help="Deterministic evaluation episodes per trained design."),
         plot: Path | None = typer.Option(None, "--plot", "-o", help="PNG of score against achieved (default: <store>/verify/<id>.png)."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Trainings at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run the trainings on Ray: auto or a cluster address."),
