@@ -1,0 +1,174 @@
+"""The labelled-design benchmark: stores whose designs are evaluated, made once, reused by every lever.
+
+    python -m bench.labelled build --seed 10 --out out/advice-bench/b10 [--workers 2]
+    python -m bench.labelled check --seed 10 --out out/advice-bench/b10   # rebuilt labels == committed ones
+
+A benchmark store (in the spirit of Design-Bench: fixed data, a fixed oracle) holds, for every
+HalfCheetah graph:
+
+- **stored designs** (`--stored`, 4): uniform random designs, each trained from scratch with
+  verify's budget (sgmorph.design.verify.Budget: 8 episodes of 150 steps with 32 SAC updates
+  after each, then 3 deterministic evaluation episodes). Their episodes (training and
+  evaluation) are merged into `<out>/store`: the experience a lab has before it asks for
+  advice, and the data a generalist is trained on.
+- **labelled designs**: the stored ones plus `--uniform` (4) uniform random designs and
+  `--near` (4) near-data designs (within the trust radius of a random stored design, drawn as
+  the advisor's swarm start draws: sgmorph.design.advisor.swarm_start), each trained the same
+  way with its own job store. Their evaluation returns are the labels; they never enter the
+  store's experience.
+
+Every training is a verify job (sgmorph.design.verify.train_and_evaluate), repeatable to the
+digit. The labels, with the early (first 40 steps) and late (after step 100) parts of the
+evaluation episodes and the discounted return from rest, are written to
+`<out>/labels.json` and committed as `bench/advice-labels/b<seed>.json`; `check` retrains and
+compares. A generalist is trained on the store by the sgmorph command itself:
+
+    sgmorph train-generalist --env halfcheetah --iterations 1500 --seed <seed> --store <out>/store
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sgmorph.design.advisor import swarm_start
+from sgmorph.design.pinning import PinnedSpace
+from sgmorph.design.verify import Budget, TrainingJob, execute_training
+from sgmorph.jobs import run_jobs
+from sgmorph.morphology import Morphology, design_id, load_family
+from sgmorph.outputs import write_text_atomic
+from sgmorph.store import Store
+from sgmorph.store.merge import merge
+from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
+
+FAMILY = "halfcheetah"
+LABELS = Path(__file__).parent / "advice-labels"
+EARLY_STEPS = 40
+"""The part of an episode a γ = 0.975 score weighs most: ~1/(1 − γ) steps."""
+LATE_FROM = 100
+GAMMA = 0.975
+TRUST_RADIUS = 0.25
+TRAINING_SEED = 0
+
+
+def graph_rng(seed: int, morphology: Morphology, what: str) -> np.random.Generator:
+    """The generator of one benchmark's designs of one kind for one graph."""
+    return np.random.default_rng([seed, zlib.crc32(morphology.id.encode()), zlib.crc32(what.encode())])
+
+
+def near_data(morphology: Morphology, stored: np.ndarray, count: int, seed: int) -> list[np.ndarray]:
+    """`count` designs within the trust radius of a random stored design each, drawn as the
+    advisor's trust-region swarm starts (uniform noise of up to the radius per parameter)."""
+    rng = graph_rng(seed, morphology, "near-data")
+    pinned = PinnedSpace(morphology.design_space, {})
+    out = []
+    for _ in range(count):
+        centre = stored[rng.integers(len(stored))][None]
+        unit = swarm_start(pinned, centre, 1, TRUST_RADIUS, int(rng.integers(2**31)))
+        out.append(pinned.designs(unit)[0])
+    return out
+
+
+def plan(seed: int, stored: int, uniform: int, near: int) -> list[dict[str, Any]]:
+    """Every design of a benchmark: graph, kind (stored, uniform, near-data) and values."""
+    rows = []
+    for morphology in load_family(FAMILY).morphologies:
+        space = morphology.design_space
+        kept_rng = graph_rng(seed, morphology, "stored")
+        kept = [space.sample(seed=kept_rng) for _ in range(stored)]
+        drawn = graph_rng(seed, morphology, "uniform")
+        designs = ([("stored", d) for d in kept] + [("uniform", space.sample(seed=drawn)) for _ in range(uniform)]
+                   + [("near-data", d) for d in near_data(morphology, np.array(kept), near, seed)])
+        rows += [{"morphology": morphology.id, "kind": kind, "design": [float(v) for v in d]} for kind, d in designs]
+    return rows
+
+
+def episode_parts(job_store: Path) -> dict[str, float]:
+    """Means over a training's evaluation episodes: the return of the first EARLY_STEPS steps,
+    of the steps from LATE_FROM on, and the discounted return from rest (γ = GAMMA)."""
+    rows = Store(job_store).query(
+        f"SELECT s.episode_id, s.frame_index, s.reward FROM steps s JOIN episodes e USING (episode_id) "
+        f"WHERE {PURPOSE_SQL.replace('provenance', 'e.provenance')} = '{EVALUATION}' ORDER BY s.episode_id, s.frame_index")
+    per: dict[str, list[tuple[int, float]]] = {}
+    for r in rows:
+        per.setdefault(str(r["episode_id"]), []).append((int(r["frame_index"]), float(r["reward"])))
+    early, late, discounted = [], [], []
+    for steps in per.values():
+        t = np.array([i for i, _ in steps])
+        r = np.array([v for _, v in steps])
+        early.append(float(r[t < EARLY_STEPS].sum()))
+        late.append(float(r[t >= LATE_FROM].sum()))
+        discounted.append(float(np.sum(r * GAMMA ** t)))
+    return {"early_return": float(np.mean(early)), "late_return": float(np.mean(late)),
+            "discounted_return": float(np.mean(discounted))}
+
+
+def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: int) -> list[dict[str, Any]]:
+    """Train every design of the benchmark (finished trainings are kept and skipped), merge the
+    stored designs' episodes into `<out>/store` and write `<out>/labels.json`; the labels."""
+    budget = Budget()
+    designs = plan(seed, stored, uniform, near)
+    folder = out / "jobs"
+    jobs = {}
+    for d in designs:
+        job = TrainingJob(str(folder), str(out / "store"), FAMILY, d["morphology"], tuple(d["design"]), TRAINING_SEED,
+                          budget)
+        d["key"] = job.key
+        jobs.setdefault(job.key, job)
+    todo = [j for j in jobs.values() if not j.result_path.exists()]
+    folder.mkdir(parents=True, exist_ok=True)
+    for event in run_jobs(todo, execute_training, workers=workers):
+        if event["event"] == "end":
+            state = event["state"] if event["state"] == "finished" else f"failed: {event.get('error')}"
+            print(f"{event['run']}: {state}", flush=True)
+    labels = []
+    for d in designs:
+        result = json.loads(jobs[d["key"]].result_path.read_text())
+        labels.append({"family": FAMILY, "morphology": d["morphology"], "kind": d["kind"], "design": d["design"],
+                       "design_id": design_id(np.asarray(d["design"])), "seed": TRAINING_SEED,
+                       "achieved": result["achieved"], "eval_returns": result["eval_returns"],
+                       "train_mean_return": result["train_mean_return"],
+                       **episode_parts(folder / d["key"])})
+    kept = [folder / d["key"] for d in designs if d["kind"] == "stored"]
+    merge([Store(p) for p in kept], Store(out / "store"))
+    document = {"seed": seed, "budget": budget.__dict__, "stored": stored, "uniform": uniform, "near": near,
+                "labels": labels}
+    write_text_atomic(out / "labels.json", json.dumps(document, indent=1))
+    return labels
+
+
+def load_labels(seed: int) -> dict[str, Any]:
+    """The committed labels of benchmark `seed` (bench/advice-labels/b<seed>.json)."""
+    return json.loads((LABELS / f"b{seed}.json").read_text())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=["build", "check"])
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--stored", type=int, default=4, help="stored designs per graph")
+    parser.add_argument("--uniform", type=int, default=4, help="uniform labelled designs per graph")
+    parser.add_argument("--near", type=int, default=4, help="near-data labelled designs per graph")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    labels = build(args.out, args.seed, args.stored, args.uniform, args.near, args.workers)
+    if args.what == "build":
+        LABELS.mkdir(exist_ok=True)
+        write_text_atomic(LABELS / f"b{args.seed}.json", (args.out / "labels.json").read_text())
+        print(json.dumps({"out": str(args.out), "labels": len(labels)}))
+        return
+    committed = load_labels(args.seed)["labels"]
+    same = [a["achieved"] == b["achieved"] and a["design"] == b["design"] for a, b in zip(labels, committed)]
+    print(json.dumps({"labels": len(labels), "identical": int(sum(same)), "of": len(committed)}))
+    if not all(same) or len(labels) != len(committed):
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
