@@ -12,8 +12,9 @@ each, 32 SAC updates after each episode. Then, with the sgmorph commands themsel
     sgmorph verify --controls 2 --seeds 0 --store out/advice/s0 --json
 
 `table` pools the `verify --json` outputs of one setting on several stores into a row of the
-lever table (docs/advisor.md): wins and the Wilson interval, the Wilcoxon p-value and the
-ratio over all pairs, and ρ within each (store, graph) group with its bootstrap interval:
+lever table (docs/advisor.md), per arm of controls: wins, the win rate's interval, the
+Wilcoxon p-value and the median difference's interval, all by proposal (sgmorph.design.stats),
+the ratio; and Kendall's τ-b within each (store, graph) group, pooled, with its interval:
 
     python -m bench.advice table s0-default.json s1-default.json s2-default.json
 """
@@ -29,8 +30,7 @@ import numpy as np
 import torch
 
 from sgmorph.collect import collect
-from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
-                                  within_graph_correlation)
+from sgmorph.design.stats import compare_by_proposal, within_graph_agreement
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import load_family
 from sgmorph.rl.specialist_policy import specialist_policy
@@ -61,32 +61,24 @@ def build_store(out: Path, seed: int, designs_per_graph: int, episodes: int, gra
 
 
 def pooled_row(results: list[dict]) -> dict:
-    """One lever-table row from the verify results of one setting on several stores."""
-    proposed, controls, groups, scores, achieved = [], [], [], [], []
+    """One lever-table row from the verify results of one setting on several stores: per arm of
+    controls, the statistics by proposal (a proposal is (store, pair)); the within-graph rank
+    agreement over every distinct scored design of each (store, graph)."""
+    pairs: dict[str, list[tuple]] = {}
+    designs: dict[tuple, tuple[float, list[float]]] = {}
     for k, result in enumerate(results):
         rows = result["designs"]
         own = {(d["pair"], d["seed"]): d["achieved"] for d in rows if d["arm"] == "proposed"}
         for d in rows:
             if d["arm"] == "control":
-                proposed.append(own[(d["pair"], d["seed"])])
-                controls.append(d["achieved"])
-        per_design: dict[tuple, list[dict]] = {}
-        for d in rows:
-            per_design.setdefault((d["arm"], d["pair"], tuple(d["design"])), []).append(d)
-        for ds in per_design.values():
-            groups.append(f"{k}/{ds[0]['morphology']}")
-            scores.append(ds[0]["score"])
-            achieved.append(float(np.mean([d["achieved"] for d in ds])))
-    wins = int(np.sum(np.asarray(proposed) > np.asarray(controls)))
-    interval = win_rate_interval(wins, len(proposed))
-    within = bootstrap_interval(groups, scores, achieved, within_graph_correlation)
-    return {"stores": len(results), "pairs": len(proposed), "wins": wins, "win_rate": wins / len(proposed),
-            "win_rate_interval": [interval.low, interval.high], "p_value": paired_p_value(proposed, controls),
-            "proposed_mean": float(np.mean(proposed)), "control_mean": float(np.mean(controls)),
-            "ratio": float(np.mean(proposed) / np.mean(controls)),
-            "spearman": rank_correlation(scores, achieved),
-            "spearman_within_graph": within_graph_correlation(groups, scores, achieved),
-            "spearman_within_graph_interval": [within.low, within.high]}
+                pairs.setdefault(d.get("source", "uniform"), []).append(
+                    ((k, d["pair"]), own[(d["pair"], d["seed"])], d["achieved"]))
+            if d["score"] is not None:
+                designs.setdefault((f"{k}/{d['morphology']}", tuple(d["design"])), (d["score"], []))[1].append(d["achieved"])
+    rank = within_graph_agreement([g for g, _ in designs], [s for s, _ in designs.values()],
+                                  [float(np.mean(a)) for _, a in designs.values()])
+    return {"stores": len(results), "arms": {source: compare_by_proposal(*zip(*arm)).to_json() for source, arm in pairs.items()},
+            "rank": rank.to_json()}
 
 
 def main() -> None:

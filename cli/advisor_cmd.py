@@ -142,18 +142,22 @@ def calibration_line(calibration: dict[str, Any]) -> str:
         low, high = interval
         return f"{value:+.2f}" + ("" if low is None or high is None else f" [{low:+.2f}, {high:+.2f}]")
 
+    rank = calibration["rank"]
     line = (f"calibration (in-sample): Spearman ρ(score, evaluation return) "
-            f"{rho(calibration['spearman'], calibration['spearman_interval'])} overall, "
-            f"{rho(calibration['spearman_within_graph'], calibration['spearman_within_graph_interval'])} within graphs "
-            f"(95 % bootstrap); {calibration['note']}")
+            f"{rho(calibration['spearman'], calibration['spearman_interval'])} overall; within graphs Kendall τ-b "
+            f"{rho(rank['kendall_tau_b'], rank['kendall_tau_b_interval'])}, Spearman ρ "
+            f"{rho(rank['spearman'], rank['spearman_interval'])} (95 % bootstrap); {calibration['note']}")
     verified = calibration.get("verify")
     if verified is None:
         return line + "\nnot verified: `sgmorph verify` trains the proposals and random designs of their graphs to check"
-    low, high = verified["win_rate_interval"]
-    ratio = "–" if verified.get("ratio") is None else f"{verified['ratio']:.2f}"
-    return line + (f"\nverified ({verified['verify_id']}): proposals won {verified['wins']} of {verified['pairs']} pairs "
-                   f"against random designs of their graphs ({verified['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), "
-                   f"achieved ratio {ratio}")
+    arms = verified.get("arms") or {"uniform": verified}  # a check recorded before arms: its one arm
+    won = []
+    for source, arm in arms.items():
+        low, high = arm["win_rate_interval"]
+        ci = "" if low is None or high is None else f", 95 % CI {low:.0%}–{high:.0%}"
+        ratio = "" if arm.get("ratio") is None else f", ratio {arm['ratio']:.2f}"
+        won.append(f"{arm['wins']:g} of {arm['pairs']} pairs against {source} controls ({arm['win_rate']:.0%}{ci}{ratio})")
+    return line + f"\nverified ({verified['verify_id']}): proposals won " + "; ".join(won)
 
 
 FAR_CAPTION = ("! nearest stored design farther than {far} (RMS over parameters in [-1, 1] units, a quarter of each "

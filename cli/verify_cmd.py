@@ -29,26 +29,32 @@ def _interval(pair: list[float | None]) -> str:
 
 
 def print_result(result: dict[str, Any], plot: Path | None) -> None:
-    """The verdict table: pairs, wins, win rate, paired test, ratio, rank correlations."""
-    table = Table(title=f"verify {result['verify_id']}: proposals against random designs of their graphs",
+    """The verdict: one row per arm of controls (wins, win rate, test, median difference, means and
+    ratio, all by proposal), then the rank agreement of score and achieved."""
+    table = Table(title=f"verify {result['verify_id']}: proposals against controls of their graphs, by proposal",
                   title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
-    table.add_column("measure")
-    table.add_column("value", justify="right")
-    table.add_column("95 % interval", justify="right")
-    table.add_row("pairs (proposal, control, seed)", str(result["pairs"]), "")
-    table.add_row("proposal wins", str(result["wins"]), "")
-    table.add_row("win rate", _fmt(result["win_rate"], 2), _interval(result["win_rate_interval"]))
-    table.add_row("paired test p (Wilcoxon, one-sided)", _fmt(result["p_value"], 4), "")
-    table.add_row("mean achieved, proposals", _fmt(result["proposed_mean"]), "")
-    table.add_row("mean achieved, controls", _fmt(result["control_mean"]), "")
-    table.add_row("ratio proposals / controls", _fmt(result["ratio"], 2), "")
-    table.add_row("Spearman ρ score vs achieved", _fmt(result["spearman"], 2), _interval(result["spearman_interval"]))
-    table.add_row("  within graphs", _fmt(result["spearman_within_graph"], 2),
-                  _interval(result["spearman_within_graph_interval"]))
+    for name in ("controls", "pairs", "wins", "win rate [95 %]", "p", "median diff. [95 %]",
+                 "achieved: proposals / controls"):
+        table.add_column(name, justify="left" if name == "controls" else "right")
+    for source, arm in result["arms"].items():
+        table.add_row(source, str(arm["pairs"]), f"{arm['wins']:g}",
+                      f"{_fmt(arm['win_rate'], 2)} {_interval(arm['win_rate_interval'])}", _fmt(arm["p_value"], 4),
+                      f"{_fmt(arm['median_difference'])} {_interval(arm['median_difference_interval'])}",
+                      f"{_fmt(arm['proposed_mean'])} / {_fmt(arm['control_mean'])} = {_fmt(arm['ratio'], 2)}")
     output.console.print(table)
+    rank = result["rank"]
+    output.console.print(
+        f"rank agreement of score and achieved within graphs ({rank['graphs']} graphs of 3+ designs, "
+        f"{rank['graphs_skipped']} skipped, {rank['designs']} designs, weights {rank['weighting']}): "
+        f"Kendall τ-b {_fmt(rank['kendall_tau_b'], 2)} {_interval(rank['kendall_tau_b_interval'])}, "
+        f"Spearman ρ {_fmt(rank['spearman'], 2)} {_interval(rank['spearman_interval'])}; "
+        f"Spearman ρ over all designs {_fmt(result['spearman'], 2)} {_interval(result['spearman_interval'])}",
+        highlight=False, soft_wrap=True)
     b = result["budget"]
     output.console.print(
-        f"achieved = evaluation return: mean of {b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
+        f"a pair is (proposal, control, seed), a tie counting half; intervals and p (one-sided Wilcoxon of each "
+        f"proposal's mean difference) resample proposals; achieved = evaluation return: mean of "
+        f"{b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
         f"after {b['episodes']} training episodes with {b['updates']} SAC updates each, from scratch"
         + (f"; plot: {plot}" if plot is not None else ""), highlight=False, soft_wrap=True)
 
@@ -75,7 +81,8 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Check advice before building: train each proposal and random controls from scratch, compare."""
-        from sgmorph.design.verify import plot_verify, prepare, run_verify
+        from sgmorph.design.verify import prepare, run_verify
+        from sgmorph.report.verify_plot import plot_verify
         from sgmorph.store import Store
 
         if plot is not None:

@@ -15,8 +15,7 @@ from sgmorph.collect import RandomPolicy, collect
 from sgmorph.design.calibration import calibrate, rank_agreement, stored_evaluations
 from sgmorph.measures import best_episodic_return, evaluation_return
 from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
-from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
-                                  within_graph_correlation)
+from sgmorph.design.stats import overall_rank_correlation, rank_correlation, within_graph_agreement
 from sgmorph.morphology import load_family
 from sgmorph.store import Store
 
@@ -50,11 +49,13 @@ def test_within_graph_rho_is_not_fooled_by_graph_offsets():
     assert c.spearman > 0.5
     assert c.spearman_within_graph == pytest.approx(-1.0)
     assert c.designs == 8 and c.graphs_within == 2
+    assert c.within.kendall_tau_b == pytest.approx(-1.0)
     assert c.verdict == "weak" and "in-sample over 8" in c.note
-    low, high = c.spearman_within_graph_interval.low, c.spearman_within_graph_interval.high
+    low, high = c.within.kendall_tau_b_interval.low, c.within.kendall_tau_b_interval.high
     assert low == pytest.approx(-1.0) and high == pytest.approx(-1.0)  # every resample is reversed too
     json = c.to_json()
     assert json["in_sample"] is True and json["spearman_interval"][0] < json["spearman_interval"][1]
+    assert json["rank"]["kendall_tau_b"] == pytest.approx(-1.0) and json["rank"]["graphs"] == 2
 
 
 def test_a_score_that_orders_designs_within_graphs_is_useful():
@@ -62,42 +63,45 @@ def test_a_score_that_orders_designs_within_graphs_is_useful():
     rows = [{"morphology": g, "score": float(v + 0.05 * rng.normal()), "achieved": float(v)}
             for g in ("hc2", "hc3b") for v in rng.uniform(0, 5, 8)]
     c = rank_agreement(rows, min_episodes=1)
-    assert c.spearman_within_graph > 0.8 and c.spearman_within_graph_interval.low > 0
+    assert c.within.kendall_tau_b > 0.8 and c.within.kendall_tau_b_interval.low > 0
     assert c.verdict == "useful"
     assert rank_agreement(rows[:3], min_episodes=1).verdict == "too few designs to tell"
 
 
-def test_bootstrap_interval_covers_the_statistic_and_narrows_with_data():
+def test_the_verdict_reads_kendalls_tau_against_its_own_bar():
+    """The bar is τ-b 0.4 within graphs (with its interval above 0): 12 of 45 pairs out of order
+    (τ-b 0.47) is useful; 15 (τ-b 0.33) is weak, though its Spearman ρ (0.58) passes 0.5."""
+    def rows(order: list[int]) -> list[dict]:
+        return [{"morphology": g, "score": float(s), "achieved": float(a)}
+                for g in ("hc2", "hc3", "hc4", "hc5") for a, s in enumerate(order)]
+
+    useful = rank_agreement(rows([3, 2, 1, 0, 7, 6, 5, 4, 8, 9]), 1)
+    assert useful.within.kendall_tau_b == pytest.approx(21 / 45) and useful.verdict == "useful"
+    weak = rank_agreement(rows([5, 4, 3, 2, 1, 0, 6, 7, 8, 9]), 1)
+    assert weak.within.kendall_tau_b == pytest.approx(15 / 45) and weak.within.spearman > 0.5
+    assert weak.verdict == "weak"
+
+
+def test_overall_rank_correlation_covers_the_statistic_and_narrows_with_data():
     rng = np.random.default_rng(1)
 
     def width(n: int) -> float:
         x = rng.normal(size=n)
         y = x + rng.normal(size=n)
-        interval = bootstrap_interval(["g"] * n, x, y, lambda g, a, b: rank_correlation(a, b))
-        assert interval.low <= rank_correlation(x, y) <= interval.high
+        rho, interval = overall_rank_correlation(["g"] * n, x, y)
+        assert interval.low <= rho <= interval.high
         return interval.high - interval.low
 
     assert width(200) < width(12)
 
 
-def test_win_rate_interval_and_paired_test_are_scipys():
-    from scipy.stats import binomtest, wilcoxon
-
-    interval = win_rate_interval(30, 40)
-    ci = binomtest(30, 40).proportion_ci(method="wilson")
-    assert (interval.low, interval.high) == pytest.approx((ci.low, ci.high))
-    assert interval.low > 0.5
-    proposed, control = [3.0, 2.5, 4.0, 1.0, 3.5], [1.0, 2.0, 3.0, 1.5, 0.5]
-    assert paired_p_value(proposed, control) == pytest.approx(
-        wilcoxon(np.subtract(proposed, control), alternative="greater", zero_method="zsplit").pvalue)
-    assert paired_p_value([1.0, 2.0], [1.0, 2.0]) is None
-
-
-def test_within_graph_correlation_skips_small_graphs():
+def test_within_graph_agreement_skips_small_graphs():
     graphs = ["a"] * 4 + ["b"] * 2
     x = [1.0, 2.0, 3.0, 4.0, 1.0, 2.0]
     y = [1.0, 2.0, 3.0, 4.0, 2.0, 1.0]
-    assert within_graph_correlation(graphs, x, y) == pytest.approx(1.0)  # b has 2 designs: not counted
+    r = within_graph_agreement(graphs, x, y)
+    assert r.kendall_tau_b == pytest.approx(1.0) and r.spearman == pytest.approx(1.0)  # b has 2 designs
+    assert (r.graphs, r.graphs_skipped, r.designs) == (1, 1, 4)
 
 
 def test_calibrate_reads_evaluation_returns_from_a_real_store(tmp_path):

@@ -50,18 +50,23 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
     code, out, err = invoke("verify", "--json", "--store", str(root), *TINY)
     assert code == 0, err
     result = json.loads(out)
-    assert {"pairs", "wins", "win_rate", "win_rate_interval", "p_value", "ratio", "spearman",
-            "spearman_within_graph", "designs"} <= set(result)
+    assert {"pairs", "wins", "win_rate", "win_rate_interval", "p_value", "median_difference", "ratio", "arms",
+            "rank", "spearman", "spearman_within_graph", "designs"} <= set(result)
     assert result["proposal_set"] == rows[0]["proposal_set"] and result["model_id"] == rows[0]["model"]
+    assert list(result["arms"]) == ["uniform"]  # the top-level figures are the first arm's
+    assert all(result[k] == v for k, v in result["arms"]["uniform"].items())
     assert result["pairs"] == 2 and 0 <= result["wins"] <= 2 and result["win_rate"] == result["wins"] / 2
     low, high = result["win_rate_interval"]
-    assert 0 <= low <= result["win_rate"] <= high <= 1
+    assert low is None or 0 <= low <= result["win_rate"] <= high <= 1  # None: no spread between 2 proposals
+    assert result["rank"]["weighting"] == "n_g - 1" and result["rank"]["graphs"] == 0  # 2 designs per graph
+    assert result["rank"]["graphs_skipped"] == 2 and result["rank"]["kendall_tau_b"] is None
     designs = result["designs"]
     assert sorted(d["arm"] for d in designs) == ["control", "control", "proposed", "proposed"]
+    assert all(d["source"] == ("proposal" if d["arm"] == "proposed" else "uniform") for d in designs)
     assert {d["morphology"] for d in designs} == {"hc2", "hc3b"}
     fam = load_family("halfcheetah")
     for d in designs:
-        assert {"arm", "morphology", "design", "score", "achieved", "seed"} <= set(d) and d["seed"] == 0
+        assert {"arm", "source", "morphology", "design", "score", "achieved", "seed"} <= set(d) and d["seed"] == 0
         assert isinstance(d["score"], float)
         m = fam.morphology(d["morphology"])
         m.validate_design(d["design"])

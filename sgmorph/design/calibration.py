@@ -1,12 +1,13 @@
 """How far the advisor can be trusted on the store's own designs: does o(ξ, G) order the
 stored designs the way their evaluation returns order them?
 
-The calibration of `propose` is *in-sample*: Spearman's ρ between the score under the
-current generalist and the evaluation return (sgmorph.measures) of every stored
-design with at least `min_episodes` evaluation episodes, over all of them and within graphs
-(the mean over graphs with at least MIN_DESIGNS_PER_GRAPH such designs; ordering graphs by
-their number of joints alone can make the overall ρ look good), each with a bootstrap
-interval, and a verdict. The generalist has seen these designs' experience, so the figure
+The calibration of `propose` is *in-sample*: the rank agreement between the score under the
+current generalist and the evaluation return (sgmorph.measures) of every stored design with
+at least `min_episodes` evaluation episodes: Spearman's ρ over all of them, and within graphs
+Kendall's τ-b and Spearman's ρ over all designs of each graph with at least
+MIN_DESIGNS_PER_GRAPH such designs, pooled over graphs (sgmorph.design.stats; ordering graphs
+by their number of joints alone can make the overall ρ look good), each with a bootstrap
+interval, and a verdict on the within-graph τ-b. The generalist has seen these designs' experience, so the figure
 is an upper bound on how well it ranks designs it has not seen; `sgmorph verify` measures
 that.
 """
@@ -21,26 +22,21 @@ import numpy as np
 from sgmorph.config import DEFAULT_MIN_EVALUATIONS
 from sgmorph.measures import evaluation_return
 from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
-from sgmorph.design.stats import Interval, bootstrap_interval, rank_correlation, within_graph_correlation
+from sgmorph.design.stats import (MIN_DESIGNS_PER_GRAPH, Interval, RankAgreement, overall_rank_correlation,
+                                  within_graph_agreement)
 from sgmorph.design.trust import MIN_DESIGNS, verdict
 from sgmorph.morphology import Morphology
 from sgmorph.store import Store
 from sgmorph.store.catalog import sql_str
 
-MIN_DESIGNS_PER_GRAPH = 3
-"""A graph counts towards the within-graph ρ with at least this many designs."""
-
-
 @dataclass(frozen=True)
 class Calibration:
-    """ρ between predicted score and evaluation return over stored designs (in-sample)."""
+    """Rank agreement of predicted score and evaluation return over stored designs (in-sample)."""
 
     spearman: float | None
-    spearman_within_graph: float | None
     spearman_interval: Interval
-    spearman_within_graph_interval: Interval
+    within: RankAgreement
     designs: int
-    graphs_within: int
     min_episodes: int
     rows: tuple[dict[str, Any], ...]
     """(morphology, design_id, episodes, score, achieved) of every design counted."""
@@ -48,9 +44,17 @@ class Calibration:
     """The latest `verify` result of the generalist's proposals, if any (out of sample)."""
 
     @property
+    def spearman_within_graph(self) -> float | None:
+        return self.within.spearman
+
+    @property
+    def graphs_within(self) -> int:
+        return self.within.graphs
+
+    @property
     def verdict(self) -> str:
-        return verdict(self.spearman_within_graph, (self.spearman_within_graph_interval.low,
-                                                    self.spearman_within_graph_interval.high), self.designs)
+        tau = self.within.kendall_tau_b_interval
+        return verdict(self.within.kendall_tau_b, (tau.low, tau.high), self.designs)
 
     @property
     def note(self) -> str:
@@ -61,33 +65,23 @@ class Calibration:
         if self.designs < MIN_DESIGNS:
             return (f"in-sample: only {self.designs} stored designs have evaluation episodes: too few designs to tell "
                     f"(need {MIN_DESIGNS})")
-        if self.spearman_within_graph is None:
-            return f"in-sample: no graph has {MIN_DESIGNS_PER_GRAPH}+ evaluated designs: too few designs to tell"
+        if self.within.kendall_tau_b is None:
+            return (f"in-sample: no graph has {MIN_DESIGNS_PER_GRAPH}+ evaluated designs with a spread of scores "
+                    "and returns: too few designs to tell")
         return (f"in-sample over {self.designs} evaluated stored designs ({self.graphs_within} graphs with "
                 f"{MIN_DESIGNS_PER_GRAPH}+): {self.verdict}")
-
-    def verify_line(self) -> str | None:
-        """The latest verify result in one line, if there is one."""
-        v = self.verified
-        if v is None:
-            return None
-        low, high = v["win_rate_interval"]
-        ratio = "–" if v.get("ratio") is None else f"{v['ratio']:.2f}"
-        rho = v.get("spearman_within_graph")
-        return (f"verify {v['verify_id']}: proposals won {v['wins']} of {v['pairs']} pairs against random designs of "
-                f"their graphs ({v['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), ratio {ratio}, "
-                f"ρ within graphs {'–' if rho is None else f'{rho:+.2f}'}")
 
     def to_json(self) -> dict[str, Any]:
         v = self.verified
         return {"in_sample": True, "spearman": self.spearman, "spearman_interval": self.spearman_interval.to_json(),
-                "spearman_within_graph": self.spearman_within_graph,
-                "spearman_within_graph_interval": self.spearman_within_graph_interval.to_json(),
+                "spearman_within_graph": self.within.spearman,
+                "spearman_within_graph_interval": self.within.spearman_interval.to_json(),
+                "rank": self.within.to_json(),
                 "designs": self.designs, "graphs_within": self.graphs_within, "min_episodes": self.min_episodes,
                 "verdict": self.verdict, "note": self.note,
                 "verify": None if v is None else {k: v.get(k) for k in (
-                    "verify_id", "pairs", "wins", "win_rate", "win_rate_interval", "p_value", "ratio",
-                    "spearman_within_graph")}}
+                    "verify_id", "pairs", "wins", "win_rate", "win_rate_interval", "p_value", "median_difference",
+                    "median_difference_interval", "ratio", "arms", "rank", "spearman_within_graph")}}
 
 
 def rank_agreement(rows: Sequence[dict[str, Any]], min_episodes: int,
@@ -97,22 +91,10 @@ def rank_agreement(rows: Sequence[dict[str, Any]], min_episodes: int,
     graphs = [r["morphology"] for r in rows]
     score = [r["score"] for r in rows]
     achieved = [r["achieved"] for r in rows]
-    enough = len(rows) >= MIN_DESIGNS
-    within_graphs = [g for g in sorted(set(graphs)) if graphs.count(g) >= MIN_DESIGNS_PER_GRAPH]
-
-    def overall(_: np.ndarray, x: np.ndarray, y: np.ndarray) -> float | None:
-        return rank_correlation(x, y)
-
-    def within(g: np.ndarray, x: np.ndarray, y: np.ndarray) -> float | None:
-        return within_graph_correlation(g, x, y, MIN_DESIGNS_PER_GRAPH)
-
-    none = Interval(None, None)
-    return Calibration(
-        rank_correlation(score, achieved) if enough else None,
-        within(np.asarray(graphs), np.asarray(score), np.asarray(achieved)) if rows else None,
-        bootstrap_interval(graphs, score, achieved, overall) if enough else none,
-        bootstrap_interval(graphs, score, achieved, within) if within_graphs else none,
-        len(rows), len(within_graphs), min_episodes, rows, verified)
+    spearman, interval = (overall_rank_correlation(graphs, score, achieved) if len(rows) >= MIN_DESIGNS
+                          else (None, Interval(None, None)))
+    return Calibration(spearman, interval, within_graph_agreement(graphs, score, achieved, MIN_DESIGNS_PER_GRAPH),
+                       len(rows), min_episodes, rows, verified)
 
 
 def stored_evaluations(store: Store, morphology: Morphology, min_episodes: int) -> list[dict[str, Any]]:

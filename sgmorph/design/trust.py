@@ -1,5 +1,5 @@
 """How far to trust the advisor, in plain words: how converged the generalist's critic is,
-how far a design is from the data, and a verdict on a rank correlation."""
+how far a design is from the data, and a verdict on a within-graph rank agreement."""
 
 from __future__ import annotations
 
@@ -13,8 +13,11 @@ FAR_FROM_DATA = 0.5
 """A design farther than this from every stored design of its graph (RMS over parameters in
 normalised [-1, 1] units: 0.5 is a quarter of each parameter's range on average) is an
 extrapolation of the generalist, and flagged."""
-USEFUL_RHO = 0.5
-"""Within-graph ρ from which a calibration is called useful (its interval must also be above 0)."""
+USEFUL_TAU = 0.4
+"""Within-graph Kendall's τ-b from which a rank agreement is called useful (its interval must also
+be above 0). For bivariate-normal score and achieved, τ = 2/π asin r and Spearman's
+ρ = 6/π asin(r/2): τ 0.4 is Pearson's r 0.59 and Spearman's ρ 0.57 (ρ 0.5 would be τ 0.35),
+so the bar asks a little more than "ρ 0.5" and reads the statistic for what it is."""
 MIN_DESIGNS = 5
 """Below this many designs a rank correlation says next to nothing: no verdict."""
 
@@ -72,11 +75,11 @@ def convergence_of(meta: dict[str, Any]) -> Convergence:
     return Convergence(updates, float(graph_sac.get("tau", 0.01)), float(graph_sac.get("gamma", 0.975)))
 
 
-def verdict(rho: float | None, interval: tuple[float | None, float | None], designs: int) -> str:
-    """"too few designs to tell", "weak" or "useful" for a within-graph rank correlation."""
+def verdict(tau: float | None, interval: tuple[float | None, float | None], designs: int) -> str:
+    """"too few designs to tell", "weak" or "useful" for a within-graph Kendall's τ-b."""
     low = interval[0]
-    if rho is None or designs < MIN_DESIGNS or low is None:
+    if tau is None or designs < MIN_DESIGNS or low is None:
         return "too few designs to tell"
-    if rho >= USEFUL_RHO and low > 0:
+    if tau >= USEFUL_TAU and low > 0:
         return "useful"
     return "weak"

@@ -1,6 +1,6 @@
 """`verify`: the advisor's advice checked before anything is built.
 
-    result = verify(store, proposal_set=None, controls=2, seeds=[0, 1, 2], budget=Budget())
+    result = run_verify(prepare(store, VerifyRequest(controls=2, seeds=[0, 1])))
 
 Every proposed design of a proposal set (or every given design) is trained from scratch,
 with no transfer from the generalist, next to `controls` random designs of the same graph,
@@ -8,7 +8,9 @@ all under one budget (`Budget`: training episodes, SAC updates per episode, step
 episode) and with each training seed. Each trained design is then measured by its
 evaluation return (sgmorph.measures): the mean of `eval_episodes` deterministic
 episodes. A pair is (proposal, one of its controls, one seed); the proposal wins a pair when
-it achieves more.
+it achieves more, a tie counting half. The statistics (sgmorph.design.stats) are by
+proposal, for each arm of controls (the controls' `source`), with the within-graph rank
+agreement of score and achieved over every scored design.
 
 The trainings are jobs (sgmorph.jobs): a local process pool or Ray tasks. Each job keeps its
 episodes in a store of its own and writes its result file last, so a rerun skips finished
@@ -32,8 +34,7 @@ import numpy as np
 
 from sgmorph.measures import evaluation_return
 from sgmorph.store.provenance import EVALUATION, TRAINING
-from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
-                                  within_graph_correlation)
+from sgmorph.design.stats import compare_by_proposal, overall_rank_correlation, within_graph_agreement
 from sgmorph.errors import SgmorphError
 from sgmorph.jobs import Event, one_line, run_jobs
 from sgmorph.morphology import Family, Morphology, design_id, find_family
@@ -43,6 +44,9 @@ from sgmorph.outputs import write_text_atomic
 VERIFY_DIR = "verify"
 """Folder of a store that holds its checks: <id>.json per check, jobs/<budget>/ per training."""
 ARMS = ("proposed", "control")
+CONTROL_SOURCES = ("uniform", "near-data", "best-stored")
+"""Where a check's controls come from, in the order its arms are reported (the first is the
+check's headline)."""
 EVAL_SEED_BASE = 1_000_000
 """Reset seeds of evaluation episodes start here, apart from the training episodes' seeds."""
 
@@ -83,6 +87,9 @@ class Entry:
     morphology: str
     design: tuple[float, ...]
     score: float | None
+    source: str = "uniform"
+    """Where a control comes from (one of CONTROL_SOURCES: its arm of the statistics); "proposal"
+    for a proposal."""
 
 
 @dataclass(frozen=True)
@@ -243,7 +250,7 @@ def plan_verify(
         drawn = control_designs(morphology, controls, control_seed)
         scores = score(morphology, [x, *drawn]) if score is not None else [row.get("score")] + [None] * controls
         entries.append(Entry("proposed", pair, morphology.id, tuple(float(v) for v in x),
-                             None if scores[0] is None else float(scores[0])))
+                             None if scores[0] is None else float(scores[0]), "proposal"))
         entries += [Entry("control", pair, morphology.id, tuple(float(v) for v in d), None if s is None else float(s))
                     for d, s in zip(drawn, scores[1:])]
     return VerifyPlan(str(Path(store.root)), family.name, model_id, proposal_set, tuple(entries),
@@ -286,50 +293,34 @@ def run_verify(plan: VerifyPlan, *, workers: int | None = None, ray: str | None 
 
 
 def verify_results(plan: VerifyPlan, done: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The statistics of a finished check (the JSON of `verify --json`)."""
-    rows = []
-    achieved: dict[tuple[int, str, int], float] = {}
-    for k, entry in enumerate(plan.entries):
-        for seed in plan.seeds:
-            value = float(done[job_key(entry.morphology, entry.design, seed)]["achieved"])
-            achieved[(k, entry.arm, seed)] = value
-            rows.append({"arm": entry.arm, "pair": entry.pair, "morphology": entry.morphology,
-                         "design": list(entry.design), "score": entry.score, "achieved": value, "seed": seed})
-    proposed_idx = {e.pair: k for k, e in enumerate(plan.entries) if e.arm == "proposed"}
-    p_vals, c_vals = [], []
-    for k, entry in enumerate(plan.entries):
-        if entry.arm != "control":
-            continue
-        for seed in plan.seeds:
-            p_vals.append(achieved[(proposed_idx[entry.pair], "proposed", seed)])
-            c_vals.append(achieved[(k, "control", seed)])
-    pairs = len(p_vals)
-    wins = int(np.sum(np.asarray(p_vals) > np.asarray(c_vals)))
-    control_mean = float(np.mean(c_vals))
-    per_design = [(e.morphology, e.score, float(np.mean([achieved[(k, e.arm, s)] for s in plan.seeds])))
-                  for k, e in enumerate(plan.entries)]
-    scored = [(g, s, a) for g, s, a in per_design if s is not None]
-    graphs = [g for g, _, _ in scored]
-    scores = [s for _, s, _ in scored]
-    values = [a for _, _, a in scored]
-
-    def overall(_: np.ndarray, x: np.ndarray, y: np.ndarray) -> float | None:
-        return rank_correlation(x, y)
-
+    """The statistics of a finished check (the JSON of `verify --json`): by proposal against each
+    arm of controls (its top-level figures are the first arm's), and the rank agreement of score
+    and achieved (mean over seeds) over every distinct scored design."""
+    achieved = {(k, seed): float(done[job_key(e.morphology, e.design, seed)]["achieved"])
+                for k, e in enumerate(plan.entries) for seed in plan.seeds}
+    rows = [{"arm": e.arm, "source": e.source, "pair": e.pair, "morphology": e.morphology, "design": list(e.design),
+             "score": e.score, "achieved": achieved[(k, seed)], "seed": seed}
+            for k, e in enumerate(plan.entries) for seed in plan.seeds]
+    proposal_of = {e.pair: k for k, e in enumerate(plan.entries) if e.arm == "proposed"}
+    sources = {e.source for e in plan.entries if e.arm == "control"}
+    arms = {}
+    for source in [s for s in CONTROL_SOURCES if s in sources] + sorted(sources - set(CONTROL_SOURCES)):
+        pairs = [(e.pair, achieved[(proposal_of[e.pair], seed)], achieved[(k, seed)])
+                 for k, e in enumerate(plan.entries) if e.arm == "control" and e.source == source for seed in plan.seeds]
+        arms[source] = compare_by_proposal(*zip(*pairs)).to_json()
+    scored = {(e.morphology, e.design): (e.score, float(np.mean([achieved[(k, s)] for s in plan.seeds])))
+              for k, e in enumerate(plan.entries) if e.score is not None}
+    graphs = [g for g, _ in scored]
+    scores, values = [s for s, _ in scored.values()], [a for _, a in scored.values()]
+    rank = within_graph_agreement(graphs, scores, values)
+    spearman, spearman_interval = overall_rank_correlation(graphs, scores, values)
     return {
         "verify_id": plan.verify_id, "family": plan.family, "model_id": plan.model_id,
         "proposal_set": plan.proposal_set, "controls": plan.controls, "control_seed": plan.control_seed,
         "seeds": list(plan.seeds), "budget": asdict(plan.budget),
-        "pairs": pairs, "wins": wins, "win_rate": wins / pairs,
-        "win_rate_interval": win_rate_interval(wins, pairs).to_json(),
-        "p_value": paired_p_value(p_vals, c_vals),
-        "proposed_mean": float(np.mean(p_vals)), "control_mean": control_mean,
-        "ratio": float(np.mean(p_vals)) / control_mean if control_mean > 0 else None,
-        "spearman": rank_correlation(scores, values),
-        "spearman_interval": bootstrap_interval(graphs, scores, values, overall).to_json() if scored else [None, None],
-        "spearman_within_graph": within_graph_correlation(graphs, scores, values),
-        "spearman_within_graph_interval": (bootstrap_interval(graphs, scores, values, within_graph_correlation).to_json()
-                                           if scored else [None, None]),
+        **next(iter(arms.values())), "arms": arms, "rank": rank.to_json(),
+        "spearman": spearman, "spearman_interval": spearman_interval.to_json(),
+        "spearman_within_graph": rank.spearman, "spearman_within_graph_interval": rank.spearman_interval.to_json(),
         "designs": rows,
     }
 
@@ -418,54 +409,3 @@ def _latest_generalist(store: Any, family: str) -> str | None:
     """The id of the family's newest generalist, or None (designs are then checked unscored)."""
     rows = [r for r in store.models() if r["kind"] == "generalist" and r["family"] == family]
     return str(rows[-1]["model_id"]) if rows else None
-
-
-def plot_verify(result: dict[str, Any], path: str | Path) -> Path:
-    """PNG of every design's score against its achieved evaluation return (mean over seeds):
-    proposals as stars, controls as circles, one colour per graph; without scores, achieved
-    per graph. Written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from sgmorph.outputs import png_path, save_figure
-
-    out = png_path(path)
-    per: dict[tuple[str, str, tuple[float, ...]], list[float]] = {}
-    scores: dict[tuple[str, str, tuple[float, ...]], float | None] = {}
-    for row in result["designs"]:
-        key = (row["arm"], row["morphology"], tuple(row["design"]))
-        per.setdefault(key, []).append(row["achieved"])
-        scores[key] = row["score"]
-    graphs = sorted({k[1] for k in per})
-    colours = plt.get_cmap("tab10")
-    scored = all(v is not None for v in scores.values())
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for key, values in per.items():
-        arm, graph, _ = key
-        x = scores[key] if scored else graphs.index(graph) + (0.1 if arm == "proposed" else -0.1)
-        ax.scatter([x], [float(np.mean(values))], marker="*" if arm == "proposed" else "o",
-                   s=160 if arm == "proposed" else 40, color=colours(graphs.index(graph) % 10),
-                   edgecolors="black", linewidths=0.6, zorder=3 if arm == "proposed" else 2)
-    for g in graphs:
-        ax.scatter([], [], marker="s", color=colours(graphs.index(g) % 10), label=g)
-    ax.scatter([], [], marker="*", color="grey", s=160, edgecolors="black", label="proposed")
-    ax.scatter([], [], marker="o", color="grey", s=40, edgecolors="black", label="control (random design)")
-    if scored:
-        ax.set_xlabel("score o(ξ, G) of the generalist")
-    else:
-        ax.set_xticks(range(len(graphs)), graphs)
-        ax.set_xlabel("graph (designs not scored: no generalist)")
-    b = result["budget"]
-    ax.set_ylabel(f"achieved: evaluation return ({b['eval_episodes']} × {b['max_steps']} steps, mean over seeds)")
-    rate = result["win_rate"]
-    low, high = result["win_rate_interval"]
-    ax.set_title(f"verify {result['verify_id']}: proposals won {result['wins']} of {result['pairs']} pairs "
-                 f"({rate:.0%}, 95 % CI {low:.0%}–{high:.0%})", fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    save_figure(fig, out)
-    plt.close(fig)
-    return out
