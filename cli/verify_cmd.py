@@ -33,14 +33,13 @@ def print_result(result: dict[str, Any], plot: Path | None) -> None:
     ratio, all by proposal), then the rank agreement of score and achieved."""
     table = Table(title=f"verify {result['verify_id']}: proposals against controls of their graphs, by proposal",
                   title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
-    for name in ("controls", "pairs", "wins", "win rate [95 %]", "p", "median diff. [95 %]",
-                 "achieved: proposals / controls"):
-        table.add_column(name, justify="left" if name == "controls" else "right")
+    for name in ("controls", "pairs", "wins", "win rate [95 %]", "p", "median diff. [95 %]", "ratio"):
+        table.add_column(name, justify="left" if name == "controls" else "right", no_wrap=True)
     for source, arm in result["arms"].items():
         table.add_row(source, str(arm["pairs"]), f"{arm['wins']:g}",
                       f"{_fmt(arm['win_rate'], 2)} {_interval(arm['win_rate_interval'])}", _fmt(arm["p_value"], 4),
-                      f"{_fmt(arm['median_difference'])} {_interval(arm['median_difference_interval'])}",
-                      f"{_fmt(arm['proposed_mean'])} / {_fmt(arm['control_mean'])} = {_fmt(arm['ratio'], 2)}")
+                      f"{_fmt(arm['median_difference'], 2)} {_interval(arm['median_difference_interval'])}",
+                      _fmt(arm["ratio"], 2))
     output.console.print(table)
     rank = result["rank"]
     output.console.print(
@@ -53,7 +52,8 @@ def print_result(result: dict[str, Any], plot: Path | None) -> None:
     b = result["budget"]
     output.console.print(
         f"a pair is (proposal, control, seed), a tie counting half; intervals and p (one-sided Wilcoxon of each "
-        f"proposal's mean difference) resample proposals; achieved = evaluation return: mean of "
+        f"proposal's mean difference) are by proposal; ratio: mean achieved of proposals / of controls; "
+        f"achieved = evaluation return: mean of "
         f"{b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
         f"after {b['episodes']} training episodes with {b['updates']} SAC updates each, from scratch"
         + (f"; plot: {plot}" if plot is not None else ""), highlight=False, soft_wrap=True)

@@ -44,27 +44,26 @@ def plot_verify(result: dict[str, Any], path: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     from sgmorph.outputs import png_path, save_figure
 
     out = png_path(path)
     designs = _per_design(result)
     graphs = sorted({graph for _, graph, _ in designs})
-    sources = [s for s in MARKERS if any(k[0] == s for k in designs)]
+    sources = [s for s in MARKERS if any(k[0] == s for k in designs)]  # the arms, in MARKERS' order
     offsets = dict(zip(sources, np.linspace(-0.2, 0.2, len(sources)))) if sources else {}
     colours = plt.get_cmap("tab10")
     scored = all(score is not None for score, _ in designs.values())
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
     for (source, graph, _), (score, value) in designs.items():
-        marker, size = MARKERS.get(source, ("x", 45))
+        marker, size = MARKERS[source]
         x = score if scored else graphs.index(graph) + offsets.get(source, 0.0)
         ax.scatter([x], [value], marker=marker, s=size, color=colours(graphs.index(graph) % 10),
                    edgecolors="black", linewidths=0.6, zorder=3 if source == "proposal" else 2)
-    for g in graphs:
-        ax.scatter([], [], marker="s", color=colours(graphs.index(g) % 10), label=g)
-    for source in sources:
-        marker, size = MARKERS[source]
-        ax.scatter([], [], marker=marker, s=size, color="grey", edgecolors="black", label=LABELS[source])
+    handles = [Patch(color=colours(k % 10), label=g) for k, g in enumerate(graphs)]  # colour: graph
+    handles += [ax.scatter([], [], marker=MARKERS[s][0], s=MARKERS[s][1], color="grey", edgecolors="black",
+                           label=LABELS[s]) for s in sources]  # marker: arm
     if scored:
         ax.set_xlabel("score o(ξ, G) of the generalist")
     else:
@@ -74,7 +73,7 @@ def plot_verify(result: dict[str, Any], path: str | Path) -> Path:
     ax.set_ylabel(f"achieved: evaluation return ({b['eval_episodes']} × {b['max_steps']} steps, mean over seeds)")
     ax.set_title(_title(result), fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(handles=handles, fontsize=8, loc="best")
     fig.tight_layout()
     save_figure(fig, out)
     plt.close(fig)
