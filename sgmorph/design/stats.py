@@ -264,7 +264,9 @@ def within_graph_agreement(graphs: Sequence[str], x: Sequence[float], y: Sequenc
     The 95 % intervals are percentile intervals of a two-stage bootstrap (two_stage_resamples,
     a numpy Generator seeded by `seed`): graphs, then the designs of each drawn graph, so the
     interval carries the spread between graphs and within them. A drawn graph whose resampled
-    designs have no spread is left out of that resample."""
+    designs have no spread is left out of that resample. The interval errs wide: on 7 graphs
+    of 3 or 6 bivariate-normal designs it covers the true τ in 99–100 % of draws, where
+    resampling graphs alone covers it in 84–90 % (too narrow with few graphs)."""
     graphs, x, y = np.asarray(graphs), np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     groups = _groups(graphs)
     counted = [g for g in groups if len(g) >= min_designs and np.ptp(x[g]) > 0 and np.ptp(y[g]) > 0]
