@@ -99,6 +99,7 @@ def test_the_ratio_is_none_without_a_positive_control_mean_and_nothing_is_none_t
     assert compare_by_proposal([0, 0], [1.0, 1.0], [0.0, 2.0]).win_rate_interval.low is None  # one proposal
 
 
+@pytest.mark.filterwarnings("ignore::scipy.stats.ConstantInputWarning")
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=2, max_size=12))
 def test_row_statistics_are_scipys_with_ties(pairs):
@@ -163,3 +164,34 @@ def test_overall_rank_correlation_is_spearman_over_every_design():
     assert rho == pytest.approx(spearmanr(x, y).statistic)
     assert interval.low <= rho <= interval.high
     assert overall_rank_correlation(["a", "a"], [1.0, 2.0], [1.0, 2.0])[0] is None
+
+
+def test_verify_results_gives_each_arm_its_statistics_and_one_rank_over_distinct_designs(tmp_path):
+    """Three proposals (two of hc2 sharing their controls), a uniform and a near-data arm, two
+    seeds: each arm is compared by proposal on its own pairs, the top level is the first arm's,
+    and the rank counts every distinct scored design once."""
+    from sgmorph.design.verify import Budget, Entry, VerifyPlan, job_key, verify_results
+
+    def entry(arm, pair, graph, x, source):
+        return Entry(arm, pair, graph, (x, x), x, source)
+
+    entries = []
+    for pair, (graph, proposal) in enumerate((("hc2", 0.9), ("hc2", 0.8), ("hc3", 0.7))):
+        entries.append(entry("proposed", pair, graph, proposal, "proposal"))
+        entries += [entry("control", pair, graph, 0.1, "uniform"), entry("control", pair, graph, 0.2, "uniform"),
+                    entry("control", pair, graph, 0.5, "near-data")]
+    plan = VerifyPlan(str(tmp_path), "halfcheetah", "m", "p", tuple(entries), (0, 1), 2, 0, Budget())
+    # achieved = the design's value, plus 0.01 for seed 1: proposals beat every uniform control,
+    # and tie the near-data one of hc3 on seed 0 when it achieves 0.7 there
+    done = {job_key(e.morphology, e.design, s): {"achieved": (0.7 if e.morphology == "hc3" and e.source == "near-data"
+                                                              and s == 0 else e.design[0]) + 0.01 * s}
+            for e in entries for s in (0, 1)}
+    result = verify_results(plan, done)
+    assert list(result["arms"]) == ["uniform", "near-data"]
+    uniform, near = result["arms"]["uniform"], result["arms"]["near-data"]
+    assert (uniform["pairs"], uniform["wins"], near["pairs"], near["wins"]) == (12, 12.0, 6, 5.5)
+    assert all(result[k] == v for k, v in uniform.items())
+    assert {d["source"] for d in result["designs"]} == {"proposal", "uniform", "near-data"}
+    rank = result["rank"]
+    assert (rank["graphs"], rank["designs"], rank["graphs_skipped"]) == (2, 9, 0)  # hc2: 2 proposals + 3 controls
+    assert rank["kendall_tau_b"] == pytest.approx(1.0)  # score is the design, achieved follows it
