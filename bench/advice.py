@@ -1,7 +1,5 @@
 """Advice worth following: the lever table's stores and rows, and the labelled-design benchmark's rows.
 
-    python -m bench.advice rank --bench out/advice-bench/b10 [--model ID] [scoring flags]
-
     python -m bench.advice store --out out/advice/s0 --seed 0 [--designs-per-graph 4] [--episodes 32]
 
 `store` collects a store of random designs of every HalfCheetah graph, each trained from
@@ -13,6 +11,8 @@ each, 32 SAC updates after each episode. Then, with the sgmorph commands themsel
     sgmorph propose --env halfcheetah --top 7 --seed 0 --store out/advice/s0 --json
     sgmorph verify --controls 2 --seeds 0 --store out/advice/s0 --json
 
+    python -m bench.advice rank --bench out/advice-bench/b10 [--model ID] [scoring flags]
+
 `rank` scores every labelled design of a benchmark store (bench/labelled.py) with its
 generalist, as `sgmorph score` does, and prints, pooled over graphs (each graph weighs the
 same: all have the same number of labelled designs), the within-graph Kendall τ-b and
@@ -22,8 +22,9 @@ resampling the designs within each graph; and the top-1 regret, the best evaluat
 graph less that of the design the score ranks first, averaged over graphs.
 
 `table` pools the `verify --json` outputs of one setting on several stores into a row of the
-lever table (docs/advisor.md): wins and the Wilson interval, the Wilcoxon p-value and the
-ratio over all pairs, and ρ within each (store, graph) group with its bootstrap interval:
+lever table (docs/advisor.md), per arm of controls: wins, the win rate's interval, the
+Wilcoxon p-value and the median difference's interval, all by proposal (sgmorph.design.stats),
+the ratio; and Kendall's τ-b within each (store, graph) group, pooled, with its interval:
 
     python -m bench.advice table s0-default.json s1-default.json s2-default.json
 """
@@ -42,8 +43,7 @@ import torch
 from bench.ranking import ranking_row
 from sgmorph.collect import collect
 from sgmorph.design.advisor import SearchSettings, score_designs
-from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
-                                  within_graph_correlation)
+from sgmorph.design.stats import compare_by_proposal, within_graph_agreement
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import load_family
 from sgmorph.rl.specialist_policy import specialist_policy
@@ -75,54 +75,59 @@ def build_store(out: Path, seed: int, designs_per_graph: int, episodes: int, gra
 
 
 def pooled_row(results: list[dict]) -> dict:
-    """One lever-table row from the verify results of one setting on several stores."""
-    proposed, controls, groups, scores, achieved = [], [], [], [], []
+    """One lever-table row from the verify results of one setting on several stores: per arm of
+    controls, the statistics by proposal (a proposal is (store, pair)); the within-graph rank
+    agreement over every distinct scored design of each (store, graph)."""
+    pairs: dict[str, list[tuple]] = {}
+    designs: dict[tuple, tuple[float, list[float]]] = {}
     for k, result in enumerate(results):
         rows = result["designs"]
         own = {(d["pair"], d["seed"]): d["achieved"] for d in rows if d["arm"] == "proposed"}
         for d in rows:
             if d["arm"] == "control":
-                proposed.append(own[(d["pair"], d["seed"])])
-                controls.append(d["achieved"])
-        per_design: dict[tuple, list[dict]] = {}
-        for d in rows:
-            per_design.setdefault((d["arm"], d["pair"], tuple(d["design"])), []).append(d)
-        for ds in per_design.values():
-            groups.append(f"{k}/{ds[0]['morphology']}")
-            scores.append(ds[0]["score"])
-            achieved.append(float(np.mean([d["achieved"] for d in ds])))
-    wins = int(np.sum(np.asarray(proposed) > np.asarray(controls)))
-    interval = win_rate_interval(wins, len(proposed))
-    within = bootstrap_interval(groups, scores, achieved, within_graph_correlation)
-    return {"stores": len(results), "pairs": len(proposed), "wins": wins, "win_rate": wins / len(proposed),
-            "win_rate_interval": [interval.low, interval.high], "p_value": paired_p_value(proposed, controls),
-            "proposed_mean": float(np.mean(proposed)), "control_mean": float(np.mean(controls)),
-            "ratio": float(np.mean(proposed) / np.mean(controls)),
-            "spearman": rank_correlation(scores, achieved),
-            "spearman_within_graph": within_graph_correlation(groups, scores, achieved),
-            "spearman_within_graph_interval": [within.low, within.high]}
+                pairs.setdefault(d.get("source", "uniform"), []).append(
+                    ((k, d["pair"]), own[(d["pair"], d["seed"])], d["achieved"]))
+            if d["score"] is not None:
+                designs.setdefault((f"{k}/{d['morphology']}", tuple(d["design"])), (d["score"], []))[1].append(d["achieved"])
+    rank = within_graph_agreement([g for g, _ in designs], [s for s, _ in designs.values()],
+                                  [float(np.mean(a)) for _, a in designs.values()])
+    return {"stores": len(results), "arms": {source: compare_by_proposal(*zip(*arm)).to_json() for source, arm in pairs.items()},
+            "rank": rank.to_json()}
 
 
-def rank(bench: Path, model: str | None, settings: SearchSettings, kinds: Sequence[str] | None) -> dict[str, Any]:
-    """The ranking row of a benchmark store's generalist (its latest, or `model`) over the
-    labelled designs (of `kinds` only, when given)."""
+def bench_scores(bench: Path, model: str | None, settings: SearchSettings,
+                 kinds: Sequence[str] | None, store_name: str = "store") -> tuple[list[dict[str, Any]], list[float], str]:
+    """A benchmark store's labelled designs (of `kinds` only, when given; each with its group
+    "<bench>/<graph>"), grouped by graph, the score of each by the store's generalist (its
+    latest, or `model`) as `sgmorph score` gives it, and the model's id."""
     labels = json.loads((bench / "labels.json").read_text())["labels"]
-    if kinds:
-        labels = [r for r in labels if r["kind"] in kinds]
-    store = Store(bench / "store")
-    scores: list[float] = []
-    by_graph: dict[str, list[dict]] = {}
+    by_graph: dict[str, list[dict[str, Any]]] = {}
     for r in labels:
-        by_graph.setdefault(r["morphology"], []).append(r)
-    ordered = [r for graph in by_graph.values() for r in graph]
-    model_id = model
+        if not kinds or r["kind"] in kinds:
+            by_graph.setdefault(r["morphology"], []).append({**r, "group": f"{bench.name}/{r['morphology']}"})
+    store = Store(bench / store_name)
+    ordered, scores, model_id = [], [], model
     for graph, rows in by_graph.items():
         scored = score_designs(store, rows[0]["family"], graph, [np.asarray(r["design"]) for r in rows],
                                model_id=model, settings=settings)
+        ordered += rows
         scores += [float(s["score"]) for s in scored]
-        model_id = scored[0]["model"]
-    return {"bench": str(bench), "model": model_id, "settings": settings.to_json(), "kinds": list(kinds or []),
-            **ranking_row(ordered, scores)}
+        model_id = str(scored[0]["model"])
+    return ordered, scores, str(model_id)
+
+
+def rank(benches: Sequence[Path], models: Sequence[str | None], settings: SearchSettings,
+         kinds: Sequence[str] | None, store_name: str = "store") -> dict[str, Any]:
+    """The ranking row (bench.ranking) of the benchmark stores' generalists, pooled over the
+    stores' graphs."""
+    labels, scores, used = [], [], []
+    for bench, model in zip(benches, models):
+        rows, values, model_id = bench_scores(bench, model, settings, kinds, store_name)
+        labels += rows
+        scores += values
+        used.append(model_id)
+    return {"benches": [str(b) for b in benches], "models": used, "settings": settings.to_json(),
+            "kinds": list(kinds or []), **ranking_row(labels, scores)}
 
 
 def main() -> None:
@@ -135,8 +140,10 @@ def main() -> None:
     s.add_argument("--episodes", type=int, default=32, help="episodes per graph")
     s.add_argument("--graphs", type=int, default=0, help="the first N graphs (0: all)")
     r = sub.add_parser("rank")
-    r.add_argument("--bench", type=Path, required=True, help="a benchmark folder of bench.labelled (store/ and labels.json)")
-    r.add_argument("--model", default=None)
+    r.add_argument("--bench", type=Path, action="append", required=True,
+                   help="a benchmark folder of bench.labelled (store/ and labels.json); repeat to pool stores")
+    r.add_argument("--model", action="append", default=None, help="the generalist of each --bench (default: its latest)")
+    r.add_argument("--store-name", default="store", help="the store folder inside each --bench (a lever's copy)")
     r.add_argument("--states", default="start")
     r.add_argument("--start-states", type=int, default=32)
     r.add_argument("--twin", default="min")
@@ -150,7 +157,10 @@ def main() -> None:
         torch.set_num_threads(1)
         settings = SearchSettings(states=args.states, start_states=args.start_states, twin=args.twin,
                                   gap_penalty=args.gap_penalty)
-        row = rank(args.bench, args.model, settings, [k for k in args.kinds.split(",") if k])
+        models = args.model or [None] * len(args.bench)
+        if len(models) != len(args.bench):
+            parser.error("give one --model per --bench, or none")
+        row = rank(args.bench, models, settings, [k for k in args.kinds.split(",") if k], args.store_name)
         text = json.dumps(row, indent=1)
         if args.out is not None:
             write_text_atomic(args.out, text)

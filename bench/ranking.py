@@ -1,9 +1,11 @@
-"""How well a score ranks the labelled designs of a benchmark (bench/labelled.py), graph by graph.
+"""How well a score ranks the labelled designs of benchmark stores (bench/labelled.py), graph by graph.
 
-A row pools, over graphs with equal weights, the within-graph rank agreement of a score with
-each target (the evaluation return, its early and late parts) and the top-1 regret. The
-intervals resample the designs within each graph (BOOTSTRAP resamples, seeded): the labels are
-fixed trainings and the question is how the score ranks designs like these.
+A row gives, for every target (the evaluation return, its early and late parts), the
+within-graph Kendall τ-b and Spearman ρ of the score, pooled over the (store, graph) groups
+with their 95 % intervals (sgmorph.design.stats.within_graph_agreement: weights n_g − 1, a
+two-stage bootstrap of groups, then designs within them), and the top-1 regret: the best
+evaluation return of a group less that of the design the score ranks first, averaged over the
+groups, with a percentile interval over the same kind of resamples.
 """
 
 from __future__ import annotations
@@ -11,42 +13,39 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.stats import kendalltau, spearmanr
 
-BOOTSTRAP = 1000
+from sgmorph.design.stats import BOOTSTRAP, Interval, two_stage_resamples, within_graph_agreement
+
 TARGETS = {"return": "achieved", "early": "early_return", "late": "late_return"}
 """Row key -> label field ranked against."""
 
 
-def _agreement(score: np.ndarray, target: np.ndarray) -> tuple[float, float]:
-    """(Kendall τ-b, Spearman ρ) of one graph's designs; 0 where either side has no spread."""
-    if np.ptp(score) == 0 or np.ptp(target) == 0:
-        return 0.0, 0.0
-    return float(kendalltau(score, target, variant="b").statistic), float(spearmanr(score, target).statistic)
-
-
-def _pooled(groups: list[np.ndarray], score: np.ndarray, labels: dict[str, np.ndarray]) -> dict[str, float]:
-    """The row's statistics for one set of index groups (the designs of each graph)."""
-    out: dict[str, float] = {}
-    for key, field in TARGETS.items():
-        values = np.array([_agreement(score[g], labels[field][g]) for g in groups])
-        out[f"tau_{key}"], out[f"rho_{key}"] = values.mean(axis=0)
-    achieved = labels["achieved"]
-    out["regret"] = float(np.mean([achieved[g].max() - achieved[g][np.argmax(score[g])] for g in groups]))
-    return out
+def regret(groups: Sequence[str], score: Sequence[float], achieved: Sequence[float],
+           seed: int = 0) -> tuple[float, Interval]:
+    """Mean over groups of (best achieved − achieved of the top-scored design), and its 95 %
+    percentile interval over two-stage resamples (groups, then designs within each)."""
+    graphs, s, y = np.asarray(groups), np.asarray(score, dtype=np.float64), np.asarray(achieved, dtype=np.float64)
+    members = [np.flatnonzero(graphs == g) for g in dict.fromkeys(graphs.tolist())]
+    point = float(np.mean([y[g].max() - y[g][np.argmax(s[g])] for g in members]))
+    slots, where, picks = two_stage_resamples(members, np.random.default_rng(seed))
+    per_slot = np.empty(slots.size)
+    for w, pick in zip(where, picks):
+        top = pick[np.arange(len(pick)), np.argmax(s[pick], axis=1)]
+        per_slot[w] = y[pick].max(axis=1) - y[top]
+    low, high = np.percentile(per_slot.reshape(slots.shape).mean(axis=1), [2.5, 97.5])
+    return point, Interval(float(low), float(high))
 
 
 def ranking_row(labels: Sequence[dict[str, Any]], score: Sequence[float], seed: int = 0) -> dict[str, Any]:
-    """Pooled within-graph τ-b and ρ of `score` (one per label) against the targets, the top-1
-    regret, and a 95 % percentile interval of each over designs resampled within graphs."""
-    score = np.asarray(score, dtype=np.float64)
-    fields = {f: np.array([float(r[f]) for r in labels]) for f in TARGETS.values()}
-    graphs = np.array([r["morphology"] for r in labels])
-    groups = [np.flatnonzero(graphs == g) for g in np.unique(graphs)]
-    row: dict[str, Any] = {"graphs": len(groups), "designs": len(labels), **_pooled(groups, score, fields)}
-    rng = np.random.default_rng(seed)
-    draws = [_pooled([rng.choice(g, len(g)) for g in groups], score, fields) for _ in range(BOOTSTRAP)]
-    for key in list(draws[0]):
-        low, high = np.percentile([d[key] for d in draws], [2.5, 97.5])
-        row[f"{key}_interval"] = [float(low), float(high)]
+    """The row of `score` (one per label; labels carry their group in "group", else their
+    graph): τ-b, ρ and their intervals against each target, and the top-1 regret."""
+    groups = [str(r.get("group", r["morphology"])) for r in labels]
+    row: dict[str, Any] = {"groups": len(set(groups)), "designs": len(labels)}
+    for key, field in TARGETS.items():
+        agreement = within_graph_agreement(groups, score, [float(r[field]) for r in labels], seed=seed)
+        row[f"tau_{key}"], row[f"tau_{key}_interval"] = agreement.kendall_tau_b, agreement.kendall_tau_b_interval.to_json()
+        row[f"rho_{key}"], row[f"rho_{key}_interval"] = agreement.spearman, agreement.spearman_interval.to_json()
+    value, interval = regret(groups, score, [float(r["achieved"]) for r in labels], seed)
+    row["regret"], row["regret_interval"] = value, interval.to_json()
+    row["resamples"] = BOOTSTRAP
     return row

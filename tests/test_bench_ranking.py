@@ -24,11 +24,14 @@ def test_a_perfect_score_ranks_at_one_with_no_regret_and_a_reversed_one_at_minus
     assert np.isclose(row["tau_early"], -1.0) and np.isclose(row["tau_late"], 1.0)
     reversed_row = ranking_row(labels, [-v for v in truth])
     assert np.isclose(reversed_row["tau_return"], -1.0)
+    low, high = reversed_row["regret_interval"]
+    assert low <= reversed_row["regret"] <= high
     # the regret of a reversed score: each graph's best less its worst, averaged over graphs
     assert np.isclose(reversed_row["regret"], ((5 - 1) + (0.9 - 0.1)) / 2)
 
 
 def test_the_pooled_tau_is_the_mean_of_each_graphs_tau_b_and_its_interval_holds_it():
+    # every graph has 12 designs, so the n_g - 1 weights are equal
     rng = np.random.default_rng(3)
     labels = _labels({g: list(rng.normal(size=12)) for g in "abc"})
     score = [r["achieved"] + rng.normal(scale=1.0) for r in labels]
