@@ -60,6 +60,9 @@ DEFAULT_START_STATES = 32
 """States per graph the objective averages over (a seeded random subset of the stored ones)."""
 DEFAULT_MIN_EVALUATIONS = 1
 """Evaluation episodes a stored design needs to count in the advisor's calibration."""
+DEFAULT_TRAINING_LABELS = False
+"""Whether designs without evaluation episodes are labelled by their training episodes (best
+return) for the learned advisors (sgmorph.store.labels); off until the benchmark says otherwise."""
 
 
 def setting(default: Any, help: str) -> Any:

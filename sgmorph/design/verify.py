@@ -118,8 +118,9 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     """Train the job's design from scratch (a fresh specialist, `budget.episodes` episodes with
     `budget.updates` SAC updates after each), then run `budget.eval_episodes` deterministic
     episodes; their mean return is the design's evaluation return. The episodes go to the job's
-    own store (training ones with purpose "training", evaluation ones "evaluation"); the result
-    file is written last, atomically."""
+    own store (training ones with purpose "training", evaluation ones "evaluation", with the
+    budget in their provenance: a label, sgmorph.store.labels); the result file is written
+    last, atomically."""
     import torch
 
     from sgmorph.collect import collect
@@ -153,6 +154,7 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     specialist.actor.eval()
     returns: list[float] = []
     acting = TrainedSpecialistPolicy(specialist, None, deterministic=True)
+    acting.provenance["budget"] = asdict(job.budget)  # the label's budget (sgmorph.store.labels)
     evaluated = collect(store, morphology, x, job.budget.eval_episodes, acting, seed=EVAL_SEED_BASE + job.seed * 1000,
                         progress=lambda e: returns.append(float(e["return"])), flush_every=job.budget.eval_episodes,
                         max_steps=job.budget.max_steps, purpose=EVALUATION)

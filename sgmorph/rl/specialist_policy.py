@@ -94,9 +94,22 @@ def stored_specialist_policy(store: Store, morphology: Morphology, model_id: str
                               f"not of {morphology.family}/{morphology.id}")
     if seed is not None:
         torch.manual_seed(seed)
-    specialist, _ = load_specialist(model_folder(store, record))
+    specialist, meta = load_specialist(model_folder(store, record))
     specialist.actor.eval()
-    return TrainedSpecialistPolicy(specialist, model_id, deterministic)
+    policy = TrainedSpecialistPolicy(specialist, model_id, deterministic)
+    policy.provenance["budget"] = training_budget(meta)  # what its evaluation episodes are a label of
+    return policy
+
+
+def training_budget(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """How a stored specialist was trained, from its model.json: {episodes, updates} (updates after
+    each episode) for one `collect --policy sac --save` trained, {"distilled_from": generalist}
+    for one `distill` made, None where the file does not say."""
+    if meta.get("trained_by") == "collect":
+        return {"episodes": len(meta.get("collected") or []), "updates": meta.get("train_iters")}
+    if meta.get("generalist") is not None:
+        return {"distilled_from": meta["generalist"]}
+    return None
 
 
 def specialist_record(store: Store, model_id: str) -> dict[str, Any]:

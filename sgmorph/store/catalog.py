@@ -27,11 +27,13 @@ import pyarrow as pa
 from sgmorph.errors import StoreError
 from sgmorph.outputs import write_atomic
 from sgmorph.store.files import HINT, DamagedFileError, first_line, open_parquet, verify_file, verify_steps
+from sgmorph.store.labels import LABELS_SQL
 from sgmorph.store.listing import Listing
 from sgmorph.store.schema import TABLES, table_schema
 
 READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
 VIEW_RE = re.compile(r"\b(" + "|".join(TABLES) + r")\b", re.IGNORECASE)
+LABELS_RE = re.compile(r"\blabels\b", re.IGNORECASE)
 BATCH_ROWS = 64 * 1024
 T = TypeVar("T")
 
@@ -53,7 +55,8 @@ def _view_sql(table: str, files: list[Path]) -> str:
 
 
 def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
-    """An in-memory DuckDB connection with the five views, locked to reading the store."""
+    """An in-memory DuckDB connection with the five views and the labels view over episodes
+    (sgmorph.store.labels), locked to reading the store."""
     for path in (p for t in TABLES for p in listing.files(t)):
         if path.is_dir():  # DuckDB would say only "No files found"
             open_parquet(path)
@@ -61,6 +64,7 @@ def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     try:
         for table in TABLES:  # binding a view reads the footer of each of its files
             con.execute(f"CREATE VIEW {table} AS {_view_sql(table, listing.files(table))}")
+        con.execute(f"CREATE VIEW labels AS {LABELS_SQL}")  # evaluated designs, over episodes
     except duckdb.IOException:
         con.close()
         raise  # a file of the listing went away (compaction): the Store lists again
@@ -98,7 +102,10 @@ def verify_views(listing: Listing, sql: str) -> None:
     """Check every file of the views `sql` names (DamagedFileError), each once per listing:
     steps files against the sha256 their episodes files recorded, the others by their page
     checksums. A name in a string or comment only costs a needless check."""
-    for table in sorted({name.lower() for name in VIEW_RE.findall(sql)}):
+    named = {name.lower() for name in VIEW_RE.findall(sql)}
+    if LABELS_RE.search(sql):
+        named.add("episodes")  # the labels view reads the episodes files
+    for table in sorted(named):
         pairs: list[tuple[Path, Path | None]] = (
             [(s, e) for part in listing.partitions.values() for e, s in zip(part.episodes, part.steps)]
             if table == "steps" else [(f, None) for f in listing.files(table)])

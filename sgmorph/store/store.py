@@ -36,6 +36,7 @@ from sgmorph.store.files import (
     write_parquet_atomic,
     writers_lock,
 )
+from sgmorph.store.labels import label_rows, training_labels
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.measures import best_episodic_return, evaluation_return
 from sgmorph.store.provenance import DEFAULT_PURPOSE, EVALUATION, PURPOSE_SQL, check_purpose
@@ -288,6 +289,19 @@ class Store:
         episodes, steps, mean and best training return, evaluation return, sources), best mean
         training return first."""
         return self._design_rows(f"WHERE family = {sql_str(family)} AND morphology = {sql_str(morphology_id)}")
+
+    def labels(self, family: str, morphology_id: str | None = None, training: bool = False) -> list[dict[str, Any]]:
+        """The evaluated designs of a family (of one graph), from the `labels` view
+        (sgmorph.store.labels): family, morphology, design_id, design, budget, evaluation_return,
+        evaluations, sources, kind. training=True adds a label from the training episodes of
+        each design without evaluation episodes (kind "training"). Ordered by graph and design."""
+        where = f"WHERE family = {sql_str(family)}"
+        if morphology_id is not None:
+            where += f" AND morphology = {sql_str(morphology_id)}"
+        rows = label_rows(self.query(f"SELECT * FROM labels {where} ORDER BY morphology, design_id, budget"))
+        if training:
+            rows += training_labels(self._design_rows(where), {r["design_id"] for r in rows})
+        return sorted(rows, key=lambda r: (r["morphology"], r["design_id"], r["kind"]))
 
     def summary(self, by: str = "design") -> list[dict[str, Any]]:
         """Per morphology and design (by="design") or per morphology and policy (by="policy":
