@@ -15,9 +15,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from sgmorph.config import (
-    DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES, DEFAULT_PARTICLES,
-    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, LANDSCAPE_PSO_ITERS, OBJECTIVE_STATES,
-    PRECISIONS, PSO_BOUNDARIES, TWIN_REDUCTIONS,
+    ADVISORS, DEFAULT_ADVISOR, DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES,
+    DEFAULT_PARTICLES, DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRAINING_LABELS, DEFAULT_TRUST_RADIUS,
+    DEFAULT_TWIN, LANDSCAPE_PSO_ITERS, OBJECTIVE_STATES, PRECISIONS, PSO_BOUNDARIES, TWIN_REDUCTIONS,
 )
 from sgmorph.design.trust import FAR_FROM_DATA
 from sgmorph_cli import errors, options, output
@@ -59,11 +59,13 @@ ModelOption = typer.Option(None, "--model", help="Generalist model id (default: 
 
 
 def search_settings(scoring: dict[str, Any], seed: int, swarm: dict[str, Any] | None = None,
-                    pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS) -> Any:
+                    pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS,
+                    learned: dict[str, Any] | None = None) -> Any:
     """The SearchSettings of the options (a value outside a choice is a usage error)."""
     from sgmorph.design.advisor import SearchSettings
 
-    given = {**scoring, **(swarm or {})}
+    given = {**scoring, **(swarm or {}), **(learned or {})}
+    options.check_choice(given.get("advisor"), ADVISORS, "--advisor")
     options.check_choice(given["states"], OBJECTIVE_STATES, "--states")
     options.check_choice(given["twin"], TWIN_REDUCTIONS, "--twin")
     options.check_choice(given.get("boundary"), PSO_BOUNDARIES, "--boundary")
@@ -127,10 +129,20 @@ def print_proposal(proposal: Any, rows: list[dict[str, Any]], title: str, shortf
     print_designs(rows, title, "\n".join(captions))
     if shortfall:
         output.console.print(shortfall, highlight=False)
+    if proposal.advice is not None:
+        output.console.print(advice_line(proposal.advice.to_json()), highlight=False, soft_wrap=True)
     if proposal.calibration is not None:
         output.console.print(calibration_line(proposal.calibration.to_json()), highlight=False, soft_wrap=True)
     output.console.print(f"recorded as proposal set {proposal.proposal_set} "
                          f"(`sgmorph verify --proposals {proposal.proposal_set}` checks it)", highlight=False)
+
+
+def advice_line(advice: dict[str, Any]) -> str:
+    """Which advisor ranked, the designs and labels each graph had, and the note when that is too little."""
+    graphs = ", ".join(f"{g['morphology']} {g['designs']}/{g['labels']}" for g in advice["graphs"])
+    chosen = advice["used"] if advice["requested"] == advice["used"] else f"{advice['used']} (auto)"
+    line = f"advisor {chosen}; stored designs/labels per graph: {graphs}"
+    return line if advice["note"] is None else f"{line}\n{advice['note']}"
 
 
 def calibration_line(calibration: dict[str, Any]) -> str:
@@ -177,19 +189,27 @@ def register(app: typer.Typer) -> None:
         swarm: dict[str, Any] | None = None,  # the options of SwarmOptions
         min_episodes: int = typer.Option(DEFAULT_MIN_EVALUATIONS, "--min-episodes", min=1,
                                          help="Evaluation episodes a stored design needs to count in the calibration."),
+        advisor: str = typer.Option(DEFAULT_ADVISOR, "--advisor",
+                                    help="Who ranks: q (the generalist's score), gp (a GP on the evaluated designs), "
+                                         "hybrid (the GP with the score as prior mean) or auto (by labels per graph)."),
+        training_labels: bool = typer.Option(DEFAULT_TRAINING_LABELS, "--training-labels/--no-training-labels",
+                                             help="gp, hybrid, auto: label designs without evaluation episodes by "
+                                                  "their best training return."),
         seed: int = SeedOption,
         threads: int = options.ThreadsOption,
         device: str = options.DeviceOption,
         store: Path = options.StoreOption,
     ) -> None:
-        """Which robot to build next: PSO of the generalist's objective per graph, ranked."""
+        """Which robot to build next: PSO of the generalist's objective per graph (or a GP on the
+        evaluated designs: --advisor), ranked."""
         from sgmorph.design.advisor import parse_fixes
         from sgmorph.design.advisor import propose as run_propose
         from sgmorph.errors import AdvisorError
         from sgmorph.store import Store
 
         options.check_choice(select, ("greedy", "rank"), "--select")
-        settings = search_settings(scoring or {}, seed, swarm, pso_iters, min_episodes)
+        settings = search_settings(scoring or {}, seed, swarm, pso_iters, min_episodes,
+                                   {"advisor": advisor, "training_labels": training_labels})
         options.set_threads(threads)
         chosen_device = options.use_device(device)
 
@@ -209,7 +229,8 @@ def register(app: typer.Typer) -> None:
         output.print_device(chosen_device)
         print_warnings(proposal.generalist.warnings(proposal.family))
         calibration = proposal.calibration.to_json()
-        rows = [{**r, "calibration": calibration, "generalist": proposal.generalist.to_json(),
+        advice = proposal.advice.to_json()
+        rows = [{**r, "calibration": calibration, "advisor": advice, "generalist": proposal.generalist.to_json(),
                  "proposal_set": proposal.proposal_set} for r in proposal.rows(top)]
         shortfall = proposal.shortfall(top, graph_ids is not None)
         if json_out:

@@ -60,6 +60,11 @@ DEFAULT_START_STATES = 32
 """States per graph the objective averages over (a seeded random subset of the stored ones)."""
 DEFAULT_MIN_EVALUATIONS = 1
 """Evaluation episodes a stored design needs to count in the advisor's calibration."""
+ADVISORS = ("q", "gp", "hybrid", "auto")
+"""`propose --advisor`: the generalist's score (q), a GP on the evaluated designs (gp), the GP with
+the score as its prior mean (hybrid), or the one the labels per graph call for (auto:
+sgmorph.design.gp.auto_advisor)."""
+DEFAULT_ADVISOR = "q"
 DEFAULT_TRAINING_LABELS = False
 """Whether designs without evaluation episodes are labelled by their training episodes (best
 return) for the learned advisors (sgmorph.store.labels); off until the benchmark says otherwise."""

@@ -15,6 +15,8 @@ triples (G, ξ, score) are ranked best first and one is selected, greedily or by
 ranking comes with its in-sample calibration (sgmorph.design.calibration), the latest
 `verify` result of the generalist, and an estimate of how converged its critic is
 (sgmorph.design.trust). `score` scores given designs the same way, without a search.
+`SearchSettings.advisor` other than q hands the ranking to an advisor that learns from the
+store's evaluated designs (sgmorph.design.learned, sgmorph.design.gp).
 """
 
 from __future__ import annotations
@@ -29,9 +31,9 @@ import numpy as np
 import torch
 
 from sgmorph.config import (
-    DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES, DEFAULT_PARTICLES,
-    DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRUST_RADIUS, DEFAULT_TWIN, OBJECTIVE_STATES, PSO_BOUNDARIES,
-    TWIN_REDUCTIONS,
+    ADVISORS, DEFAULT_ADVISOR, DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES,
+    DEFAULT_PARTICLES, DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRAINING_LABELS, DEFAULT_TRUST_RADIUS,
+    DEFAULT_TWIN, OBJECTIVE_STATES, PSO_BOUNDARIES, TWIN_REDUCTIONS,
 )
 from sgmorph.design.calibration import Calibration, calibrate
 from sgmorph.design.generalist import find_generalist
@@ -48,6 +50,7 @@ from sgmorph.rl.models import load_generalist, model_folder
 from sgmorph.store import Store
 
 if TYPE_CHECKING:
+    from sgmorph.design.learned import Advice
     from sgmorph.report.landscape import Landscape
 
 Progress = Callable[[str, int, int], None]
@@ -78,12 +81,16 @@ class SearchSettings:
     """Hidden products of the search (sgmorph.design.objective.search_precision); scores are float32."""
     min_episodes: int = DEFAULT_MIN_EVALUATIONS
     """Evaluation episodes a stored design needs to count in the calibration."""
+    advisor: str = DEFAULT_ADVISOR
+    """Who ranks the pool: q (this module's search), gp, hybrid or auto (sgmorph.design.learned)."""
+    training_labels: bool = DEFAULT_TRAINING_LABELS
+    """gp, hybrid, auto: label designs without evaluation episodes by their training episodes."""
 
     def __post_init__(self) -> None:
         if min(self.particles, self.pso_iters, self.start_states, self.min_episodes) < 1:
             raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
         for value, allowed, option in ((self.states, OBJECTIVE_STATES, "--states"), (self.twin, TWIN_REDUCTIONS, "--twin"),
-                                       (self.boundary, PSO_BOUNDARIES, "--boundary")):
+                                       (self.boundary, PSO_BOUNDARIES, "--boundary"), (self.advisor, ADVISORS, "--advisor")):
             if value not in allowed:
                 raise AdvisorError(f"{option} must be one of {', '.join(allowed)}, not {value!r}")
         if not self.gap_penalty >= 0 or not math.isfinite(self.gap_penalty):
@@ -100,7 +107,8 @@ class SearchSettings:
     def to_json(self) -> dict[str, Any]:
         return {"states": self.states, "start_states": self.start_states, "twin": self.twin,
                 "gap_penalty": self.gap_penalty, "trust_radius": self.trust_radius if self.trust_region else None,
-                "boundary": self.boundary, "particles": self.particles, "pso_iters": self.pso_iters, "seed": self.seed}
+                "boundary": self.boundary, "particles": self.particles, "pso_iters": self.pso_iters, "seed": self.seed,
+                "advisor": self.advisor, "training_labels": self.training_labels}
 
     @classmethod
     def scoring(cls, recorded: dict[str, Any] | None) -> "SearchSettings":
@@ -184,6 +192,8 @@ class Proposal:
     settings: SearchSettings = field(default_factory=SearchSettings)
     proposal_set: str | None = None
     calibration: Calibration | None = None
+    advice: Advice | None = None
+    """Which advisor ranked and the data each graph had (sgmorph.design.learned)."""
 
     @property
     def model_id(self) -> str:
@@ -452,7 +462,8 @@ def propose(
     progress: Progress | None = None,
     device: torch.device = CPU,
 ) -> Proposal:
-    """Rank the candidate graphs of a family by their PSO-optimised score and select one.
+    """Rank the candidate graphs of a family by their PSO-optimised score (or by the learned
+    advisor `settings.advisor` names: sgmorph.design.learned) and select one.
 
     The generalist is the latest registered for the family (or `model_id`); with record=True
     the rows of the best `top` candidates are appended to the store's `proposals`. The
@@ -464,17 +475,19 @@ def propose(
     info, pool, generalist = _generalist_for(store, family, model_id, graphs, device)
     family = pool[0].family
     objectives = pool_objectives(generalist, store, pool, settings, device)
-    ranking = optimise_pool(objectives, store, fixes, settings, progress)
+    from sgmorph.design.learned import rank_with  # it builds on this module's search
+
+    ranking, advice = rank_with(settings.advisor, objectives, store, fixes, settings, progress)
     by_graph = {o.morphology.id: o for o in objectives}
     calibration = calibrate(store, pool, lambda m, designs: by_graph[m.id](designs), settings.min_episodes,
                             latest_verify(store, info.model_id))
     selected = select_rank(len(ranking), select, np.random.default_rng(settings.seed))
-    proposal = Proposal(family, info, ranking, selected, settings, calibration=calibration)
+    proposal = Proposal(family, info, ranking, selected, settings, calibration=calibration, advice=advice)
     if not record:
         return proposal
     rows = proposal.record_rows(top, snapshot=store.snapshot(), selection=select,
                                 precision=search_precision(settings.precision, device))
-    return Proposal(family, info, ranking, selected, settings, store.append_proposals(rows), calibration)
+    return Proposal(family, info, ranking, selected, settings, store.append_proposals(rows), calibration, advice)
 
 
 def score_designs(

@@ -30,13 +30,10 @@ from typing import Callable
 import numpy as np
 import torch
 
+
 SCORE_WEIGHT_PRIOR = (1.0, 1.0)
 """hybrid: Normal(mean, sd) prior of the weight a of the critic's standardised score in the prior
 mean (1: the critic is believed to rank as the labels do until they say otherwise)."""
-ADVISORS = ("q", "gp", "hybrid", "auto")
-"""`propose --advisor`: the generalist's score (q), a GP on the labels, the GP with the score as
-its prior mean, or the one of these that the labels per graph call for (auto_advisor)."""
-DEFAULT_ADVISOR = "q"
 AUTO_LABELS = {"hybrid": 3, "gp": 12}
 """auto: the fewest labels per graph from which each learned advisor is used (below them all:
 q). Placeholders until the labelled-design benchmark (bench/advice.py) measures where each
