@@ -107,8 +107,9 @@ class LabelModel:
         sampler = SobolQMCNormalSampler(sample_shape=torch.Size([QMC_SAMPLES]), seed=seed)
         acq = qLogNoisyExpectedImprovement(self.model, X_baseline=self.train_inputs, sampler=sampler,
                                            prune_baseline=False)
-        torch.manual_seed(seed)
-        chosen, values = optimize_acqf_discrete(acq, q=min(q, len(choices)), choices=choices)
+        with torch.random.fork_rng():  # seeded without moving the caller's torch generator
+            torch.manual_seed(seed)
+            chosen, values = optimize_acqf_discrete(acq, q=min(q, len(choices)), choices=choices)
         index = [int(torch.nonzero((choices == c).all(dim=1))[0, 0]) for c in chosen]
         return np.array(index, dtype=np.int64), values.detach().numpy()
 
@@ -153,8 +154,10 @@ def fit_labels(unit: np.ndarray, value: np.ndarray, score: np.ndarray | None = N
     covar = get_covar_module_with_dim_scaled_prior(ard_num_dims=d, active_dims=list(range(d)))
     mean = _score_prior_mean(d) if score is not None else None
     train_y = torch.as_tensor((y - y_mean) / y_sd, dtype=torch.float64)[:, None]
-    torch.manual_seed(seed)
-    with warnings.catch_warnings():  # the score column is not in [0, 1]; the kernel ignores it
+    # seeded without moving the caller's torch generator; the score column is not in [0, 1]
+    # (BoTorch warns), but the kernel ignores it
+    with torch.random.fork_rng(), warnings.catch_warnings():
+        torch.manual_seed(seed)
         warnings.simplefilter("ignore", botorch.exceptions.InputDataWarning)
         model = SingleTaskGP(x, train_y, covar_module=covar, mean_module=mean)
         mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
