@@ -75,18 +75,18 @@ def test_hybrid_follows_the_critic_away_from_labels_and_the_labels_near_them(one
 @pytest.mark.parametrize("advisor", ["gp", "hybrid"])
 def test_no_label_scores_its_own_design(advisor, one_torch_thread):
     rng = np.random.default_rng(2)
-    x = rng.uniform(-1, 1, (8, 2))
+    x = rng.uniform(-1, 1, (6, 2))
     y = landscape(x)
-    scores = held_out_scores(advisor, x, y, n_labels=5, seed=0, score_fn=landscape)
+    scores = held_out_scores(advisor, x, y, n_labels=5, seed=0, score_fn=landscape)  # each with all the others
     assert held_out_scores(advisor, x, y, n_labels=5, seed=0, score_fn=landscape).tolist() == scores.tolist()
-    for i in (0, 3):
+    for i in (0, 2, 4):
         moved = y.copy()
         moved[i] += 100.0  # its own label, far off: its score must not see it
         rescored = held_out_scores(advisor, x, moved, n_labels=5, seed=0, score_fn=landscape)
         assert rescored[i] == scores[i]
-        assert np.any(rescored != scores)  # the others do use it, where it is among their labels
-    with pytest.raises(ValueError, match="n_labels must be 2 to 7"):
-        held_out_scores(advisor, x, y, n_labels=8, seed=0, score_fn=landscape)
+        assert np.all(np.delete(rescored != scores, i))  # every other design is scored with it
+    with pytest.raises(ValueError, match="n_labels must be 2 to 5"):
+        held_out_scores(advisor, x, y, n_labels=6, seed=0, score_fn=landscape)
 
 
 def test_q_and_auto_in_the_held_out_scorer():
