@@ -95,25 +95,29 @@ def pooled_row(results: list[dict]) -> dict:
             "rank": rank.to_json()}
 
 
-def bench_scores(bench: Path, model: str | None, settings: SearchSettings,
-                 kinds: Sequence[str] | None, store_name: str = "store") -> tuple[list[dict[str, Any]], list[float], str]:
-    """A benchmark store's labelled designs (of `kinds` only, when given; each with its group
-    "<bench>/<graph>"), grouped by graph, the score of each by the store's generalist (its
-    latest, or `model`) as `sgmorph score` gives it, and the model's id."""
+def bench_labels(bench: Path, kinds: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """A benchmark store's labelled designs (of `kinds` only, when given), grouped by graph, each
+    with its group "<bench>/<graph>"."""
     labels = json.loads((bench / "labels.json").read_text())["labels"]
-    by_graph: dict[str, list[dict[str, Any]]] = {}
-    for r in labels:
-        if not kinds or r["kind"] in kinds:
-            by_graph.setdefault(r["morphology"], []).append({**r, "group": f"{bench.name}/{r['morphology']}"})
+    chosen = [{**r, "group": f"{bench.name}/{r['morphology']}"} for r in labels if not kinds or r["kind"] in kinds]
+    order = list(dict.fromkeys(r["morphology"] for r in chosen))
+    return sorted(chosen, key=lambda r: order.index(r["morphology"]))
+
+
+def bench_scores(bench: Path, model: str | None, settings: SearchSettings, kinds: Sequence[str] | None,
+                 store_name: str = "store") -> tuple[list[dict[str, Any]], list[float], str]:
+    """bench_labels, the score of each by the store's generalist (its latest, or `model`) as
+    `sgmorph score` gives it, and the model's id."""
+    rows = bench_labels(bench, kinds)
     store = Store(bench / store_name)
-    ordered, scores, model_id = [], [], model
-    for graph, rows in by_graph.items():
-        scored = score_designs(store, rows[0]["family"], graph, [np.asarray(r["design"]) for r in rows],
+    scores, model_id = [], model
+    for graph in dict.fromkeys(r["morphology"] for r in rows):
+        mine = [r for r in rows if r["morphology"] == graph]
+        scored = score_designs(store, mine[0]["family"], graph, [np.asarray(r["design"]) for r in mine],
                                model_id=model, settings=settings)
-        ordered += rows
         scores += [float(s["score"]) for s in scored]
         model_id = str(scored[0]["model"])
-    return ordered, scores, str(model_id)
+    return rows, scores, str(model_id)
 
 
 def rank(benches: Sequence[Path], models: Sequence[str | None], settings: SearchSettings,
@@ -128,6 +132,36 @@ def rank(benches: Sequence[Path], models: Sequence[str | None], settings: Search
         used.append(model_id)
     return {"benches": [str(b) for b in benches], "models": used, "settings": settings.to_json(),
             "kinds": list(kinds or []), **ranking_row(labels, scores)}
+
+
+def learned(benches: Sequence[Path], models: Sequence[str | None], settings: SearchSettings, advisor: str,
+            n_labels: int, label_field: str = "achieved", seed: int = 0) -> dict[str, Any]:
+    """The ranking row of a learned advisor (sgmorph.design.gp.held_out_scores) on the benchmark
+    stores: each labelled design scored by `advisor` fitted on `n_labels` other labels of its
+    graph (never its own; their `label_field` as the label), the generalist's score as the
+    hybrid's prior mean and as q's score."""
+    from sgmorph.design.gp import held_out_scores
+    from sgmorph.morphology import load_family
+
+    family = load_family("halfcheetah")
+    labels, scores = [], []
+    for bench, model in zip(benches, models):
+        if advisor == "gp":  # the GP alone reads no generalist
+            rows = bench_labels(bench)
+            critic = np.zeros(len(rows))
+        else:
+            rows, values, _ = bench_scores(bench, model, settings, None)
+            critic = np.asarray(values)
+        for graph in dict.fromkeys(r["morphology"] for r in rows):
+            idx = [i for i, r in enumerate(rows) if r["morphology"] == graph]
+            space = family.morphology(graph).design_space
+            unit = space.normalise(np.array([rows[i]["design"] for i in idx]))
+            value = np.array([rows[i][label_field] for i in idx])
+            own = critic[idx]
+            scores += list(held_out_scores(advisor, unit, value, n_labels, seed, score_fn=lambda _u, c=own: c))
+            labels += [rows[i] for i in idx]
+    return {"benches": [str(b) for b in benches], "advisor": advisor, "labels_per_graph": n_labels,
+            "label": label_field, "settings": settings.to_json(), **ranking_row(labels, scores)}
 
 
 def main() -> None:
@@ -150,6 +184,13 @@ def main() -> None:
     r.add_argument("--gap-penalty", type=float, default=0.0)
     r.add_argument("--kinds", default="", help="comma list of label kinds to rank (stored, uniform, near-data); all by default")
     r.add_argument("--out", type=Path, default=None, help="also write the row here as JSON")
+    lr = sub.add_parser("learned")
+    lr.add_argument("--bench", type=Path, action="append", required=True)
+    lr.add_argument("--advisor", required=True, choices=["q", "gp", "hybrid", "auto"])
+    lr.add_argument("--labels", default="2,4,8,11", help="labels per graph the advisor is fitted on (held out)")
+    lr.add_argument("--label", default="achieved", choices=["achieved", "train_best_return"],
+                    help="what a label is: the evaluation return, or the best training return")
+    lr.add_argument("--out", type=Path, default=None)
     t = sub.add_parser("table")
     t.add_argument("results", type=Path, nargs="+", help="verify --json outputs of one setting, one per store")
     args = parser.parse_args()
@@ -162,6 +203,14 @@ def main() -> None:
             parser.error("give one --model per --bench, or none")
         row = rank(args.bench, models, settings, [k for k in args.kinds.split(",") if k], args.store_name)
         text = json.dumps(row, indent=1)
+        if args.out is not None:
+            write_text_atomic(args.out, text)
+        print(text)
+    elif args.what == "learned":
+        torch.set_num_threads(1)
+        rows = [learned(args.bench, [None] * len(args.bench), SearchSettings(), args.advisor, int(n), args.label)
+                for n in args.labels.split(",")]
+        text = json.dumps(rows, indent=1)
         if args.out is not None:
             write_text_atomic(args.out, text)
         print(text)

@@ -90,8 +90,11 @@ def plan(seed: int, stored: int, uniform: int, near: int) -> list[dict[str, Any]
 
 def episode_parts(job_store: Path) -> dict[str, float]:
     """Means over a training's evaluation episodes: the return of the first EARLY_STEPS steps,
-    of the steps from LATE_FROM on, and the discounted return from rest (γ = GAMMA)."""
-    rows = Store(job_store).query(
+    of the steps from LATE_FROM on, and the discounted return from rest (γ = GAMMA); and the
+    best return of its training episodes (what a label from training episodes would be)."""
+    store = Store(job_store)
+    trained = store.query(f"SELECT max(\"return\") AS best FROM episodes WHERE {PURPOSE_SQL} <> '{EVALUATION}'")
+    rows = store.query(
         f"SELECT s.episode_id, s.frame_index, s.reward FROM steps s JOIN episodes e USING (episode_id) "
         f"WHERE {PURPOSE_SQL.replace('provenance', 'e.provenance')} = '{EVALUATION}' ORDER BY s.episode_id, s.frame_index")
     per: dict[str, list[tuple[int, float]]] = {}
@@ -105,7 +108,7 @@ def episode_parts(job_store: Path) -> dict[str, float]:
         late.append(float(r[t >= LATE_FROM].sum()))
         discounted.append(float(np.sum(r * GAMMA ** t)))
     return {"early_return": float(np.mean(early)), "late_return": float(np.mean(late)),
-            "discounted_return": float(np.mean(discounted))}
+            "discounted_return": float(np.mean(discounted)), "train_best_return": float(trained[0]["best"])}
 
 
 def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: int) -> list[dict[str, Any]]:

@@ -1,0 +1,133 @@
+"""Rounds, as a lab works: propose → train (verify's budget) → add to the store → propose again.
+
+    python -m bench.rounds --bench out/advice-bench/b10 --out out/rounds/b10 [--methods q,gp,auto,random]
+                           [--rounds 3] [--resume-updates 500] [--workers 2]
+
+Each method starts from its own copy of a benchmark store (bench/labelled.py) and its
+generalist. A round of a learned method runs `sgmorph propose --advisor METHOD --top 7` (one
+design per graph), trains the 7 proposals from scratch with verify's budget (the benchmark's
+trainings: sgmorph.design.verify.train_and_evaluate, cached by design so methods that
+propose the same design share it), and merges their episodes, training and evaluation ones,
+into the method's store, as `sgmorph verify --keep` does; their evaluation returns are then
+labels of the next round. Before rounds 2 and 3 the generalist goes on with
+`train-generalist --resume --iterations N` on the grown store (q, hybrid and auto). `random`
+is random search at the same number of trainings: round r takes the r-th of the benchmark's
+uniform labelled designs of each graph (already trained).
+
+Per method and round the result gives every proposal's evaluation return, the best so far
+(over the method's trainings), and the proposals' wins against the benchmark's near-data
+labelled designs of their graph (random designs near the stored ones: what a lab would
+otherwise build), by proposal (sgmorph.design.stats.compare_by_proposal).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from sgmorph.design.stats import compare_by_proposal
+from sgmorph.design.verify import Budget, TrainingJob, execute_training
+from sgmorph.jobs import run_jobs
+from sgmorph.outputs import write_text_atomic
+from sgmorph.store import Store
+from sgmorph.store.merge import merge
+
+FAMILY = "halfcheetah"
+LEARNED = ("q", "gp", "hybrid", "auto")
+TRAINING_SEED = 0
+
+
+def sgmorph(*args: str) -> Any:
+    """Run an sgmorph command with --json; its parsed output (a failure stops the benchmark)."""
+    done = subprocess.run([str(Path(sys.executable).with_name("sgmorph")), *args, "--json"], capture_output=True,
+                          text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"sgmorph {' '.join(args)}: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout)
+
+
+def train(jobs_folder: Path, store: Path, designs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
+    """Each design ({morphology, design}) trained and evaluated once (cached): their results."""
+    jobs = [TrainingJob(str(jobs_folder), str(store), FAMILY, d["morphology"], tuple(d["design"]), TRAINING_SEED,
+                        Budget()) for d in designs]
+    todo = {j.key: j for j in jobs if not j.result_path.exists()}
+    jobs_folder.mkdir(parents=True, exist_ok=True)
+    for event in run_jobs(list(todo.values()), execute_training, workers=workers):
+        if event["event"] == "end" and event["state"] != "finished":
+            raise SystemExit(f"training {event['run']} failed: {event.get('error')}")
+    return [json.loads(j.result_path.read_text()) | {"job": str(jobs_folder / j.key)} for j in jobs]
+
+
+def wins_near_data(results: list[dict[str, Any]], labels: list[dict[str, Any]]) -> dict[str, Any]:
+    """The proposals against the near-data labelled designs of their graph, by proposal."""
+    proposal, proposed, control = [], [], []
+    for k, r in enumerate(results):
+        for label in labels:
+            if label["morphology"] == r["morphology"] and label["kind"] == "near-data":
+                proposal.append(k)
+                proposed.append(r["achieved"])
+                control.append(label["achieved"])
+    return compare_by_proposal(proposal, proposed, control).to_json()
+
+
+def run_method(method: str, bench: Path, out: Path, rounds: int, resume_updates: int, workers: int) -> list[dict]:
+    """The rounds of one method on one benchmark store: a row per round."""
+    labels = json.loads((bench / "labels.json").read_text())["labels"]
+    store = out / method / "store"
+    if method != "random" and not store.exists():
+        shutil.copytree(bench / "store", store)
+    tried: list[dict[str, Any]] = []
+    rows = []
+    for r in range(1, rounds + 1):
+        if method == "random":
+            uniform: dict[str, list[dict]] = {}
+            for label in labels:
+                if label["kind"] == "uniform":
+                    uniform.setdefault(label["morphology"], []).append(label)
+            results = [graph[r - 1] for graph in uniform.values()]
+        else:
+            if r > 1 and method != "gp":
+                sgmorph("train-generalist", "--env", FAMILY, "--resume", "--iterations", str(resume_updates),
+                        "--store", str(store), "--threads", "1")
+            proposed = sgmorph("propose", "--env", FAMILY, "--top", "7", "--advisor", method, "--seed", str(r),
+                               "--store", str(store), "--threads", "1")
+            results = train(out / "jobs", store, proposed, workers)
+            merge([Store(res["job"]) for res in results], Store(store))
+        tried += results
+        rows.append({"method": method, "round": r, "trainings": len(tried),
+                     "achieved": [float(x["achieved"]) for x in results],
+                     "designs": [{"morphology": x["morphology"], "design": x["design"]} for x in results],
+                     "best": float(max(x["achieved"] for x in tried)),
+                     "vs_near_data": wins_near_data(results, labels)})
+        print(json.dumps({k: rows[-1][k] for k in ("method", "round", "best")}), flush=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bench", type=Path, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--methods", default="q,gp,auto,random")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--resume-updates", type=int, default=500)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    methods = [m for m in args.methods.split(",") if m]
+    for m in methods:
+        if m not in (*LEARNED, "random"):
+            parser.error(f"--methods: {m!r} is not one of {', '.join((*LEARNED, 'random'))}")
+    result = {"bench": str(args.bench), "rounds": args.rounds,
+              "methods": {m: run_method(m, args.bench, args.out, args.rounds, args.resume_updates, args.workers)
+                          for m in methods}}
+    write_text_atomic(args.out / "rounds.json", json.dumps(result, indent=1))
+    best = {m: [row["best"] for row in rows] for m, rows in result["methods"].items()}
+    print(json.dumps({"best_after_each_round": best}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
