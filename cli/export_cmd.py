@@ -31,7 +31,9 @@ def register(app: typer.Typer) -> None:
                                    "urdf or mjcf (a robot)."),
         out: Path = typer.Option(None, "-o", "--out", help="The file to write: .onnx (default <model id>.onnx; its "
                                  "sidecar .json goes beside it), .urdf, or .xml/.mjcf for MJCF (default "
-                                 "<family>-<morphology>.urdf / .xml)."),
+                                 "<family>-<morphology>.urdf / .xml). Its folder must exist."),
+        force: bool = typer.Option(False, "--force", help="Replace the file(s) if they exist (without it an "
+                                   "existing file is an error)."),
         store: Path = options.StoreOption,
         json_out: bool = options.JsonOption,
     ) -> None:
@@ -52,7 +54,7 @@ def register(app: typer.Typer) -> None:
             if robot_given or proposal is not None:
                 errors.usage_error(f"--format {fmt} exports the robot of --model's specialist: leave out "
                                    f"{(robot_given or ['--proposal'])[0]}")
-            _export_policy(model, out, store, json_out)
+            _export_policy(model, out, force, store, json_out)
             return
         if model is not None:
             errors.usage_error(f"--format {fmt} exports a robot, not a model: leave out --model")
@@ -67,15 +69,15 @@ def register(app: typer.Typer) -> None:
             values = options.parse_design(design)
             if isinstance(values, str):
                 errors.usage_error("--design for export is the design's values (v1,v2,...), not 'random'")
-        _export_robot(fmt, env, morphology, values, proposal, rank or 1, out, store, json_out)
+        _export_robot(fmt, env, morphology, values, proposal, rank or 1, out, force, store, json_out)
 
 
-def _export_policy(model: str, out: Path | None, store: Path | None, json_out: bool) -> None:
+def _export_policy(model: str, out: Path | None, force: bool, store: Path | None, json_out: bool) -> None:
     from sgmorph.rl.export import export_onnx
     from sgmorph.store import Store
 
     def work() -> dict[str, Any]:
-        return export_onnx(Store(options.store_path(store), must_exist=True), model, out)
+        return export_onnx(Store(options.store_path(store), must_exist=True), model, out, force)
 
     result = errors.run(work)
     if json_out:
@@ -86,20 +88,21 @@ def _export_policy(model: str, out: Path | None, store: Path | None, json_out: b
 
 
 def _export_robot(fmt: str, env: str | None, morphology: str | None, design: list[float] | None,
-                  proposal: str | None, rank: int, out: Path | None, store: Path | None, json_out: bool) -> None:
+                  proposal: str | None, rank: int, out: Path | None, force: bool, store: Path | None,
+                  json_out: bool) -> None:
     from sgmorph.morphology import find_family
     from sgmorph.sim.robot_files import export_robot, proposed_robot, robot_file_path
     from sgmorph.store import Store
 
     def work() -> dict[str, Any]:
         if out is not None:
-            robot_file_path(out, fmt)  # a bad -o fails before the robot is looked up or built
+            robot_file_path(out, fmt, force)  # a bad -o fails before the robot is looked up or built
         if proposal is not None:
             robot, values = proposed_robot(Store(options.store_path(store)), proposal, rank)
         else:
             robot = find_family(env, Store(options.store_path(store))).morphology(morphology)  # type: ignore[arg-type]
             values = robot.validate_design(design)
-        return export_robot(robot, values, fmt, out)
+        return export_robot(robot, values, fmt, out, force)
 
     result = errors.run(work)
     if json_out:

@@ -4,6 +4,7 @@ one-line errors for paths that cannot be written."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import secrets
 from pathlib import Path
@@ -88,14 +89,52 @@ def check_folder(path: str | Path, what: str, write: bool = False) -> Path:
     return path
 
 
+def new_file(path: str | Path, force: bool = False) -> Path:
+    """`path` if a file may be written there: not a folder, in a folder that exists and that we
+    can write in, and not there already unless `force` (then it is replaced). OutputError naming
+    the path and why otherwise; checked before any work, and no folder is made."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; give a file name")
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is a file, not a folder" if folder.exists() else "does not exist (create it first)"
+        raise OutputError(f"{path}: the folder {folder} {what}")
+    if path.exists() and not force:
+        raise OutputError(f"{path}: exists already (--force replaces it)")
+    _try_mkdir(folder, f"{path}: cannot write in {folder}")
+    return path
+
+
 def _try_mkdir(folder: Path, failure: str) -> None:
     """Make and remove a folder of a temporary name in `folder`; OutputError(failure (why)) if it cannot be made."""
     probe = folder / f".sgmorph-probe-{secrets.token_hex(4)}"
     try:
         probe.mkdir()
     except OSError as exc:
-        raise OutputError(f"{failure} ({exc.strerror or exc})") from None
+        raise OutputError(f"{failure} ({_reason(folder, exc)})") from None
     probe.rmdir()
+
+
+def _reason(folder: Path, exc: OSError) -> str:
+    """Why nothing can be made in an existing `folder`: the error's own words, except where they
+    mislead (a virtual file system such as /proc answers "No such file or directory")."""
+    if exc.errno == errno.ENOENT and folder.is_dir():
+        kind = _file_system(folder)
+        return f"a virtual {kind} file system, where no files can be made" if kind else \
+            "the file system makes no files there"
+    return exc.strerror or str(exc)
+
+
+def _file_system(folder: Path) -> str | None:
+    """The type of the file system `folder` is on (Linux's /proc/self/mounts), else None."""
+    try:
+        mounts = [line.split()[1:3] for line in Path("/proc/self/mounts").read_text().splitlines()]
+    except OSError:
+        return None
+    here = str(folder.resolve())
+    found = [(len(point), kind) for point, kind in mounts if here == point or here.startswith(point.rstrip("/") + "/")]
+    return max(found)[1] if found else None
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 100) -> Path:

@@ -115,6 +115,7 @@ def test_export_round_trip_through_onnxruntime(trained, tmp_path: Path) -> None:
 
     root, shown = trained
     out = tmp_path / "deploy" / "policy.onnx"
+    out.parent.mkdir()  # export makes no folders
     result = invoke("export", "--model", shown["model_id"], "--format", "onnx", "-o", str(out),
                     "--store", str(root), "--json")
     assert result.exit_code == 0, result.output

@@ -1,7 +1,8 @@
 """`sgmorph export --format urdf|mjcf`: the files checked with readers that are not ours.
 
-PyBullet's loadURDF must give the builder's masses, joints, axes and limits and, under the same
-torques, the builder's trajectory; MuJoCo must compile the MJCF with the same total mass, joints
+PyBullet's loadURDF must give the builder's masses, joints, axes, limits and shapes and, under the
+same torques, the builder's trajectory; parsers that follow the URDF standard (yourdfpy, urdfdom's
+check_urdf) must accept the URDF; MuJoCo must compile the MJCF with the same total mass, joints
 and ranges. The builder's robot is always the reference: built by sgmorph.sim.builder in a world
 like the env's, never read from the exported file.
 """
@@ -10,6 +11,8 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
+import subprocess
 from pathlib import Path
 
 import mujoco
@@ -22,7 +25,7 @@ from typer.testing import CliRunner
 from sgmorph.morphology import get_morphology
 from sgmorph.sim.bullet import pybullet as p
 from sgmorph.sim.builder import ROOT_JOINTS, build_robot, build_terrain, limbs_for_design
-from sgmorph.sim.robot_files import ROOT_JOINT_NAMES, describe_robot, mjcf_text, urdf_text
+from sgmorph.sim.robot_files import ROOT_JOINT_NAMES, VIRTUAL_TRAVEL, describe_robot, mjcf_text, urdf_text
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 from tests.test_cli_sim import one_line_error
@@ -31,14 +34,19 @@ ROBOTS = [("halfcheetah", "hc4"), ("crawler", "cr5b"), ("multiped", "mp6t"), ("m
 
 TOLERANCE = 1e-6
 """Largest joint-position difference (rad, and m for the slides) allowed between the builder's
-robot and the exported URDF's under the same torques over TRAJECTORY_STEPS control steps. The
+robot and the exported URDF's under the same torques over TRAJECTORY_STEPS control steps, in the
+air (AIR_HEIGHT: the URDF's capsules are cylinders with spheres at the ends, the same volume but
+other contact code, see test_pybullet_reads_each_capsule_as_a_cylinder_and_two_spheres). The
 file holds every number as the shortest decimal that reads back to the same double, so the two
-bodies differ only by the rounding of rpy angles into quaternions (about 1e-16); contacts and
-joint limits amplify that to about 1e-12 in these runs. A 1 % change of one joint's damping or of
+bodies differ only by the rounding of rpy angles into quaternions (about 1e-16); joint limits
+amplify that in these runs. A 1 % change of one joint's damping or of
 the torso's mass moves the trajectory by more than 1e-3 in the same runs
 (test_a_one_percent_change_is_far_outside_the_tolerance), so 1e-6 separates the two by three
 orders of magnitude either way."""
 TRAJECTORY_STEPS = 120
+AIR_HEIGHT = 25.0
+"""Torso height (m) above the start height at which the trajectory runs start: the robot falls
+about 19 m in TRAJECTORY_STEPS and never reaches the ground."""
 TRAJECTORY_ROBOTS = [("halfcheetah", "hc4"), ("crawler", "cr4"), ("multiped", "mp4b"), ("multiped-stairs", "mp4q")]
 """Robots whose contacts do not branch on rounding within TRAJECTORY_STEPS. mp6t is left out: with
 six legs on the ground its contact solver picks a different branch after about 50 steps on a
@@ -65,7 +73,8 @@ def world(robot_gravity: tuple[float, float, float], timestep: float, family: st
 def load_urdf(client: int, path: Path) -> int:
     """The export as a PyBullet user loads it (docs/deploy.md): inertia from the file, fixed
     base, no link damping, motors released."""
-    body = p.loadURDF(str(path), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
+    body = p.loadURDF(str(path), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
+                      physicsClientId=client)
     n = p.getNumJoints(body, physicsClientId=client)
     for j in range(-1, n):
         p.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)
@@ -122,7 +131,11 @@ def test_pybullet_reads_the_builders_masses_joints_axes_and_limits(tmp_path: Pat
                 assert (jb[8], jb[9]) == tuple(node["range"]) and jb[6] == node["damping"]
                 assert jb[10] == node["max_torque"]
             else:
-                assert jb[8] > jb[9] and jb[6] == 0.0  # no limit (PyBullet: lower above upper), no damping
+                assert jb[6] == 0.0  # no damping
+                if jb[2] == p.JOINT_PRISMATIC:  # the slides: limits far beyond any episode (URDF needs them)
+                    assert (jb[8], jb[9]) == (-VIRTUAL_TRAVEL, VIRTUAL_TRAVEL)
+                else:
+                    assert jb[8] > jb[9]  # the pitch: no limit (PyBullet: lower above upper)
         # the rest pose: every link where the builder puts it
         for c, body in ((built, a), (loaded, b)):
             for j in range(p.getNumJoints(body, physicsClientId=c)):
@@ -152,10 +165,10 @@ def trajectory_gap(tmp_path: Path, family: str, morphology: str, edit=None) -> f
         names = by_name(cb, b)
         order = [names[n] for n in builder_joint_names(family, morphology)]
         for c, body, joint in ((ca, a, 1), (cb, b, order[1])):
-            p.resetJointState(body, joint, robot.start_height, 0.0, physicsClientId=c)
+            p.resetJointState(body, joint, robot.start_height + AIR_HEIGHT, 0.0, physicsClientId=c)
         torques = np.random.default_rng(0).uniform(-1.5, 1.5, (TRAJECTORY_STEPS, m.dof)) * m.motor["max_torque"]
         substeps = int(round(robot.control_dt / robot.timestep))
-        gap = 0.0
+        gap = reach = 0.0
         for tau in torques:
             for c, body, joints in ((ca, a, list(range(ROOT_JOINTS, ROOT_JOINTS + m.dof))), (cb, b, order[ROOT_JOINTS:])):
                 p.setJointMotorControlArray(body, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
@@ -164,8 +177,9 @@ def trajectory_gap(tmp_path: Path, family: str, morphology: str, edit=None) -> f
             qa = np.array([s[0] for s in p.getJointStates(a, list(range(len(order))), physicsClientId=ca)])
             qb = np.array([s[0] for s in p.getJointStates(b, order, physicsClientId=cb)])
             gap = max(gap, float(np.abs(qa - qb).max()))
-        qa_nodes = np.array([s[0] for s in p.getJointStates(a, list(range(ROOT_JOINTS, len(order))), physicsClientId=ca)])
-        assert np.abs(qa_nodes).max() > 0.5  # the torques drove joints to their limits (±0.6)
+            reach = max(reach, float(np.abs(qa[ROOT_JOINTS:]).max()))
+        assert reach > 0.5  # the torques drove joints to their limits (±0.6)
+        assert not p.getContactPoints(physicsClientId=ca)  # still in the air
         return gap
     finally:
         p.disconnect(ca)
@@ -175,6 +189,80 @@ def trajectory_gap(tmp_path: Path, family: str, morphology: str, edit=None) -> f
 @pytest.mark.parametrize(("family", "morphology"), TRAJECTORY_ROBOTS)
 def test_the_same_torques_give_the_builders_trajectory(tmp_path: Path, family: str, morphology: str) -> None:
     assert trajectory_gap(tmp_path, family, morphology) <= TOLERANCE
+
+
+@pytest.mark.parametrize(("family", "morphology"), ROBOTS)
+def test_pybullet_reads_each_capsule_as_a_cylinder_and_two_spheres(tmp_path: Path, family: str, morphology: str) -> None:
+    """The ground touches the same volume: each of the builder's capsules is, in the loaded URDF,
+    a cylinder of its radius and length between the caps' centres, in its frame, and a sphere of
+    its radius at each end."""
+    m = get_morphology(family, morphology)
+    design = design_of(family, morphology)
+    path = write_urdf(tmp_path, family, morphology, design)
+    built, loaded = p.connect(p.DIRECT), p.connect(p.DIRECT)
+    try:
+        a, b = build_robot(built, m, design), load_urdf(loaded, path)
+        names = by_name(loaded, b)
+        for j, name in enumerate(builder_joint_names(family, morphology)):
+            capsules = p.getCollisionShapeData(a, j, physicsClientId=built)
+            parts = p.getCollisionShapeData(b, names[name], physicsClientId=loaded)
+            assert len(parts) == 3 * len(capsules)
+            for capsule, (cylinder, *spheres) in zip(capsules, (parts[k:k + 3] for k in range(0, len(parts), 3))):
+                assert capsule[2] == p.GEOM_CAPSULE and cylinder[2] == p.GEOM_CYLINDER
+                length, radius = capsule[3][:2]
+                assert cylinder[3][:2] == pytest.approx((length, radius), rel=1e-12)
+                np.testing.assert_allclose(cylinder[5], capsule[5], atol=1e-12)
+                np.testing.assert_allclose(np.abs(cylinder[6]), np.abs(capsule[6]), atol=1e-12)
+                axis = np.array(p.getMatrixFromQuaternion(capsule[6])).reshape(3, 3)[:, 2]
+                ends = sorted(tuple(np.round(np.array(capsule[5]) + sign * length / 2 * axis, 9)) for sign in (-1, 1))
+                assert sorted(tuple(np.round(s[5], 9)) for s in spheres) == ends
+                assert all(s[2] == p.GEOM_SPHERE and s[3][0] == pytest.approx(radius, rel=1e-12) for s in spheres)
+    finally:
+        p.disconnect(built)
+        p.disconnect(loaded)
+
+
+def test_the_urdf_follows_the_standard(tmp_path: Path) -> None:
+    """What ROS tools read: only the standard's shapes, velocity limits from the motor model,
+    one transmission per motor, where q = 0 is; yourdfpy and urdfdom's check_urdf accept it."""
+    import xml.etree.ElementTree as ET
+
+    import yourdfpy
+
+    m = get_morphology("crawler", "cr5b")
+    design = design_of("crawler", "cr5b")
+    path = write_urdf(tmp_path, "crawler", "cr5b", design)
+    urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False)
+    assert urdf.validate()
+    shapes = {name for link in urdf.robot.links for part in [*link.visuals, *link.collisions]
+              for name in ("box", "cylinder", "sphere", "mesh", "capsule") if getattr(part.geometry, name, None) is not None}
+    assert shapes == {"cylinder", "sphere"}
+    joints = {j.name: j for j in urdf.robot.joints}
+    for node in m.joints():
+        joint = joints[node["name"]]
+        assert joint.type == "revolute" and (joint.limit.lower, joint.limit.upper) == tuple(node["range"])
+        assert joint.limit.velocity == node["max_torque"] / node["damping"] and joint.limit.effort == node["max_torque"]
+    for name in ("rootx", "rootz"):
+        limit = joints[name].limit
+        assert joints[name].type == "prismatic" and limit.velocity > 0 and limit.lower < -100 and limit.upper > 100
+    root = ET.parse(path).getroot()
+    driven = [t.find("joint").get("name") for t in root.iter("transmission")
+              if t.findtext("type") == "transmission_interface/SimpleTransmission"
+              and t.find("actuator").findtext("mechanicalReduction") == "1"]
+    assert driven == list(m.graph.nodes)
+    rests = [limb.rest_angle for limb in limbs_for_design(m, design)]
+    text = path.read_text()
+    for node, rest in zip(m.graph.nodes, rests):
+        assert f"{node}: q = 0 is the rest pose, the limb turned {rest!r} rad" in text
+    check_urdf = shutil.which("check_urdf")
+    if check_urdf is None:
+        pytest.skip("urdfdom's check_urdf is not installed (apt-get install liburdfdom-tools)")
+    run = subprocess.run([check_urdf, str(path)], capture_output=True, text=True, check=False)
+    assert "Successfully Parsed XML" in run.stdout and "rror" not in run.stdout + run.stderr, run.stdout + run.stderr
+    capsule = tmp_path / "capsule.urdf"
+    capsule.write_text(text.replace("<cylinder", "<capsule", 1))  # the check can fail: capsules are not URDF
+    bad = subprocess.run([check_urdf, str(capsule)], capture_output=True, text=True, check=False)
+    assert "Could not parse visual element for Link [torso]" in bad.stderr  # urdfdom drops it, and says so
 
 
 def test_a_one_percent_change_is_far_outside_the_tolerance(tmp_path: Path) -> None:
@@ -308,7 +396,12 @@ def test_export_a_recorded_proposal(tmp_path: Path) -> None:
     (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "mjcf", "-o", "{tmp}"],
      1, "is a folder; give a file name"),
     (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "mjcf",
-      "-o", "/proc/hc4.xml"], 1, "/proc: cannot write in the output folder"),
+      "-o", "/proc/hc4.xml"], 1, "/proc/hc4.xml: cannot write in /proc (a virtual proc file system, where no files "
+     "can be made)"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "urdf",
+      "-o", "{tmp}/nonexist/dir/hc4.urdf"], 1, "/nonexist/dir does not exist (create it first)"),
+    (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "urdf",
+      "-o", "{tmp}/mine.urdf"], 1, "mine.urdf: exists already (--force replaces it)"),
     (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3", "--format", "sdf"], 2,
      "must be one of onnx, urdf, mjcf"),
     (["--env", "halfcheetah", "--morphology", "hc4", "--design", "0.4,0.3,0.5,0.3"], 2, "export needs --model"),
@@ -327,6 +420,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: list[str
     root, pset, _ = proposal_store(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
+    (out / "mine.urdf").write_text("<robot name='mine'/>")
     args = [a.replace("{tmp}", str(out)).replace("{pset}", pset) for a in args]
     if "-o" not in args:
         args += ["-o", str(out / ("robot.urdf" if "urdf" in args else "robot.xml"))]
@@ -334,6 +428,17 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: list[str
     line = one_line_error(invoke("export", *args, "--store", str(root)), status)
     assert message in line
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_force_replaces_an_existing_file(tmp_path: Path) -> None:
+    out = tmp_path / "mine.urdf"
+    out.write_text("<robot name='mine'/>")
+    args = ["export", "--env", "halfcheetah", "--morphology", "hc2", "--design", "0.4,0.3", "--format", "urdf",
+            "-o", str(out), "--store", str(tmp_path / "store")]
+    assert invoke(*args).exit_code == 1 and out.read_text() == "<robot name='mine'/>"
+    result = invoke(*args, "--force")
+    assert result.exit_code == 0, result.output
+    assert out.read_text() == urdf_text(describe_robot(get_morphology("halfcheetah", "hc2"), [0.4, 0.3]))
 
 
 def test_a_proposal_needs_a_store(tmp_path: Path) -> None:

@@ -23,7 +23,7 @@ import torch
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.task import CONTROL_DT, GLOBAL_SCALE, JOINT_VELOCITY_SCALE
-from sgmorph.outputs import OutputError, write_atomic, write_text_atomic
+from sgmorph.outputs import OutputError, new_file, write_atomic, write_text_atomic
 from sgmorph.rl.models import load_specialist, model_folder
 from sgmorph.rl.sac import Specialist
 from sgmorph.rl.specialist_policy import specialist_record
@@ -151,13 +151,16 @@ def sidecar_path(onnx_path: Path) -> Path:
     return onnx_path.with_suffix(".json")
 
 
-def export_onnx(store: Store, model_id: str, path: str | Path | None = None) -> dict[str, Any]:
+def export_onnx(store: Store, model_id: str, path: str | Path | None = None, force: bool = False) -> dict[str, Any]:
     """Write the specialist `model_id` as an ONNX policy (default `<model_id>.onnx`) and its
-    sidecar JSON; return {"model_id", "onnx", "sidecar", "family", "morphology", "design"}."""
+    sidecar JSON, into an existing folder, replacing files there only with `force`
+    (outputs.new_file); return {"model_id", "onnx", "sidecar", "family", "morphology", "design"}."""
     _onnx()
     target = Path(path) if path is not None else Path(f"{model_id}.onnx")
     if target.suffix.lower() != ".onnx":
         raise OutputError(f"{target}: an ONNX policy's file name must end in .onnx")
+    new_file(target, force)
+    new_file(sidecar_path(target), force)
     record = specialist_record(store, model_id)
     specialist, meta = load_specialist(model_folder(store, record))
     morphology = find_family(meta["family"], store).morphology(meta["morphology"])

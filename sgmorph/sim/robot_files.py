@@ -27,7 +27,7 @@ import numpy as np
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology
 from sgmorph.morphology.task import CONTROL_DT
-from sgmorph.outputs import OutputError, check_folder, write_text_atomic
+from sgmorph.outputs import OutputError, new_file, write_text_atomic
 
 if TYPE_CHECKING:
     from sgmorph.store import Store
@@ -41,6 +41,16 @@ ROOT_JOINT_NAMES = ("rootx", "rootz", "rooty")
 VIRTUAL_INERTIA = 1e-9
 """Inertia (kg m²) MuJoCo gets for the two sliding virtual links, which PyBullet gives none."""
 RESERVED = frozenset({WORLD, *ROOT_LINKS, *ROOT_JOINT_NAMES})
+VIRTUAL_TRAVEL = 1000.0
+"""The URDF's limits (m) of the two virtual slides, which the simulator leaves unlimited: URDF
+needs a lower and upper on a prismatic joint (a missing one reads as 0, a joint that cannot
+move), and an episode's robot stays within metres of its start."""
+UNBOUNDED_SPEED = 1000.0
+"""The URDF's velocity limit (m/s, or rad/s) of a joint the simulator sets no top speed for (the
+virtual slides; a node joint without damping): URDF needs one, and ROS tools read 0 as a joint
+that cannot move."""
+TRANSMISSION = "transmission_interface/SimpleTransmission"
+EFFORT_INTERFACE = "hardware_interface/EffortJointInterface"
 
 
 class RobotFileError(SgmorphError):
@@ -84,7 +94,8 @@ class Link:
 class Joint:
     """A joint that moves `child` relative to `parent`: the child's frame in the parent's frame
     at q = 0 (`origin`), the axis in the child frame, the range (None: unlimited), the joint
-    damping (N m s/rad), the motor's torque limit and spring stiffness (None: no motor)."""
+    damping (N m s/rad), the motor's torque limit and spring stiffness (None: no motor), and the
+    angle (rad about y) by which q = 0 turns the limb from hanging straight (None: not a node)."""
 
     name: str
     kind: str
@@ -96,6 +107,16 @@ class Joint:
     damping: float
     max_torque: float | None
     stiffness: float | None
+    rest_angle: float | None = None
+
+    @property
+    def max_velocity(self) -> float | None:
+        """The motor's top speed (rad/s): where its full torque is spent on the joint's damping,
+        max_torque / damping (the spring aside, the joint accelerates until then); None without
+        a motor or without damping."""
+        if self.max_torque is None or not self.damping:
+            return None
+        return self.max_torque / self.damping
 
 
 @dataclass(frozen=True)
@@ -133,6 +154,7 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
     """Build the robot in the env's world and read back what the files need (module docstring).
     A design that does not suit the morphology is a DesignError."""
     from sgmorph.sim.bullet import pybullet as p
+    from sgmorph.sim.builder import limbs_for_design
     from sgmorph.sim.env import MorphEnv
 
     clash = sorted(set(morphology.graph.nodes) & RESERVED)
@@ -146,6 +168,7 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
         colours = {v[1]: tuple(round(float(c), 6) for c in v[7]) for v in p.getVisualShapeData(body, physicsClientId=client)}
         names = [WORLD, *ROOT_LINKS, *morphology.graph.nodes]
         node_joints = {j["name"]: j for j in morphology.joints()}
+        rests = {name: limb.rest_angle for name, limb in zip(morphology.graph.nodes, limbs_for_design(morphology, env.design))}
         # frames of the joints on the base are given in its centre-of-mass frame, which is where
         # the base stands in the world (the URDF's world link, MJCF's worldbody)
         inertial_frames = {-1: _pose(*p.getBasePositionAndOrientation(body, physicsClientId=client))}
@@ -178,6 +201,7 @@ def describe_robot(morphology: Morphology, design: Sequence[float] | np.ndarray)
                 damping=0.0 if node is None else float(node["damping"]),
                 max_torque=None if node is None else float(node["max_torque"]),
                 stiffness=None if node is None else float(node["stiffness"]),
+                rest_angle=rests.get(name),
             ))
         terrain, terrain_friction = _terrain(p, client, body)
         return Robot(
@@ -275,11 +299,23 @@ def _text(root: ET.Element) -> str:
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+def capsule_parts(shape: Shape) -> list[tuple[Pose, str, dict[str, str]]]:
+    """A capsule in URDF's own shapes: a cylinder (radius, length between the caps' centres)
+    and a sphere of the same radius at each end, as (pose in the link frame, URDF element,
+    its attributes). Together they fill exactly the capsule's volume."""
+    radius, length = shape.size
+    ends = [_compose(shape.pose, (0.0, 0.0, sign * length / 2), (0.0, 0.0, 0.0, 1.0)) for sign in (-1.0, 1.0)]
+    return [(shape.pose, "cylinder", {"radius": _num(radius), "length": _num(length)}),
+            *((end, "sphere", {"radius": _num(radius)}) for end in ends)]
+
+
 def urdf_text(robot: Robot) -> str:
-    """The robot as URDF. Capsules are written as `<capsule radius length>` and friction as
-    `<contact><lateral_friction>`, the forms PyBullet reads; the unlimited slides have no
-    lower/upper limit (PyBullet: none) and every velocity limit is 0 (sgmorph sets none;
-    PyBullet reads 0 as none)."""
+    """The robot as URDF, in the standard's own elements (urdfdom's check_urdf reads it): each
+    capsule a cylinder with a sphere at each end (capsule_parts), every node joint with its range,
+    the motor's torque limit and top speed (Joint.max_velocity) and a transmission (a motor
+    commanded in torque), and a comment saying where its q = 0 is. Friction is PyBullet's
+    `<contact><lateral_friction>`, which other readers skip. The virtual slides get the limits
+    VIRTUAL_TRAVEL and UNBOUNDED_SPEED and no effort: nothing drives them."""
     root = ET.Element("robot", name=robot.name)
     root.append(ET.Comment(_header(robot, "urdf")))
     ET.SubElement(root, "link", name=WORLD)
@@ -293,28 +329,47 @@ def urdf_text(robot: Robot) -> str:
         ixx, iyy, izz = link.inertia
         ET.SubElement(inertial, "inertia", ixx=_num(ixx), ixy="0", ixz="0", iyy=_num(iyy), iyz="0", izz=_num(izz))
         for shape in link.shapes:
-            for tag in ("visual", "collision"):
-                part = ET.SubElement(el, tag)
-                ET.SubElement(part, "origin", xyz=_nums(shape.pose.pos), rpy=_nums(_rpy(shape.pose.quat)))
-                geometry = ET.SubElement(part, "geometry")
-                ET.SubElement(geometry, "capsule", radius=_num(shape.size[0]), length=_num(shape.size[1]))
-                if tag == "visual" and shape.rgba is not None:
-                    material = ET.SubElement(part, "material", name=f"{link.name}_colour")
-                    ET.SubElement(material, "color", rgba=_nums(shape.rgba))
+            for pose, kind, size in capsule_parts(shape):
+                for tag in ("visual", "collision"):
+                    part = ET.SubElement(el, tag)
+                    ET.SubElement(part, "origin", xyz=_nums(pose.pos), rpy=_nums(_rpy(pose.quat)))
+                    ET.SubElement(ET.SubElement(part, "geometry"), kind, size)
+                    if tag == "visual" and shape.rgba is not None:
+                        material = ET.SubElement(part, "material", name=f"{link.name}_colour")
+                        ET.SubElement(material, "color", rgba=_nums(shape.rgba))
     for joint in robot.joints:
         kind = "prismatic" if joint.kind == "slide" else "revolute" if joint.limits is not None else "continuous"
+        if joint.rest_angle is not None:
+            root.append(ET.Comment(f" {joint.name}: q = 0 is the rest pose, the limb turned {_num(joint.rest_angle)} rad "
+                                   "about y from straight (in line with its parent limb; on the torso, hanging "
+                                   f"straight down); the straight limb is q = {_num(-joint.rest_angle)} "))
         el = ET.SubElement(root, "joint", name=joint.name, type=kind)
         ET.SubElement(el, "parent", link=joint.parent)
         ET.SubElement(el, "child", link=joint.child)
         ET.SubElement(el, "origin", xyz=_nums(joint.origin.pos), rpy=_nums(_rpy(joint.origin.quat)))
         ET.SubElement(el, "axis", xyz=_nums(joint.axis))
-        if kind != "continuous":
-            limit = {"effort": _num(joint.max_torque or 0.0), "velocity": "0"}
-            if joint.limits is not None:
-                limit.update(lower=_num(joint.limits[0]), upper=_num(joint.limits[1]))
-            ET.SubElement(el, "limit", limit)
+        if kind == "prismatic":
+            ET.SubElement(el, "limit", effort="0", velocity=_num(UNBOUNDED_SPEED), lower=_num(-VIRTUAL_TRAVEL),
+                          upper=_num(VIRTUAL_TRAVEL))
+        elif kind == "revolute":
+            lower, upper = joint.limits or (0.0, 0.0)  # revolute: it has limits
+            ET.SubElement(el, "limit", effort=_num(joint.max_torque or 0.0), lower=_num(lower), upper=_num(upper),
+                          velocity=_num(joint.max_velocity or UNBOUNDED_SPEED))
         ET.SubElement(el, "dynamics", damping=_num(joint.damping), friction="0")
+    for joint in robot.joints:
+        if joint.max_torque is not None:
+            _transmission(root, joint.name)
     return _text(root)
+
+
+def _transmission(root: ET.Element, joint: str) -> None:
+    """A ROS transmission: the joint driven directly (reduction 1) by a motor commanded in torque."""
+    el = ET.SubElement(root, "transmission", name=f"{joint}_transmission")
+    ET.SubElement(el, "type").text = TRANSMISSION
+    ET.SubElement(ET.SubElement(el, "joint", name=joint), "hardwareInterface").text = EFFORT_INTERFACE
+    motor = ET.SubElement(el, "actuator", name=f"{joint}_motor")
+    ET.SubElement(motor, "hardwareInterface").text = EFFORT_INTERFACE
+    ET.SubElement(motor, "mechanicalReduction").text = "1"
 
 
 def mjcf_text(robot: Robot) -> str:
@@ -380,26 +435,27 @@ def mjcf_text(robot: Robot) -> str:
     return _text(root)
 
 
-def robot_file_path(path: str | Path, fmt: str) -> Path:
-    """`path` if its name suits the format (.urdf; .xml or .mjcf for MJCF), it is not a folder and
-    its folder is or can be made one we write in; OutputError otherwise, checked before any work."""
+def robot_file_path(path: str | Path, fmt: str, force: bool = False) -> Path:
+    """`path` if its name suits the format (.urdf; .xml or .mjcf for MJCF) and a new file may be
+    written there (outputs.new_file: an existing folder we write in, no file there unless
+    `force`); OutputError otherwise, checked before any work."""
     target = Path(path)
     if target.is_dir():
         raise OutputError(f"{target}: is a folder; give a file name")
     if target.suffix.lower() not in SUFFIXES[fmt]:
         raise OutputError(f"{target}: a {fmt.upper()} file's name must end in {' or '.join(SUFFIXES[fmt])}")
-    check_folder(target.parent, "output folder", write=True)
-    return target
+    return new_file(target, force)
 
 
 def export_robot(morphology: Morphology, design: Sequence[float] | np.ndarray, fmt: str,
-                 path: str | Path | None = None) -> dict[str, Any]:
+                 path: str | Path | None = None, force: bool = False) -> dict[str, Any]:
     """Write the robot (G, ξ) as `fmt` ("urdf" or "mjcf") to `path` (default
-    `<family>-<morphology>.urdf` / `.xml`), atomically; return what was written."""
+    `<family>-<morphology>.urdf` / `.xml`), atomically; an existing file only with `force`
+    (robot_file_path); return what was written."""
     if fmt not in FORMATS:
         raise RobotFileError(f"format {fmt!r}: a robot is exported as {' or '.join(FORMATS)}")
     target = robot_file_path(path if path is not None else f"{morphology.family}-{morphology.id}{SUFFIXES[fmt][0]}",
-                             fmt)
+                             fmt, force)
     robot = describe_robot(morphology, design)
     written = write_text_atomic(target, urdf_text(robot) if fmt == "urdf" else mjcf_text(robot))
     return {"path": str(written), "format": fmt, "family": robot.family, "morphology": robot.morphology,
