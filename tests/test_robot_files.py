@@ -98,7 +98,7 @@ def by_name(client: int, body: int) -> dict[str, int]:
 def write_urdf(tmp_path: Path, family: str, morphology: str, design: np.ndarray) -> Path:
     path = tmp_path / f"{family}-{morphology}.urdf"
     result = invoke("export", "--env", family, "--morphology", morphology, "--design", ",".join(map(repr, design.tolist())),
-                    "--format", "urdf", "-o", str(path), "--store", str(tmp_path / "no-store"))
+                    "--format", "urdf", "-o", str(path), "--force", "--store", str(tmp_path / "no-store"))
     assert result.exit_code == 0, result.output
     return path
 

@@ -182,3 +182,69 @@ def test_validate_reports_episodes_that_disagree_with_the_spec_read_with(tmp_pat
     assert any("lab/hc4" in p and "fthigh.mount" in p for p in report.problems), report.problems
     result = CliRunner().invoke(app, ["store", "validate", "--store", str(store.root), "--env", str(moved)])
     assert result.exit_code == 1 and "fthigh.mount" in result.output
+
+
+@pytest.mark.parametrize("constant, value, field", [
+    ("FRAME_SKIP", 8, "simulator.time_step"), ("GRAVITY", -9.80665, "simulator.gravity"),
+    ("GROUND_FRICTION", 1.0, "simulator.ground_friction")])
+def test_the_simulator_constants_are_part_of_the_identity(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          constant: str, value: float, field: str) -> None:
+    """A sgmorph whose simulator differs (another frame skip, gravity or ground friction) does not
+    mix its episodes with the store's: the write is refused, naming the constant."""
+    from sgmorph.morphology import task
+
+    store = Store(tmp_path / "store")
+    m = load_family_file(family_copy(tmp_path / "a", "lab")).morphology("hc4")
+    design = np.full(m.design_space.dim, 0.4)
+    store.write_episodes(m, design, [episode(m.dof)])
+    before = tree(store.root)
+    monkeypatch.setattr(task, constant, value)
+    with pytest.raises(StoreError) as err:
+        store.write_episodes(m, design, [episode(m.dof)])
+    assert f"lab/hc4: {field} is" in str(err.value) and "new id" in str(err.value)
+    assert tree(store.root) == before
+
+
+def without_simulator_constants(store: Store) -> None:
+    """The store's one morphologies file as sgmorph wrote it before the simulator constants
+    joined the identity: its identity without them, the file named by that identity's hash."""
+    from sgmorph.morphology.graph import identity_hash
+
+    folder = store.root / "morphologies" / "family=lab" / "morphology=hc4"
+    (path,) = folder.glob("m*.parquet")
+    table = read_parquet(path)
+    spec = json.loads(table["spec"][0].as_py())
+    spec["identity"] = {k: v for k, v in spec["identity"].items() if not k.startswith("simulator.")}
+    table = table.set_column(table.schema.get_field_index("spec"), "spec", [[json.dumps(spec, sort_keys=True)]])
+    path.unlink()
+    write_parquet_atomic(folder / f"m{identity_hash(spec['identity'])}-v1.parquet", table)
+    store.refresh()
+
+
+def test_a_store_written_before_the_simulator_constants_is_read_as_it_is(tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """Its bodies were simulated with the constants sgmorph always had: the same body is
+    accepted (its morphologies file stays as it is), a body simulated otherwise is refused."""
+    from sgmorph.morphology import task
+
+    store = Store(tmp_path / "store")
+    m = load_family_file(family_copy(tmp_path / "a", "lab")).morphology("hc4")
+    store.write_episodes(m, np.full(m.design_space.dim, 0.4), [episode(m.dof)])
+    without_simulator_constants(store)
+    files = sorted((store.root / "morphologies").rglob("*.parquet"))
+    store.write_episodes(m, np.full(m.design_space.dim, 0.5), [episode(m.dof)])
+    assert sorted((store.root / "morphologies").rglob("*.parquet")) == files
+    assert len(store.load_transitions("lab", "hc4")) == 6
+    assert validate(store, env=str(tmp_path / "a" / "lab.json")).ok
+    monkeypatch.setattr(task, "GRAVITY", -1.62)
+    with pytest.raises(StoreError, match="simulator.gravity is -1.62 here but -9.81 in the store"):
+        store.write_episodes(m, np.full(m.design_space.dim, 0.5), [episode(m.dof)])
+
+
+def test_a_mount_on_a_child_node_is_refused_in_the_family_file(tmp_path: Path) -> None:
+    """The builder puts a child joint at the end of its parent's limb, so a mount there would be
+    a setting that changes nothing: the file is refused, naming the node."""
+    path = family_copy(tmp_path / "fam", "lab", lambda s: hc4_node(s, "fshin").update(mount=0.5))
+    one_line_refusal(collect(str(path), tmp_path / "store", code=1),
+                     "morphology 'hc4'", "node 'fshin': mount places a joint along the torso", "leave mount out")
+    assert not (tmp_path / "store").exists()

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from sgmorph.errors import DesignError
+from sgmorph.morphology import task
 
 TORSO = -1
 """Parent index of a node mounted directly on the torso (the torso is not a node)."""
@@ -247,6 +248,19 @@ IDENTITY_SETTINGS = {
 torso.head_length and torso.head_angle are left out: only pictures draw the head."""
 
 
+LEGACY_SIMULATOR = {"simulator.time_step": 0.004125, "simulator.frame_skip": 4.0, "simulator.gravity": -9.81,
+                    "simulator.ground_friction": 0.9}
+"""The simulator constants of every sgmorph before they joined the identity: a body stored with
+an identity without them was simulated with these (docs/robots.md, "What counts as a new body")."""
+
+
+def legacy_identity(identity: dict[str, Any]) -> dict[str, Any]:
+    """A body's identity as stored before the simulator constants joined it, with the constants
+    it was simulated with (LEGACY_SIMULATOR) in their place."""
+    body = {k: v for k, v in identity.items() if not k.startswith("simulator.")}
+    return {**body, **LEGACY_SIMULATOR}
+
+
 def identity_difference(old: dict[str, Any], new: dict[str, Any]) -> tuple[str, Any, Any] | None:
     """(field, old value, new value) of the first field, in the order of `new`, in which two
     identities differ, else None. A field one of them lacks has the value None there."""
@@ -314,8 +328,9 @@ class Morphology:
         """Every field that changes the simulated physics or the generalist's inputs, in a fixed
         order, with the simulator's defaults filled in: the graph (nodes, parents), each node's
         mount, lateral offset and rest angle, the design parameters with their bounds, and the
-        torso, limb, motor, terrain and termination settings of IDENTITY_SETTINGS. Two bodies
-        with equal identities give the same episodes for the same design and actions."""
+        torso, limb, motor, terrain and termination settings of IDENTITY_SETTINGS, and the
+        simulator's own constants (task.simulator_constants). Two bodies with equal identities
+        give the same episodes for the same design and actions."""
         out: dict[str, Any] = {"nodes": list(self.graph.nodes), "parents": list(self.graph.parents)}
         for k, name in enumerate(self.graph.nodes):
             out[f"{name}.mount"] = float(self.graph.mount[k])
@@ -337,7 +352,7 @@ class Morphology:
                 if key in given:
                     value = given[key]
                     out[f"{group}.{key}"] = value if isinstance(value, str) else float(value)
-        return out
+        return {**out, **task.simulator_constants()}
 
     def to_json(self) -> dict[str, Any]:
         """Graph and design space as plain JSON (used by `envs --json` and the store), with the

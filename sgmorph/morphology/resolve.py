@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from sgmorph.errors import SpecError, UnknownMorphologyError
-from sgmorph.morphology.graph import Morphology, body_conflict, identity_difference
+from sgmorph.morphology.graph import Morphology, body_conflict, identity_difference, legacy_identity
 from sgmorph.morphology.spec import (
     BUILTIN_FAMILIES,
     Family,
@@ -83,18 +83,21 @@ def check_builtin(family: Family) -> None:
 def stored_identity(row: dict[str, Any]) -> dict[str, Any] | None:
     """The identity of the body a morphologies row was stored with: the one its spec records,
     else the one its family spec gives (stores written before identities), else None (stores
-    written before family specs too: only their graph and design space are known)."""
+    written before family specs too: only their graph and design space are known). An identity
+    recorded before the simulator constants joined it, or made from the family spec, gets the
+    constants sgmorph simulated with until then (legacy_identity)."""
     try:
         spec = json.loads(row["spec"])
     except (TypeError, ValueError):
         return None
     if isinstance(spec.get("identity"), dict):
-        return dict(spec["identity"])
+        stored = dict(spec["identity"])
+        return stored if any(k.startswith("simulator.") for k in stored) else legacy_identity(stored)
     family_spec = spec.get("family_spec")
     if not family_spec:
         return None
     try:
-        return family_from_spec(family_spec, "stored family").morphology(row["morphology"]).identity()
+        return legacy_identity(family_from_spec(family_spec, "stored family").morphology(row["morphology"]).identity())
     except (SpecError, UnknownMorphologyError):
         return None
 

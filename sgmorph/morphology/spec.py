@@ -112,6 +112,9 @@ def _build_morphology(spec: dict[str, Any], entry: dict[str, Any], path: Path) -
             parents.append(TORSO)
         elif node["parent"] in names[:k]:
             parents.append(names.index(node["parent"]))
+            if float(node.get("mount", 0.0)) != 0.0:  # the builder puts a child joint at its parent limb's end
+                raise SpecError(f"{where}: node {node['name']!r}: mount places a joint along the torso, but this one "
+                                f"sits at the end of {node['parent']!r}'s limb; leave mount out")
         else:
             raise SpecError(
                 f"{where}: node {node['name']!r}: parent {node['parent']!r} must be 'torso' or an earlier node"

@@ -13,6 +13,7 @@ import numpy as np
 from sgmorph.sim.bullet import pybullet as p
 
 from sgmorph.morphology import TORSO, Morphology
+from sgmorph.morphology.task import GROUND_FRICTION
 
 ROOT_JOINTS = 3
 """Virtual joints before the first node joint: slide x, slide z, hinge pitch (the torso)."""
@@ -157,5 +158,5 @@ def build_terrain(client: int, morphology: Morphology, visual: bool = False) -> 
             vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.6, 0.55, 0.5, 1), physicsClientId=client) if visual else -1
             bodies.append(p.createMultiBody(0, col, vis, basePosition=(start + length * (k + 0.5), 0, top / 2), physicsClientId=client))
     for b in bodies:
-        p.changeDynamics(b, -1, lateralFriction=0.9, physicsClientId=client)
+        p.changeDynamics(b, -1, lateralFriction=GROUND_FRICTION, physicsClientId=client)
     return bodies

@@ -16,7 +16,9 @@ from sgmorph.morphology.task import (
     CONTROL_DT,
     EPISODE_STEPS,
     FALL_REWARD,
+    FRAME_SKIP,
     GLOBAL_DIM,
+    GRAVITY,
     NODE_DIM,
     global_state,
     has_fallen,
@@ -25,7 +27,7 @@ from sgmorph.morphology.task import (
     observation_size,
 )
 
-SUBSTEPS = 4
+SUBSTEPS = FRAME_SKIP
 """Physics steps per env step (time step CONTROL_DT / SUBSTEPS)."""
 START_CLEARANCE = 0.02
 RESET_NOISE = 0.05
@@ -93,7 +95,7 @@ class MorphEnv(gym.Env):
         self._max_abs_pitch = float(morphology.termination.get("max_abs_pitch", 1.25))
 
         self._client = p.connect(p.DIRECT)
-        p.setGravity(0, 0, -9.81, physicsClientId=self._client)
+        p.setGravity(0, 0, GRAVITY, physicsClientId=self._client)
         p.setPhysicsEngineParameter(fixedTimeStep=CONTROL_DT / SUBSTEPS, numSubSteps=1, physicsClientId=self._client)
         visual = render_mode == "rgb_array"
         build_terrain(self._client, morphology, visual=visual)
