@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from sgmorph.errors import StoreError
 from sgmorph.morphology import design_id, get_morphology
+from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.rl.training import NoDataError, family_replay
 from sgmorph.store import Episode, Store, compact, validate
 
@@ -72,10 +73,13 @@ def test_round_trip(seed: int, lengths: list[int], batches: int, stamps: bool) -
             assert r["num_steps"] == len(ep) and r["design_id"] == design_id(design)
             assert r["return"] == pytest.approx(ep.episode_return) and r["seed"] == ep.seed
             assert r["terminated"] == bool(ep.terminated[-1])
-        stamp_rows = store.query("SELECT timestamp_ns FROM steps ORDER BY episode_id, frame_index")
+        stamp_rows = store.query("SELECT timestamp_ns, frame_index FROM steps ORDER BY episode_id, frame_index")
         got = [r["timestamp_ns"] for r in stamp_rows]
-        want = concat([by_id[i] for i in sorted(ids)], "timestamp_ns").tolist() if stamps else [None] * len(got)
-        assert got == want
+        # a simulated episode without a clock of its own is stamped with its simulated time
+        simulated = [round(r["frame_index"] * CONTROL_DT * 1e9) for r in stamp_rows]
+        assert got == (concat([by_id[i] for i in sorted(ids)], "timestamp_ns").tolist() if stamps else simulated)
+        periods = store.query("SELECT DISTINCT json_extract(provenance, '$.control_dt')::DOUBLE AS dt FROM episodes")
+        assert periods == [{"dt": CONTROL_DT}]
         g, nodes = store.start_states(morph.family, morph.id)
         np.testing.assert_array_equal(g.numpy(), np.stack([e.obs_global[0] for e in written]))
         np.testing.assert_array_equal(nodes.numpy(), np.stack([e.obs_nodes[0] for e in written]))

@@ -213,6 +213,7 @@ class EpisodeBuilder:
             terminated=terminated[:end].copy(),
             truncated=truncated,
             timestamp_ns=grid[:end].astype(np.int64),
+            control_dt=1.0 / self.rate_hz,
             source="lab",
             policy="recorded",
         ), None

@@ -14,7 +14,7 @@ import pyarrow as pa
 import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
-from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM
+from sgmorph.morphology.task import CONTROL_DT, GLOBAL_DIM, NODE_DIM
 from sgmorph.store.provenance import batch_provenance
 from sgmorph.store.schema import table_schema
 
@@ -24,7 +24,9 @@ GLOBAL_NAMES = ("torso.height", "torso.x_velocity", "torso.pitch", "torso.pitch_
 
 @dataclass
 class Episode:
-    """Transitions of one episode: T rows of (s, a, r, s', terminated, truncated) for N nodes."""
+    """Transitions of one episode: T rows of (s, a, r, s', terminated, truncated) for N nodes,
+    one every `control_dt` seconds; `timestamp_ns` is when each row's state s was observed
+    (a recording's clock; for a simulated episode, left None, the simulated time since its reset)."""
 
     obs_global: np.ndarray  # [T, 5] float32
     obs_nodes: np.ndarray  # [T, N, 2] float32
@@ -35,6 +37,7 @@ class Episode:
     terminated: np.ndarray  # [T] bool
     truncated: np.ndarray  # [T] bool
     timestamp_ns: np.ndarray | None = None  # [T] int64
+    control_dt: float = CONTROL_DT  # seconds per step
     source: str = "sim"
     policy: str = "random"
     seed: int | None = None
@@ -64,6 +67,11 @@ def check_episode(ep: Episode, num_nodes: int, k: int) -> Episode:
         raise StoreError(f"episode {k}: has no steps")
     if ep.source not in SOURCES:
         raise StoreError(f"episode {k}: source must be one of {', '.join(SOURCES)}, got {ep.source!r}")
+    if not (np.isfinite(ep.control_dt) and ep.control_dt > 0):
+        raise StoreError(f"episode {k}: control_dt must be a positive number of seconds, got {ep.control_dt!r}")
+    stamps = ep.timestamp_ns
+    if stamps is None and ep.source == "sim":
+        stamps = simulated_timestamps(t, ep.control_dt)
     g, n = (t, GLOBAL_DIM), (t, num_nodes, NODE_DIM)
     return Episode(
         obs_global=_as(ep.obs_global, g, np.float32, "obs_global", k),
@@ -74,12 +82,18 @@ def check_episode(ep: Episode, num_nodes: int, k: int) -> Episode:
         next_obs_nodes=_as(ep.next_obs_nodes, n, np.float32, "next_obs_nodes", k),
         terminated=_as(ep.terminated, (t,), np.bool_, "terminated", k),
         truncated=_as(ep.truncated, (t,), np.bool_, "truncated", k),
-        timestamp_ns=None if ep.timestamp_ns is None else _as(ep.timestamp_ns, (t,), np.int64, "timestamp_ns", k),
+        timestamp_ns=None if stamps is None else _as(stamps, (t,), np.int64, "timestamp_ns", k),
+        control_dt=float(ep.control_dt),
         source=ep.source,
         policy=str(ep.policy),
         seed=None if ep.seed is None else int(ep.seed),
         provenance=dict(ep.provenance),
     )
+
+
+def simulated_timestamps(steps: int, control_dt: float) -> np.ndarray:
+    """The simulated time (ns since the reset) of each of `steps` states of an episode."""
+    return np.round(np.arange(steps) * control_dt * 1e9).astype(np.int64)
 
 
 def _fixed(parts: list[np.ndarray], width: int) -> pa.Array:
@@ -140,7 +154,8 @@ def batch_tables(
                 "start.observation.nodes": ep.obs_nodes[0].reshape(-1).tolist(),
                 "created_at": now,
                 "sgmorph_version": sgmorph.__version__,
-                "provenance": json.dumps(batch_provenance(ep.provenance, ep.policy, ep.seed), sort_keys=True, default=str),
+                "provenance": json.dumps(batch_provenance({**ep.provenance, "control_dt": ep.control_dt}, ep.policy,
+                                                          ep.seed), sort_keys=True, default=str),
             }
             for k, ep in enumerate(eps)
         ],
