@@ -10,6 +10,7 @@ from sgmorph_cli import collect_cmd
 from sgmorph_cli import errors
 from sgmorph_cli import output
 from sgmorph_cli import export_cmd
+from sgmorph_cli import export_episodes_cmd
 from sgmorph_cli import import_cmd
 from sgmorph_cli import learn_cmd
 from sgmorph_cli import quickstart_cmd
@@ -54,6 +55,7 @@ learn_cmd.register(app)
 coadapt_cmd.register(app)
 sweep_cmd.register(app)
 export_cmd.register(app)
+export_episodes_cmd.register(app)
 verify_cmd.register(app)
 
 

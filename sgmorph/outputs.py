@@ -89,13 +89,15 @@ def check_folder(path: str | Path, what: str, write: bool = False) -> Path:
     return path
 
 
-def new_file(path: str | Path, force: bool = False) -> Path:
-    """`path` if a file may be written there: not a folder, in a folder that exists and that we
-    can write in, and not there already unless `force` (then it is replaced). OutputError naming
-    the path and why otherwise; checked before any work, and no folder is made."""
+def new_file(path: str | Path, force: bool = False, is_folder: bool = False) -> Path:
+    """`path` if a file (`is_folder`: a folder) may be written there: in a folder that exists and
+    that we can write in, and not there already unless `force` (then it is replaced; a file is
+    never replaced by a folder, nor a folder by a file). OutputError naming the path and why
+    otherwise; checked before any work, and no folder is made."""
     path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{path}: is a folder; give a file name")
+    if path.is_dir() != is_folder and path.exists():
+        raise OutputError(f"{path}: is a folder; give a file name" if path.is_dir() else
+                          f"{path}: is a file; give the name of a folder to make")
     folder = path.parent
     if not folder.is_dir():
         what = "is a file, not a folder" if folder.exists() else "does not exist (create it first)"

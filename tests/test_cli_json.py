@@ -62,6 +62,8 @@ def session(tmp: Path) -> dict[str, Any]:
                               "--seed", "0", *st)
     out["import"] = run_json(runner, "import", str(DATASETS / "hc3b-run.csv"), "--mapping",
                              str(DATASETS / "csv.mapping.yaml"), *st)
+    out["export-episodes"] = run_json(runner, "export-episodes", "--format", "lerobot", "--where", "morphology = 'hc2'",
+                                      "-o", str(tmp / "hc2-lerobot"), *st)
     out["render"] = run_json(runner, "render", *hc2, "--design", "0.4,0.4", "--out", str(tmp / "robot.png"))
     out["store info"] = run_json(runner, "store", "info", *st)
     out["store info --by policy"] = run_json(runner, "store", "info", "--by", "policy", *st)

@@ -87,7 +87,9 @@ def read_table(path: Path, mapping: Mapping, needs: dict[str, Need], load: Calla
     texts: dict[str, dict[int, str]] = {}
     for name in columns:
         col = table.column(name)
-        if not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+        if pa.types.is_fixed_size_list(col.type):  # a vector per row (LeRobot's observation.state): [rows, width]
+            fields[name] = col.combine_chunks().flatten().to_numpy().astype(np.float64).reshape(len(col), -1)
+        elif not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
             fields[name] = col.cast(pa.float64()).to_numpy(zero_copy_only=False)  # empty cells and 'NaN' -> NaN
         elif name == mapping.split_field:
             fields[name] = np.unique(col.to_numpy(zero_copy_only=False), return_inverse=True)[1]

@@ -212,6 +212,10 @@ class Store:
         stopped with StoreError after `timeout` seconds."""
         return self._run(sql, lambda reader: reader.read_all().to_pylist(), timeout)
 
+    def query_table(self, sql: str, timeout: float | None = None) -> pa.Table:
+        """The rows of a query as one Arrow table (for many rows: no Python objects per value)."""
+        return self._run(sql, lambda reader: reader.read_all(), timeout)
+
     def query_head(self, sql: str, limit: int, timeout: float | None = None) -> tuple[list[dict[str, Any]], int]:
         """(the first `limit` rows, the number of all rows) of a query: the rest are counted, not kept."""
         def head(reader: pa.RecordBatchReader) -> tuple[list[dict[str, Any]], int]:
