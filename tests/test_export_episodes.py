@@ -187,3 +187,12 @@ def test_force_replaces_a_dataset(store: Store, tmp_path: Path) -> None:
     export(store, "lerobot", out, "--force")
     assert not (out / "old").exists() and (out / "meta" / "info.json").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hc2-lerobot"]  # no temporary folder left beside it
+
+
+def test_a_relative_folder_is_written_where_it_says(store: Store, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import minari
+
+    monkeypatch.chdir(tmp_path)
+    export(store, "minari", Path("hc2-v0"))
+    assert minari.MinariDataset(tmp_path / "hc2-v0" / "data").total_steps == steps(store)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hc2-v0"]

@@ -152,7 +152,8 @@ def export_episodes(store: Store, fmt: str, path: str | Path, where: str = "true
     morphology = find_family(first["family"], store).morphology(first["morphology"])
     design = [float(v) for v in first["design"]]
     episodes = list(stored_episodes(store, [r["episode_id"] for r in rows], morphology.dof))
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+    # an absolute path: Minari's storage joins a relative one to itself
+    tmp = target.absolute().with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
     try:
         tmp.mkdir()
         meta = {"family": morphology.family, "morphology": morphology.id, "design": design,
