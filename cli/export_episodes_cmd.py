@@ -38,8 +38,11 @@ def register(app: typer.Typer) -> None:
         result = errors.run(work)
         if json_out:
             output.print_json(result)
-        else:
-            output.console.print(f"wrote {result['path']} ({result['format']}: {result['episodes']} episodes, "
-                                 f"{result['steps']} steps of {result['family']}/{result['morphology']} at "
-                                 f"{result['fps']:.4g} fps; import it back with --mapping {result['mapping']})",
-                                 highlight=False, soft_wrap=True)
+            return
+        output.console.print(_summary(result), highlight=False, soft_wrap=True)
+
+
+def _summary(result: dict[str, Any]) -> str:
+    return (f"wrote {result['path']} ({result['format']}: {result['episodes']} episodes, {result['steps']} steps of "
+            f"{result['family']}/{result['morphology']} at {result['fps']:.4g} fps; import it back with --mapping "
+            f"{result['mapping']})")
