@@ -105,6 +105,12 @@ def test_lerobot_dataset_has_the_v3_layout(store: Store, tmp_path: Path) -> None
     shown = export(store, "lerobot", out)
     info = json.loads((out / "meta" / "info.json").read_text())
     assert info["codebase_version"] == "v3.0" and info["fps"] == pytest.approx(1 / CONTROL_DT) == shown["fps"]
+    assert set(info) == {"codebase_version", "robot_type", "total_episodes", "total_frames", "total_tasks", "chunks_size",
+                         "data_files_size_in_mb", "video_files_size_in_mb", "fps", "splits", "data_path", "video_path",
+                         "features"}  # LeRobot's keys only; sgmorph's are beside them
+    ours = json.loads((out / "meta" / "sgmorph.json").read_text())
+    assert (ours["family"], ours["morphology"], ours["design"]) == ("halfcheetah", "hc2", list(DESIGN))
+    assert ours["episode_ids"] == chosen(store)
     assert (info["total_episodes"], info["total_frames"], info["total_tasks"]) == (3, steps(store) + 3, 1)
     frames = pq.read_table(out / info["data_path"].format(chunk_index=0, file_index=0))
     assert set(frames.column_names) == set(info["features"])

@@ -6,8 +6,9 @@
   flat observation of MorphEnv), actions [T, N], rewards, terminations, truncations [T].
 - **LeRobot** (codebase v3.0, what lerobot 0.4 and later read): `meta/info.json` (with `fps`
   from the control period), `meta/stats.json`, `meta/tasks.parquet`,
-  `meta/episodes/chunk-000/file-000.parquet` and the frames in
-  `data/chunk-000/file-000.parquet`, written with pyarrow. An episode of T steps has T + 1
+  `meta/episodes/chunk-000/file-000.parquet`, the frames in
+  `data/chunk-000/file-000.parquet`, and sgmorph's own `meta/sgmorph.json` (the robot, the
+  design, the control period, the stored episode ids), written with pyarrow. An episode of T steps has T + 1
   frames: frame k holds the state s_k, the action a_k and `next.reward` r_k; the last frame is
   the state the last action led to (`final_state`, action 0, reward 0, `next.done`).
 """
@@ -183,7 +184,9 @@ def write_lerobot(folder: Path, morphology: Morphology, episodes: Sequence[Episo
         "video_files_size_in_mb": 2 * LEROBOT_FILE_SIZE_MB, "fps": 1.0 / float(meta["control_dt"]),
         "splits": {"train": f"0:{len(episodes)}"},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet", "video_path": None,
-        "features": lerobot_features(morphology), "sgmorph": meta,
+        "features": lerobot_features(morphology),
     }
     (folder / "meta" / "info.json").write_text(json.dumps(info, indent=4) + "\n", encoding="utf-8")
+    # beside info.json, not in it: LeRobot may read info.json into a record of its own keys
+    (folder / "meta" / "sgmorph.json").write_text(json.dumps(meta, indent=4) + "\n", encoding="utf-8")
     (folder / "meta" / "stats.json").write_text(json.dumps(lerobot_stats(frames), indent=4) + "\n", encoding="utf-8")

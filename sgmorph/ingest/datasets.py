@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
-from sgmorph.errors import SgmorphError
+from sgmorph.errors import SgmorphError, StoreError
 from sgmorph.ingest.dataset_formats import write_lerobot, write_minari
 from sgmorph.morphology import Morphology, find_family
 from sgmorph.morphology.task import CONTROL_DT, GLOBAL_DIM, NODE_DIM
@@ -45,8 +45,6 @@ def chosen_robot(store: Store, where: str) -> tuple[list[dict[str, Any]], float]
     """The episodes `where` (SQL over the `episodes` view) chooses, oldest first, and their
     control period; DatasetExportError unless they are of one robot at one control period.
     Episodes stored before control periods were recorded have the simulator's, CONTROL_DT."""
-    from sgmorph.errors import StoreError
-
     store.check_exists()
     try:
         rows = store.query(
