@@ -1,7 +1,8 @@
 """`sgmorph export-episodes`: stored episodes as a Minari dataset, read back by Minari, and as a
 LeRobot v3.0 dataset, read by the format's documented layout with pyarrow (lerobot itself pulls
-torchvision and datasets, which this machine's torch does not take); both round-trip through
-`sgmorph import` to the same transitions."""
+torchvision and datasets, whose wheels do not load with the set-up's CPU torch; docs/importing.md
+says how LeRobot's reader was run on an export by hand); both round-trip through `sgmorph import`
+to the same transitions."""
 
 from __future__ import annotations
 
