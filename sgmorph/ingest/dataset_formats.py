@@ -78,8 +78,7 @@ def write_minari(folder: Path, dataset_id: str, morphology: Morphology, episodes
         action_space=gym.spaces.Box(-1.0, 1.0, (morphology.dof,), np.float32))
     storage.update_metadata({
         "dataset_id": dataset_id, "minari_version": minari_version, "algorithm_name": "sgmorph",
-        "description": description(meta), "code_permalink": "https://pypi.org/project/sgmorph/",
-        "requirements": [], "sgmorph": json.dumps({**meta, "observation_names": observation_names(morphology),
+        "description": description(meta), "requirements": [], "sgmorph": json.dumps({**meta, "observation_names": observation_names(morphology),
                                                     "action_names": list(morphology.graph.nodes),
                                                     "sgmorph_version": sgmorph.__version__})})
     storage.update_episodes(
