@@ -61,7 +61,7 @@ ModelOption = typer.Option(None, "--model", help="Generalist model id (default: 
 def search_settings(scoring: dict[str, Any], seed: int, swarm: dict[str, Any] | None = None,
                     pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS) -> Any:
     """The SearchSettings of the options (a value outside a choice is a usage error)."""
-    from sgmorph.design.advisor import SearchSettings
+    from sgmorph.design.settings import SearchSettings
 
     given = {**scoring, **(swarm or {})}
     options.check_choice(given["states"], OBJECTIVE_STATES, "--states")
@@ -314,7 +314,7 @@ def register(app: typer.Typer) -> None:
 
 def _generalist_warnings(info: dict[str, Any], family: str) -> list[str]:
     """GeneralistInfo.warnings of a generalist described as JSON (score's rows carry it)."""
-    from sgmorph.design.advisor import GeneralistInfo
+    from sgmorph.design.records import GeneralistInfo
     from sgmorph.design.trust import Convergence
 
     c = info["convergence"]

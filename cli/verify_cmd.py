@@ -1,5 +1,6 @@
-"""`verify`: train proposed designs and random designs of the same graphs from scratch, under
-one budget, and say how often the advice won (docs/advisor.md, "verify")."""
+"""`verify`: train proposed designs and controls of the same graphs (uniform random, near the
+stored designs, the best stored one) from scratch, under one budget, and say how often the
+advice won (docs/advisor.md, "verify")."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from rich import box
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from sgmorph.design.controls import CONTROL_ARMS
 from sgmorph.design.verify import Budget, VerifyRequest
 from sgmorph_cli import errors, options, output
 from sgmorph_cli.sweep_cmd import parse_seeds
@@ -30,7 +32,8 @@ def _interval(pair: list[float | None]) -> str:
 
 def print_result(result: dict[str, Any], plot: Path | None) -> None:
     """The verdict table: pairs, wins, win rate, paired test, ratio, rank correlations."""
-    table = Table(title=f"verify {result['verify_id']}: proposals against random designs of their graphs",
+    arms = ", ".join(result["controls_from"])
+    table = Table(title=f"verify {result['verify_id']}: proposals against controls of their graphs ({arms})",
                   title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
     table.add_column("measure")
     table.add_column("value", justify="right")
@@ -51,6 +54,14 @@ def print_result(result: dict[str, Any], plot: Path | None) -> None:
         f"achieved = evaluation return: mean of {b['eval_episodes']} deterministic episodes of {b['max_steps']} steps, "
         f"after {b['episodes']} training episodes with {b['updates']} SAC updates each, from scratch"
         + (f"; plot: {plot}" if plot is not None else ""), highlight=False, soft_wrap=True)
+    for best in result["best_stored"]:
+        by = "evaluation return" if best["ranked_by"] == "evaluation_return" else "best training return"
+        output.console.print(f"best-stored control of {best['morphology']}: {best['design_id']}, ranked by {by} "
+                             f"({best['value']:.3f})", highlight=False, soft_wrap=True)
+    kept = result.get("kept")
+    if kept is not None:
+        output.console.print(f"kept: {kept['batches']} batches, {kept['episodes']} episodes, {kept['steps']} steps "
+                             "of these trainings added to the store", highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
@@ -60,7 +71,8 @@ def register(app: typer.Typer) -> None:
         env: str | None = typer.Option(None, "--env", help="Family (needed with --design)."),
         morphology: str | None = typer.Option(None, "--morphology", help="Graph of the --design values."),
         designs: list[str] = typer.Option([], "--design", help="Design values v1,v2,... to check instead of a proposal set (repeatable)."),
-        controls: int = typer.Option(_REQUEST.controls, "--controls", min=1, help="Random designs of the same graph per proposal."),
+        controls: int = typer.Option(_REQUEST.controls, "--controls", min=1, help="Random designs of the same graph per proposal, per random arm (uniform, near-data)."),
+        controls_from: list[str] = typer.Option(list(_REQUEST.controls_from), "--controls-from", help=f"Control arms, repeatable or comma-separated: {', '.join(CONTROL_ARMS)}."),
         control_seed: int = typer.Option(_REQUEST.control_seed, "--control-seed", min=0, help="Seed of the controls' draw (recorded)."),
         seeds: str = typer.Option(",".join(map(str, _REQUEST.seeds)), "--seeds", help="Training seeds, comma-separated: every design is trained once per seed."),
         episodes: int = typer.Option(_BUDGET.episodes, "--episodes", min=1, help="Training episodes per design."),
@@ -71,11 +83,14 @@ def register(app: typer.Typer) -> None:
         workers: int | None = typer.Option(None, "--workers", min=1, help="Trainings at a time in the local pool (default: one per core)."),
         ray: str | None = typer.Option(None, "--ray", help="Run the trainings on Ray: auto or a cluster address."),
         threads: int = typer.Option(1, "--threads", min=0, help="torch threads of each training."),
+        overrides: list[str] | None = options.SetOption,
+        keep: bool = typer.Option(False, "--keep", help="Add the trainings' episodes (training and evaluation) to the store afterwards."),
         store: Path = options.StoreOption,
         json_out: bool = options.JsonOption,
     ) -> None:
         """Check advice before building: train each proposal and random controls from scratch, compare."""
-        from sgmorph.design.verify import plot_verify, prepare, run_verify
+        from sgmorph.design.controls import ControlError, parse_arms
+        from sgmorph.design.verify import plot_verify, prepare, run_verify, sac_settings
         from sgmorph.store import Store
 
         if plot is not None:
@@ -89,10 +104,16 @@ def register(app: typer.Typer) -> None:
                 errors.usage_error("--design random is what the controls are; give the values to check")
             parsed.append(value)
         seed_list = parse_seeds(seeds)
+        try:
+            arms = parse_arms(controls_from)
+        except ControlError as exc:
+            errors.usage_error(str(exc))
         root = options.store_path(store)
         s = errors.run(lambda: Store(root, must_exist=True))
         request = VerifyRequest(env, proposals, morphology, parsed, controls, seed_list, control_seed,
-                                errors.run(lambda: Budget(episodes, updates, max_steps, eval_episodes)))
+                                errors.run(lambda: Budget(episodes, updates, max_steps, eval_episodes)),
+                                arms,
+                                errors.run(lambda: sac_settings(overrides or [])))
         plan = errors.run(lambda: prepare(s, request))
         columns = (TextColumn("trainings"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         with output.progress(*columns, hidden=json_out) as bar:
@@ -101,7 +122,8 @@ def register(app: typer.Typer) -> None:
             def show(event: dict[str, Any], done: int, total: int) -> None:
                 bar.update(task, completed=done)
 
-            result = errors.run(lambda: run_verify(plan, workers=workers, ray=ray, threads=threads, on_event=show))
+            result = errors.run(lambda: run_verify(plan, workers=workers, ray=ray, threads=threads, keep=keep,
+                                                  on_event=show))
         out = errors.run(lambda: plot_verify(result, plot or root / "verify" / f"{result['verify_id']}.png"))
         result["plot"] = str(out)
         if json_out:

@@ -17,7 +17,7 @@ from sgmorph.config import LearningConfig, setting
 from sgmorph.morphology import design_id, load_family
 
 if TYPE_CHECKING:
-    from sgmorph.design.advisor import Proposal
+    from sgmorph.design.records import Proposal
     from sgmorph.store import Store
 
 

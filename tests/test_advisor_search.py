@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgmorph.collect import RandomPolicy, collect
-from sgmorph.design.advisor import (SearchSettings, nearest_distance, optimise_pool, score_ties, swarm_start,
-                                    trust_penalty)
+from sgmorph.design.advisor import SearchSettings, optimise_pool
+from sgmorph.design.records import score_ties
+from sgmorph.design.region import nearest_distance, swarm_start, trust_penalty
 from sgmorph.design.objective import Objective
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOSettings, pso_maximise

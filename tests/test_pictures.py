@@ -17,7 +17,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from sgmorph.collect import RandomPolicy, run_episode
-from sgmorph.design.advisor import Candidate, twin_gap_ties
+from sgmorph.design.records import Candidate, twin_gap_ties
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import get_morphology, load_family
 from sgmorph.report.landscape import design_landscape

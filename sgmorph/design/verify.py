@@ -1,20 +1,26 @@
 """`verify`: the advisor's advice checked before anything is built.
 
-    result = verify(store, proposal_set=None, controls=2, seeds=[0, 1, 2], budget=Budget())
+    plan = prepare(store, VerifyRequest(controls=2, seeds=[0, 1]))
+    result = run_verify(plan, keep=True)
 
 Every proposed design of a proposal set (or every given design) is trained from scratch,
-with no transfer from the generalist, next to `controls` random designs of the same graph,
-all under one budget (`Budget`: training episodes, SAC updates per episode, steps per
-episode) and with each training seed. Each trained design is then measured by its
-evaluation return (sgmorph.measures): the mean of `eval_episodes` deterministic
-episodes. A pair is (proposal, one of its controls, one seed); the proposal wins a pair when
-it achieves more.
+with no transfer from the generalist, next to controls of the same graph from each arm of
+`controls_from` (sgmorph.design.controls: `controls` uniform random designs, `controls`
+random designs near the stored ones, the best stored design), all under one budget
+(`Budget`: training episodes, SAC updates per episode, steps per episode) and with each
+training seed. Each trained design is then measured by its evaluation return
+(sgmorph.measures): the mean of `eval_episodes` deterministic episodes. A pair is
+(proposal, one of its controls, one seed); the proposal wins a pair when it achieves more.
 
 The trainings are jobs (sgmorph.jobs): a local process pool or Ray tasks. Each job keeps its
 episodes in a store of its own and writes its result file last, so a rerun skips finished
-jobs and redoes the others. Job results are kept per budget under `<store>/verify/jobs/`:
-the same design, seed and budget is trained once, so controls are shared by every check of
-the same store and budget. A finished check is written to `<store>/verify/<id>.json`.
+jobs and redoes the others. Job results are kept under `<store>/verify/jobs/<training>/`,
+the folder named by everything a training reads (`training_digest`: the budget, the SAC
+settings, TRAINING_CODE_VERSION), each job by its family, body (identity hash), design and
+seed (`job_key`): the same training is done once, so controls are shared by every check of
+the same store and budget, and nothing else is. A finished check is written to
+`<store>/verify/<id>.json`; with `keep`, the trainings' episodes join the store
+(sgmorph.store.merge), for the next generalist and the next proposals.
 """
 
 from __future__ import annotations
@@ -23,28 +29,33 @@ import hashlib
 import json
 import os
 import shutil
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from sgmorph.measures import evaluation_return
-from sgmorph.store.provenance import EVALUATION, TRAINING
+from sgmorph.config import DEFAULT_TRUST_RADIUS, SACConfig
+from sgmorph.design.checks import VERIFY_DIR
+from sgmorph.design.controls import (DEFAULT_CONTROL_ARMS, PROPOSAL, BestStored, best_stored, near_data_controls,
+                                     uniform_designs)
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
 from sgmorph.errors import SgmorphError
 from sgmorph.jobs import Event, one_line, run_jobs
+from sgmorph.measures import evaluation_return
 from sgmorph.morphology import Family, Morphology, design_id, find_family
+from sgmorph.morphology.graph import identity_hash
 from sgmorph.morphology.task import observation_size
 from sgmorph.outputs import write_text_atomic
+from sgmorph.store.provenance import EVALUATION, TRAINING
 
-VERIFY_DIR = "verify"
-"""Folder of a store that holds its checks: <id>.json per check, jobs/<budget>/ per training."""
 ARMS = ("proposed", "control")
 EVAL_SEED_BASE = 1_000_000
 """Reset seeds of evaluation episodes start here, apart from the training episodes' seeds."""
+TRAINING_CODE_VERSION = 1
+"""Bump when train_and_evaluate (or what it calls) trains or evaluates otherwise: the cached
+trainings of the old code are then not reused."""
 
 
 class VerifyError(SgmorphError):
@@ -69,9 +80,12 @@ class Budget:
             if value < 1:
                 raise VerifyError(f"--{name.replace('_', '-')} must be at least 1, got {value}")
 
-    def digest(self) -> str:
-        """Short hash naming the budget (the folder of its job results)."""
-        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+
+def training_digest(budget: Budget, sac: SACConfig) -> str:
+    """Short hash naming what every training of a check reads besides its design and seed: the
+    budget, the SAC settings and TRAINING_CODE_VERSION (the folder of the job results)."""
+    text = json.dumps({"budget": asdict(budget), "sac": asdict(sac), "code": TRAINING_CODE_VERSION}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
 @dataclass(frozen=True)
@@ -83,6 +97,8 @@ class Entry:
     morphology: str
     design: tuple[float, ...]
     score: float | None
+    source: str = "uniform"
+    """Where the design comes from: "proposal", or the control's arm (sgmorph.design.controls)."""
 
 
 @dataclass(frozen=True)
@@ -90,28 +106,36 @@ class TrainingJob:
     """Train one design from scratch with one seed and evaluate it (a job of sgmorph.jobs)."""
 
     folder: str
-    """<store>/verify/jobs/<budget digest>"""
+    """<store>/verify/jobs/<training_digest>"""
     store: str
     family: str
     morphology: str
+    identity: str
+    """Identity hash of the graph's body (Morphology.identity)."""
     design: tuple[float, ...]
     seed: int
     budget: Budget
+    sac: SACConfig = field(default_factory=SACConfig)
     threads: int = 1
     device: str = "cpu"
 
     @property
     def key(self) -> str:
-        return job_key(self.morphology, self.design, self.seed)
+        return job_key(self.family, self.morphology, self.identity, self.design, self.seed)
 
     @property
     def result_path(self) -> Path:
         return Path(self.folder) / f"{self.key}.json"
 
 
-def job_key(morphology: str, design: Sequence[float], seed: int) -> str:
-    """The name of one training: graph, design id and seed."""
-    return f"{morphology}-{design_id(np.asarray(design, dtype=np.float64))}-s{seed}"
+def job_key(family: str, morphology: str, identity: str, design: Sequence[float], seed: int) -> str:
+    """The name of one training: family, graph, its body's identity hash, design id and seed."""
+    return f"{family}-{morphology}-{identity}-{design_id(np.asarray(design, dtype=np.float64))}-s{seed}"
+
+
+def body_hash(morphology: Morphology) -> str:
+    """The identity hash of a graph's body, as a job key holds it."""
+    return identity_hash(morphology.identity())
 
 
 def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None = None) -> dict[str, Any]:
@@ -119,11 +143,11 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     `budget.updates` SAC updates after each), then run `budget.eval_episodes` deterministic
     episodes; their mean return is the design's evaluation return. The episodes go to the job's
     own store (training ones with purpose "training", evaluation ones "evaluation"); the result
-    file is written last, atomically."""
+    file is written last, atomically. A change here that changes what a training gives bumps
+    TRAINING_CODE_VERSION."""
     import torch
 
     from sgmorph.collect import collect
-    from sgmorph.config import LearningConfig
     from sgmorph.nn.device import resolve_device
     from sgmorph.rl.sac import Specialist
     from sgmorph.rl.specialist_policy import SpecialistPolicy, TrainedSpecialistPolicy
@@ -140,8 +164,7 @@ def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None 
     store = Store(work)
     device = resolve_device(job.device)
     torch.manual_seed(job.seed)
-    config = LearningConfig()
-    specialist = Specialist(observation_size(morphology.dof), morphology.dof, config.sac, device)
+    specialist = Specialist(observation_size(morphology.dof), morphology.dof, job.sac, device)
     policy = SpecialistPolicy(specialist, job.budget.updates, job.seed)
 
     def tick(event: dict[str, Any]) -> None:
@@ -175,7 +198,7 @@ def execute_training(job: TrainingJob, report: Callable[[Event], None]) -> Event
 
 @dataclass(frozen=True)
 class VerifyPlan:
-    """What one check trains: its designs, seeds and budget, and where it keeps them."""
+    """What one check trains: its designs, seeds, budget and SAC settings, and where it keeps them."""
 
     store: str
     family: str
@@ -186,34 +209,62 @@ class VerifyPlan:
     controls: int
     control_seed: int
     budget: Budget
+    identities: dict[str, str]
+    """Identity hash of each graph's body (body_hash), by graph id."""
+    controls_from: tuple[str, ...] = DEFAULT_CONTROL_ARMS
+    sac: SACConfig = field(default_factory=SACConfig)
+    best_stored: tuple[BestStored, ...] = ()
+    """The best-stored control of each graph, with what ranked it."""
+    search: dict[str, Any] | None = None
+    """The search settings the proposal set recorded (None for --design values)."""
 
     @property
     def verify_id(self) -> str:
-        """Names the check: the same designs, seeds and budget are the same check."""
+        """Names the check: the same designs, seeds and trainings are the same check."""
         text = json.dumps({"entries": [asdict(e) for e in self.entries], "seeds": self.seeds,
-                           "budget": asdict(self.budget), "model": self.model_id}, sort_keys=True)
+                           "training": training_digest(self.budget, self.sac), "model": self.model_id}, sort_keys=True)
         return "v" + hashlib.sha1(text.encode()).hexdigest()[:10]
 
     @property
     def jobs_folder(self) -> Path:
-        return Path(self.store) / VERIFY_DIR / "jobs" / self.budget.digest()
+        return Path(self.store) / VERIFY_DIR / "jobs" / training_digest(self.budget, self.sac)
+
+    def key(self, entry: Entry, seed: int) -> str:
+        """The job key of one design of the check trained with one seed."""
+        return job_key(self.family, entry.morphology, self.identities[entry.morphology], entry.design, seed)
 
     def jobs(self, threads: int = 1, device: str = "cpu") -> list[TrainingJob]:
         """One training per distinct (design, seed), in the order of the entries."""
         jobs: dict[str, TrainingJob] = {}
         for entry in self.entries:
             for seed in self.seeds:
-                job = TrainingJob(str(self.jobs_folder), self.store, self.family, entry.morphology, entry.design, seed,
-                                  self.budget, threads, device)
+                job = TrainingJob(str(self.jobs_folder), self.store, self.family, entry.morphology,
+                                  self.identities[entry.morphology], entry.design, seed, self.budget, self.sac,
+                                  threads, device)
                 jobs.setdefault(job.key, job)
         return list(jobs.values())
 
+    def record(self) -> dict[str, Any]:
+        """What the check's JSON says of its controls and trainings besides its statistics."""
+        return {"controls_from": list(self.controls_from), "best_stored": [b.to_json() for b in self.best_stored],
+                "search": self.search, "training": {"digest": training_digest(self.budget, self.sac),
+                                                    "sac": asdict(self.sac), "code_version": TRAINING_CODE_VERSION}}
 
-def control_designs(morphology: Morphology, count: int, control_seed: int) -> list[np.ndarray]:
-    """`count` random designs of a graph, drawn from a generator seeded by (control_seed, graph):
-    the controls of every proposal of that graph, and of every check with the same seed."""
-    rng = np.random.default_rng([control_seed, zlib.crc32(morphology.id.encode())])
-    return [morphology.design_space.sample(seed=rng) for _ in range(count)]
+
+Scorer = Callable[[Morphology, list[np.ndarray], dict[str, Any]], list[float]]
+"""score(graph, designs, the proposal's row) -> the designs' scores, as the proposal was scored."""
+
+
+def arm_designs(morphology: Morphology, arm: str, stored: list[dict[str, Any]], controls: int, control_seed: int,
+                radius: float) -> tuple[list[np.ndarray], BestStored | None]:
+    """The controls of one arm for a graph (sgmorph.design.controls), and the best stored design
+    for the "best-stored" arm."""
+    if arm == "uniform":
+        return uniform_designs(morphology, controls, control_seed), None
+    if arm == "near-data":
+        return near_data_controls(morphology, stored, controls, radius, control_seed), None
+    best = best_stored(morphology, stored)
+    return [np.asarray(best.design)], best
 
 
 def plan_verify(
@@ -223,13 +274,18 @@ def plan_verify(
     controls: int,
     seeds: Sequence[int],
     budget: Budget,
-    score: Callable[[Morphology, list[np.ndarray]], list[float]] | None = None,
+    score: Scorer | None = None,
     control_seed: int = 0,
     model_id: str | None = None,
     proposal_set: str | None = None,
+    controls_from: Sequence[str] = DEFAULT_CONTROL_ARMS,
+    sac: SACConfig = SACConfig(),
+    radius: float = DEFAULT_TRUST_RADIUS,
+    search: dict[str, Any] | None = None,
 ) -> VerifyPlan:
-    """The check of `proposals` (rows with morphology, design and score): each with `controls`
-    random designs of its graph (control_designs), scored with `score` when given."""
+    """The check of `proposals` (rows with morphology, design and score): each with the controls
+    of its graph from every arm of `controls_from` (`controls` uniform designs, `controls` designs
+    within `radius` of stored ones, the best stored design), scored with `score` when given."""
     if not proposals:
         raise VerifyError("nothing to verify: give a proposal set (sgmorph propose records one) or --design values")
     if controls < 1:
@@ -237,17 +293,28 @@ def plan_verify(
     if not seeds or min(seeds) < 0:
         raise VerifyError("--seeds needs at least one seed, each 0 or more")
     entries: list[Entry] = []
+    best: dict[str, BestStored] = {}
+    identities: dict[str, str] = {}
     for pair, row in enumerate(proposals):
         morphology = family.morphology(str(row["morphology"]))
+        identities[morphology.id] = body_hash(morphology)
         x = morphology.validate_design(row["design"])
-        drawn = control_designs(morphology, controls, control_seed)
-        scores = score(morphology, [x, *drawn]) if score is not None else [row.get("score")] + [None] * controls
+        stored = store.designs(family.name, morphology.id) if set(controls_from) - {"uniform"} else []
+        drawn: list[tuple[str, np.ndarray]] = []
+        for arm in controls_from:
+            designs, b = arm_designs(morphology, arm, stored, controls, control_seed, radius)
+            drawn += [(arm, d) for d in designs]
+            if b is not None:
+                best.setdefault(morphology.id, b)
+        scores = (score(morphology, [x, *(d for _, d in drawn)], row) if score is not None
+                  else [row.get("score")] + [None] * len(drawn))
         entries.append(Entry("proposed", pair, morphology.id, tuple(float(v) for v in x),
-                             None if scores[0] is None else float(scores[0])))
-        entries += [Entry("control", pair, morphology.id, tuple(float(v) for v in d), None if s is None else float(s))
-                    for d, s in zip(drawn, scores[1:])]
+                             None if scores[0] is None else float(scores[0]), PROPOSAL))
+        entries += [Entry("control", pair, morphology.id, tuple(float(v) for v in d), None if s is None else float(s), arm)
+                    for (arm, d), s in zip(drawn, scores[1:])]
     return VerifyPlan(str(Path(store.root)), family.name, model_id, proposal_set, tuple(entries),
-                      tuple(int(s) for s in seeds), controls, control_seed, budget)
+                      tuple(int(s) for s in seeds), controls, control_seed, budget, identities, tuple(controls_from),
+                      sac, tuple(best.values()), search)
 
 
 def finished(plan: VerifyPlan) -> dict[str, dict[str, Any]]:
@@ -260,11 +327,13 @@ def finished(plan: VerifyPlan) -> dict[str, dict[str, Any]]:
 
 
 def run_verify(plan: VerifyPlan, *, workers: int | None = None, ray: str | None = None, num_cpus: float = 1.0,
-               num_gpus: float = 0.0, threads: int = 1, device: str = "cpu",
+               num_gpus: float = 0.0, threads: int = 1, device: str = "cpu", keep: bool = False,
                on_event: Callable[[Event, int, int], None] | None = None) -> dict[str, Any]:
     """Train every design of the plan that has no result yet (local pool or Ray), then return
-    the check's results (verify_results) and write them to <store>/verify/<id>.json.
-    on_event(event, jobs done, jobs in all) follows each job event."""
+    the check's results (verify_results and the plan's record) and write them to
+    <store>/verify/<id>.json; with `keep`, add the trainings' episodes to the store first
+    (keep_trainings; the result's `kept`). on_event(event, jobs done, jobs in all) follows
+    each job event."""
     jobs = plan.jobs(threads, device)
     done = finished(plan)
     todo = [j for j in jobs if j.key not in done]
@@ -280,9 +349,20 @@ def run_verify(plan: VerifyPlan, *, workers: int | None = None, ray: str | None 
             on_event(event, len(done), len(jobs))
     if failures:
         raise VerifyError(f"{len(failures)} of {len(jobs)} trainings failed (a rerun redoes them): {failures[0]}")
-    result = verify_results(plan, done)
+    result = {**verify_results(plan, done), **plan.record(), "kept": keep_trainings(plan) if keep else None}
     write_text_atomic(Path(plan.store) / VERIFY_DIR / f"{plan.verify_id}.json", json.dumps(result, indent=1, sort_keys=True))
     return result
+
+
+def keep_trainings(plan: VerifyPlan) -> dict[str, int]:
+    """Add the episodes of the plan's trainings (training and evaluation ones) to its store with
+    sgmorph.store.merge: each batch is copied atomically, and what the store holds already is
+    skipped, so keeping twice adds nothing. What was added: batches, episodes, steps."""
+    from sgmorph.store import Store
+    from sgmorph.store.merge import merge
+
+    report = merge([job.result_path.with_suffix("") for job in plan.jobs()], Store(plan.store))
+    return {"batches": report.batches, "episodes": report.episodes, "steps": report.steps}
 
 
 def verify_results(plan: VerifyPlan, done: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -291,7 +371,7 @@ def verify_results(plan: VerifyPlan, done: dict[str, dict[str, Any]]) -> dict[st
     achieved: dict[tuple[int, str, int], float] = {}
     for k, entry in enumerate(plan.entries):
         for seed in plan.seeds:
-            value = float(done[job_key(entry.morphology, entry.design, seed)]["achieved"])
+            value = float(done[plan.key(entry, seed)]["achieved"])
             achieved[(k, entry.arm, seed)] = value
             rows.append({"arm": entry.arm, "pair": entry.pair, "morphology": entry.morphology,
                          "design": list(entry.design), "score": entry.score, "achieved": value, "seed": seed})
@@ -334,36 +414,36 @@ def verify_results(plan: VerifyPlan, done: dict[str, dict[str, Any]]) -> dict[st
     }
 
 
-def latest_verify(store: Any, model_id: str | None) -> dict[str, Any] | None:
-    """The newest finished check of proposals scored by `model_id` in the store, if any."""
-    folder = Path(store.root) / VERIFY_DIR
-    if model_id is None or not folder.is_dir():
-        return None
-    found = []
-    for path in folder.glob("v*.json"):
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if isinstance(data, dict) and data.get("model_id") == model_id:
-            found.append((path.stat().st_mtime, data))
-    return max(found, key=lambda t: t[0])[1] if found else None
-
-
 @dataclass
 class VerifyRequest:
-    """What `sgmorph verify` was asked: a proposal set or designs, controls, seeds and a budget."""
+    """What `sgmorph verify` was asked: a proposal set or designs, controls, seeds, a budget and the
+    SAC settings of the trainings."""
 
     family: str | None = None
     proposal_set: str | None = None
     morphology: str | None = None
     designs: list[list[float]] = field(default_factory=list)
     controls: int = 2
-    """Random designs of the proposal's graph per proposal."""
+    """Random designs of the proposal's graph per proposal, per random arm (uniform, near-data)."""
     seeds: list[int] = field(default_factory=lambda: [0, 1])
     """Training seeds: every design is trained once per seed."""
     control_seed: int = 0
     budget: Budget = field(default_factory=Budget)
+    controls_from: tuple[str, ...] = DEFAULT_CONTROL_ARMS
+    """The control arms (sgmorph.design.controls.CONTROL_ARMS)."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """The SAC settings every design is trained with (`--set sac.NAME=VALUE`; sac_settings)."""
+
+
+def sac_settings(overrides: Sequence[str]) -> SACConfig:
+    """The SAC settings of `--set sac.NAME=VALUE` overrides (the paper's for none); any other
+    section is refused, since a check's trainings read no other."""
+    from sgmorph.config import load_config
+
+    for text in overrides:
+        if not text.strip().startswith("sac."):
+            raise VerifyError(f"--set {text}: verify trains each design with SAC, so only sac.* settings apply")
+    return load_config(None, overrides).sac
 
 
 def proposal_rows(store: Any, proposal_set: str | None) -> tuple[str, list[dict[str, Any]]]:
@@ -385,8 +465,10 @@ def proposal_rows(store: Any, proposal_set: str | None) -> tuple[str, list[dict[
 
 def prepare(store: Any, request: VerifyRequest) -> VerifyPlan:
     """The plan of a request: the proposal set's rows (or the given designs of one graph), scored
-    with the generalist that made them (or the family's latest, if there is one)."""
-    from sgmorph.design.advisor import SearchSettings, score_designs
+    with the generalist that made them (or the family's latest, if there is one), each proposal
+    on the states propose scored it on (its recorded states seed, the episodes stored before
+    it), near-data controls within the set's trust radius."""
+    from sgmorph.design.advisor import score_designs
 
     if request.proposal_set is not None and request.designs:
         raise VerifyError("give --proposals or --design, not both")
@@ -396,7 +478,7 @@ def prepare(store: Any, request: VerifyRequest) -> VerifyPlan:
         family = find_family(request.family, store)
         rows = [{"morphology": request.morphology, "design": d} for d in request.designs]
         pset, model_id = None, _latest_generalist(store, family.name)
-        settings = SearchSettings()
+        settings, recorded = SearchSettings(), None
     else:
         pset, rows = proposal_rows(store, request.proposal_set)
         recorded = json.loads(rows[0].get("extra") or "{}").get("search")
@@ -406,12 +488,16 @@ def prepare(store: Any, request: VerifyRequest) -> VerifyPlan:
         if request.family is not None and find_family(request.family, store).name != family.name:
             raise VerifyError(f"proposal set {pset} is of {family.name}, not of {request.family}")
 
-    def score(morphology: Morphology, designs: list[np.ndarray]) -> list[float]:
-        scored = score_designs(store, family.name, morphology.id, designs, model_id=model_id, settings=settings)
+    def score(morphology: Morphology, designs: list[np.ndarray], row: dict[str, Any]) -> list[float]:
+        states_seed = json.loads(row.get("extra") or "{}").get("states_seed")
+        scored = score_designs(store, family.name, morphology.id, designs, model_id=model_id, settings=settings,
+                               states_seed=states_seed, until=row.get("created_at"))
         return [float(r["score"]) for r in scored]
 
+    radius = (recorded or {}).get("trust_radius") or DEFAULT_TRUST_RADIUS
     return plan_verify(store, rows, family, request.controls, request.seeds, request.budget,
-                       score if model_id is not None else None, request.control_seed, model_id, pset)
+                       score if model_id is not None else None, request.control_seed, model_id, pset,
+                       request.controls_from, request.sac, float(radius), recorded)
 
 
 def _latest_generalist(store: Any, family: str) -> str | None:
