@@ -68,7 +68,27 @@ def test_swarm_starts_inside_the_region(scene):
     start = swarm_start(PinnedSpace(m.design_space, {}), m.design_space.denormalise(STORED), 20, 0.2, seed=0)
     d, _ = nearest_distance(m.design_space, m.design_space.denormalise(start), m.design_space.denormalise(STORED))
     assert start.shape == (20, 3) and np.all(d <= 0.2 + 1e-9)
+    np.testing.assert_allclose(start[:2], STORED, atol=1e-12)  # the stored designs themselves start the search
     assert trust_penalty(np.array([0.1, 0.3]), 0.2).tolist() == pytest.approx([0.0, 10.0])
+    assert trust_penalty(np.array([0.1, 0.3]), 0.2, scale=0.5).tolist() == pytest.approx([0.0, 5.0])
+
+
+class ScaledQ(KnownQ):
+    """KnownQ in other units: every Q value times 1,000."""
+
+    def critic(self, batch, action):
+        return 1000.0 * super().critic(batch, action)
+
+
+def test_the_trust_penalty_is_in_units_of_the_scores(scene):
+    """Scores in other units search alike: the penalty counts standard deviations of the scores."""
+    m, store, s0_global, s0_nodes = scene
+    s = SearchSettings(particles=24, pso_iters=30, trust_radius=0.1, precision="float32")
+    found = []
+    for q in (KnownQ(OPT), ScaledQ(OPT)):
+        (best,) = optimise_pool([Objective(q, m, s0_global, s0_nodes)], store, None, s)
+        found.append(m.design_space.normalise(best.design))
+    np.testing.assert_allclose(found[0], found[1], atol=1e-3)
 
 
 def test_reflective_boundaries_do_not_wrap_to_the_other_bound():

@@ -212,3 +212,28 @@ def test_all_pinned_propose_scores_the_pinned_design_like_score(stores):
 def test_score_errors_are_one_line(stores, extra, code, message):
     got, _, err = invoke("score", "--env", "halfcheetah", "--store", str(stores["full"]), *extra)
     assert got == code and message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_pinned_search_ends_inside_the_region_and_beats_the_nearest_stored_design(stores):
+    """The trust region counts the free parameters only: a pin far from every stored design does
+    not push the whole swarm outside it, so the search improves on the nearest stored design
+    (its free parameters with the pin) instead of copying it."""
+    from sgmorph.design.advisor import optimise_pool, pool_objectives
+    from sgmorph.design.pinning import PinnedSpace
+    from sgmorph.design.region import nearest_distance
+
+    store = Store(stores["full"])
+    m = load_family("halfcheetah").morphology("hc3b")
+    gen, _ = load_generalist(model_folder(store, find_generalist(store, "halfcheetah", None)), morphology=m)
+    settings = SearchSettings(particles=16, pso_iters=20, start_states=8, precision="float32")
+    (objective,) = pool_objectives(gen, store, [m], settings)
+    stored = np.array([r["design"] for r in store.designs("halfcheetah", "hc3b")])
+    far = 0.2 if stored[:, 0].mean() > 0.4 else 0.6  # the bound farther from the stored bthigh lengths
+    pins = {"bthigh.length": far}
+    (best,) = optimise_pool([objective], store, pins, settings)
+    pinned = PinnedSpace(m.design_space, pins)
+    free_distance, nearest = nearest_distance(m.design_space, best.design[None], stored, pinned.free)
+    assert best.design[0] == far and free_distance[0] <= settings.trust_radius + 1e-9
+    copied = pinned.designs(pinned.unit(stored[nearest]))  # the nearest stored design, pinned
+    baseline = float(objective(copied)[0])
+    assert best.score - baseline > 0.01 * abs(baseline)  # a move within the region, not a copy

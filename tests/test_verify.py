@@ -14,13 +14,23 @@ from typer.testing import CliRunner
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.measures import evaluation_return
 from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
-from sgmorph.design.verify import VERIFY_DIR, Budget, VerifyError, control_designs, job_key
-from sgmorph.morphology import load_family
+from sgmorph.config import SACConfig
+from sgmorph.design.controls import uniform_designs
+from sgmorph.design.verify import VERIFY_DIR, Budget, VerifyError, body_hash, job_key, training_digest
+from sgmorph.morphology import Morphology, load_family
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 
-TINY = ["--controls", "1", "--seeds", "0", "--episodes", "2", "--updates", "2", "--max-steps", "8",
+TINY = ["--controls", "1", "--controls-from", "uniform", "--seeds", "0", "--episodes", "2", "--updates", "2", "--max-steps", "8",
         "--eval-episodes", "2", "--workers", "1"]
+
+
+JOBS = Path(VERIFY_DIR) / "jobs" / training_digest(Budget(2, 2, 8, 2), SACConfig())
+"""The job folder of TINY's trainings, relative to the store."""
+
+
+def key(m: Morphology, design: list[float], seed: int = 0) -> str:
+    return job_key(m.family, m.id, body_hash(m), design, seed)
 
 
 def invoke(*args: str) -> tuple[int, str, str]:
@@ -68,9 +78,9 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
         if d["arm"] == "proposed":
             assert d["design"] == next(r["design"] for r in rows if r["morphology"] == d["morphology"])
         else:  # the control is the recorded seed's random design of the graph
-            assert d["design"] == pytest.approx(control_designs(m, 1, 0)[0].tolist())
+            assert d["design"] == pytest.approx(uniform_designs(m, 1, 0)[0].tolist())
         # the achieved value is the evaluation return of the stored deterministic episodes
-        job = Store(root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest() / job_key(m.id, d["design"], 0))
+        job = Store(root / JOBS / key(m, d["design"]))
         episodes = job.query(f'SELECT "return", num_steps, {PURPOSE_SQL} AS purpose FROM episodes')
         evaluation = [e for e in episodes if e["purpose"] == EVALUATION]
         training = [e for e in episodes if e["purpose"] != EVALUATION]
@@ -89,7 +99,7 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
 
 def test_a_rerun_trains_nothing_again_and_propose_shows_the_check(proposed):
     root, _ = proposed
-    jobs = root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest()
+    jobs = root / JOBS
     before = {p: p.stat().st_mtime_ns for p in jobs.glob("*.json")}
     code, out, err = invoke("verify", "--json", "--store", str(root), *TINY)
     assert code == 0, err
@@ -103,13 +113,13 @@ def test_a_rerun_trains_nothing_again_and_propose_shows_the_check(proposed):
 
 def test_a_killed_training_is_redone(proposed):
     root, rows = proposed
-    jobs = root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest()
-    key = job_key(rows[0]["morphology"], rows[0]["design"], 0)
-    (jobs / f"{key}.json").unlink()  # as if killed after its episodes, before its result
+    jobs = root / JOBS
+    name = key(load_family("halfcheetah").morphology(rows[0]["morphology"]), rows[0]["design"])
+    (jobs / f"{name}.json").unlink()  # as if killed after its episodes, before its result
     code, out, err = invoke("verify", "--json", "--store", str(root), *TINY)
     assert code == 0, err
-    assert (jobs / f"{key}.json").exists()
-    assert len(Store(jobs / key).query("SELECT * FROM episodes")) == 4  # redone from the start, not appended
+    assert (jobs / f"{name}.json").exists()
+    assert len(Store(jobs / name).query("SELECT * FROM episodes")) == 4  # redone from the start, not appended
 
 
 @pytest.mark.parametrize(("extra", "message"), [

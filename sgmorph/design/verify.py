@@ -41,6 +41,7 @@ from sgmorph.design.controls import (DEFAULT_CONTROL_ARMS, PROPOSAL, BestStored,
                                      uniform_designs)
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
+from sgmorph.design.settings import SearchSettings
 from sgmorph.errors import SgmorphError
 from sgmorph.jobs import Event, one_line, run_jobs
 from sgmorph.measures import evaluation_return
