@@ -45,7 +45,8 @@ class Calibration:
     rows: tuple[dict[str, Any], ...]
     """(morphology, design_id, episodes, score, achieved) of every design counted."""
     verified: dict[str, Any] | None = None
-    """The latest `verify` result of the generalist's proposals, if any (out of sample)."""
+    """The latest `verify` of a proposal set of the same generalist and search settings, if any
+    (out of sample; sgmorph.design.checks.latest_verify)."""
 
     @property
     def verdict(self) -> str:
@@ -86,8 +87,8 @@ class Calibration:
                 "designs": self.designs, "graphs_within": self.graphs_within, "min_episodes": self.min_episodes,
                 "verdict": self.verdict, "note": self.note,
                 "verify": None if v is None else {k: v.get(k) for k in (
-                    "verify_id", "pairs", "wins", "win_rate", "win_rate_interval", "p_value", "ratio",
-                    "spearman_within_graph")}}
+                    "verify_id", "proposal_set", "controls_from", "pairs", "wins", "win_rate", "win_rate_interval",
+                    "p_value", "ratio", "spearman_within_graph")}}
 
 
 def rank_agreement(rows: Sequence[dict[str, Any]], min_episodes: int,
