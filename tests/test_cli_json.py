@@ -80,7 +80,7 @@ def session(tmp: Path) -> dict[str, Any]:
     out["score"] = run_json(runner, "score", *hc2, "--design", "0.4,0.4", "--start-states", "2", *st)
     out["landscape"] = run_json(runner, "landscape", *hc2, "--out", str(tmp / "map.png"), "--resolution", "2",
                                 *search, *st)
-    out["verify"] = run_json(runner, "verify", "--controls", "1", "--seeds", "0", "--episodes", "1", "--updates",
+    out["verify"] = run_json(runner, "verify", "--controls", "1", "--controls-from", "best-stored", "--seeds", "0", "--episodes", "1", "--updates",
                              "1", "--max-steps", "8", "--eval-episodes", "1", "--workers", "1", *st)
     out["store validate"] = run_json(runner, "store", "validate", *st)
     out["store compact"] = run_json(runner, "store", "compact", *st)
