@@ -38,21 +38,26 @@ def invoke(*args: str) -> tuple[int, str, str]:
     return result.exit_code, result.stdout, result.stderr
 
 
-@pytest.fixture(scope="module")
-def proposed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
-    """A store with episodes of hc2 and hc3b, a generalist trained on them, and a proposal set."""
-    root = tmp_path_factory.mktemp("verify") / "store"
+def build_proposed(root: Path, episodes: int, search: list[str]) -> list[dict]:
+    """Episodes of two designs of hc2 and one of hc3b, a generalist trained on them, and a
+    proposal set of both graphs searched with `search`; the proposal rows."""
     store = Store(root)
     fam = load_family("halfcheetah")
     for k, mid in enumerate(("hc2", "hc2", "hc3b")):
         m = fam.morphology(mid)
-        collect(store, m, "random", episodes=2, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
+        collect(store, m, "random", episodes=episodes, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
     code, _, err = invoke("train-generalist", "--env", "halfcheetah", "--iterations", "3", "--store", str(root))
     assert code == 0, err
-    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--particles", "4", "--pso-iters", "2",
-                            "--start-states", "4", "--json", "--store", str(root))
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--store", str(root), *search)
     assert code == 0, err
-    return root, json.loads(out)
+    return json.loads(out)
+
+
+@pytest.fixture(scope="module")
+def proposed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
+    """A store with episodes of hc2 and hc3b, a generalist trained on them, and a proposal set."""
+    root = tmp_path_factory.mktemp("verify") / "store"
+    return root, build_proposed(root, 2, ["--particles", "4", "--pso-iters", "2", "--start-states", "4"])
 
 
 def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed):

@@ -9,16 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from sgmorph.collect import RandomPolicy, collect
 from sgmorph.design.checks import VERIFY_DIR, latest_verify
 from sgmorph.design.controls import parse_arms, uniform_designs
 from sgmorph.design.region import nearest_distance
 from sgmorph.design.verify import Budget, VerifyRequest, prepare
 from sgmorph.morphology import load_family
 from sgmorph.store import Store
-from sgmorph_cli.app import app
+from tests.test_verify import build_proposed, invoke
 
 PROPOSE = ["--particles", "4", "--pso-iters", "2", "--start-states", "1"]
 """One state per graph: which of a graph's stored states is drawn changes the score."""
@@ -26,25 +24,11 @@ TINY = ["--controls", "1", "--seeds", "0", "--episodes", "2", "--updates", "2", 
         "--eval-episodes", "2", "--workers", "1"]
 
 
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = CliRunner().invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
-
-
 @pytest.fixture(scope="module")
 def proposed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
     """Two designs of hc2 and one of hc3b (3 episodes each), a generalist, a proposal set of both."""
     root = tmp_path_factory.mktemp("arms") / "store"
-    store = Store(root)
-    fam = load_family("halfcheetah")
-    for k, mid in enumerate(("hc2", "hc2", "hc3b")):
-        m = fam.morphology(mid)
-        collect(store, m, "random", episodes=3, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
-    code, _, err = invoke("train-generalist", "--env", "halfcheetah", "--iterations", "3", "--store", str(root))
-    assert code == 0, err
-    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--store", str(root), *PROPOSE)
-    assert code == 0, err
-    return root, json.loads(out)
+    return root, build_proposed(root, 3, PROPOSE)
 
 
 def test_each_arm_draws_where_it_says_and_proposals_score_as_recorded(proposed):
@@ -128,3 +112,12 @@ def test_verify_keep_adds_the_trainings_once_and_the_loop_goes_on(proposed, tmp_
     code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "1", "--json", "--store", str(root), *PROPOSE)
     assert code == 0, err
     assert json.loads(out)[0]["calibration"]["verify"]["proposal_set"] == row["proposal_set"]
+
+
+def test_the_advisor_does_not_import_verify():
+    """verify imports the advisor (to score); the advisor reads checks from sgmorph.design.checks."""
+    import subprocess
+    import sys
+
+    code = "import sys, sgmorph.design.advisor; sys.exit('sgmorph.design.verify' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
