@@ -27,3 +27,7 @@ class ImportDataError(SgmorphError):
 
 class AdvisorError(SgmorphError):
     """The design advisor cannot do what was asked (no generalist, no start states, a bad --fix)."""
+
+
+class VerifyError(SgmorphError):
+    """A check cannot start: no proposal set, a bad budget, nothing to compare."""

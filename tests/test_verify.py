@@ -16,7 +16,9 @@ from sgmorph.measures import evaluation_return
 from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
 from sgmorph.config import SACConfig
 from sgmorph.design.controls import uniform_designs
-from sgmorph.design.verify import VERIFY_DIR, Budget, VerifyError, body_hash, job_key, training_digest
+from sgmorph.design.training import Budget, body_hash, job_key, training_digest
+from sgmorph.design.checks import VERIFY_DIR
+from sgmorph.errors import VerifyError
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.store import Store
 from sgmorph_cli.app import app

@@ -10,8 +10,9 @@ import pytest
 
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import SACConfig
-from sgmorph.design import verify
-from sgmorph.design.verify import Budget, VerifyRequest, finished, prepare, run_verify, sac_settings
+from sgmorph.design import training
+from sgmorph.design.training import Budget
+from sgmorph.design.verify import VerifyRequest, finished, prepare, run_verify, sac_settings
 from sgmorph.morphology import load_family
 from sgmorph.store import Store
 
@@ -60,7 +61,7 @@ def test_a_sac_setting_or_the_code_version_retrains(both, monkeypatch):
     assert changed.sac == SACConfig(actor_lr=0.002) and finished(changed) == {}
     assert changed.jobs_folder != plan.jobs_folder and changed.verify_id != plan.verify_id
     assert finished(prepare(store, request("multiped", design, budget=Budget(2, 2, 8, 2)))) == {}
-    monkeypatch.setattr(verify, "TRAINING_CODE_VERSION", verify.TRAINING_CODE_VERSION + 1)
+    monkeypatch.setattr(training, "TRAINING_CODE_VERSION", training.TRAINING_CODE_VERSION + 1)
     assert finished(prepare(store, request("multiped", design))) == {}
 
 
@@ -69,4 +70,4 @@ def test_the_job_folder_says_what_it_was_trained_with(both):
     plan = prepare(store, request("multiped-stairs", design))
     job = plan.jobs()[0]
     assert job.key.startswith("multiped-stairs-mp4b-") and job.identity in job.key
-    assert Path(job.folder).name == verify.training_digest(TINY, SACConfig())
+    assert Path(job.folder).name == training.training_digest(TINY, SACConfig())

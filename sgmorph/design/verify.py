@@ -12,12 +12,12 @@ training seed. Each trained design is then measured by its evaluation return
 (sgmorph.measures): the mean of `eval_episodes` deterministic episodes. A pair is
 (proposal, one of its controls, one seed); the proposal wins a pair when it achieves more.
 
-The trainings are jobs (sgmorph.jobs): a local process pool or Ray tasks. Each job keeps its
-episodes in a store of its own and writes its result file last, so a rerun skips finished
-jobs and redoes the others. Job results are kept under `<store>/verify/jobs/<training>/`,
-the folder named by everything a training reads (`training_digest`: the budget, the SAC
-settings, TRAINING_CODE_VERSION), each job by its family, body (identity hash), design and
-seed (`job_key`): the same training is done once, so controls are shared by every check of
+The trainings are jobs (sgmorph.design.training, run by sgmorph.jobs: a local process pool
+or Ray tasks). Each job keeps its episodes in a store of its own and writes its result file
+last, so a rerun skips finished jobs and redoes the others. Job results are kept under `<store>/verify/jobs/<training>/`,
+the folder named by everything a training reads (sgmorph.design.training.training_digest:
+the budget, the SAC settings, TRAINING_CODE_VERSION), each job by its family, body
+(identity hash), design and seed (`job_key`): the same training is done once, so controls are shared by every check of
 the same store and budget, and nothing else is. A finished check is written to
 `<store>/verify/<id>.json`; with `keep`, the trainings' episodes join the store
 (sgmorph.store.merge), for the next generalist and the next proposals.
@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -39,54 +37,17 @@ from sgmorph.config import DEFAULT_TRUST_RADIUS, SACConfig
 from sgmorph.design.checks import VERIFY_DIR
 from sgmorph.design.controls import (DEFAULT_CONTROL_ARMS, PROPOSAL, BestStored, best_stored, near_data_controls,
                                      uniform_designs)
+from sgmorph.design.settings import SearchSettings
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
-from sgmorph.design.settings import SearchSettings
-from sgmorph.errors import SgmorphError
-from sgmorph.jobs import Event, one_line, run_jobs
-from sgmorph.measures import evaluation_return
-from sgmorph.morphology import Family, Morphology, design_id, find_family
-from sgmorph.morphology.graph import identity_hash
-from sgmorph.morphology.task import observation_size
+from sgmorph.design.training import (TRAINING_CODE_VERSION, Budget, TrainingJob, body_hash, execute_training, job_key,
+                                     training_digest)
+from sgmorph.errors import VerifyError
+from sgmorph.jobs import Event, run_jobs
+from sgmorph.morphology import Family, Morphology, find_family
 from sgmorph.outputs import write_text_atomic
-from sgmorph.store.provenance import EVALUATION, TRAINING
 
 ARMS = ("proposed", "control")
-EVAL_SEED_BASE = 1_000_000
-"""Reset seeds of evaluation episodes start here, apart from the training episodes' seeds."""
-TRAINING_CODE_VERSION = 1
-"""Bump when train_and_evaluate (or what it calls) trains or evaluates otherwise: the cached
-trainings of the old code are then not reused."""
-
-
-class VerifyError(SgmorphError):
-    """A check cannot start: no proposal set, a bad budget, nothing to compare."""
-
-
-@dataclass(frozen=True)
-class Budget:
-    """What every design of a check is trained with, from scratch."""
-
-    episodes: int = 8
-    """Training episodes (the specialist acts with exploration noise and learns after each)."""
-    updates: int = 32
-    """SAC updates after each training episode."""
-    max_steps: int = 150
-    """Steps per episode, training and evaluation alike (the stated episode length)."""
-    eval_episodes: int = 3
-    """Deterministic evaluation episodes whose mean return is the design's evaluation return."""
-
-    def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if value < 1:
-                raise VerifyError(f"--{name.replace('_', '-')} must be at least 1, got {value}")
-
-
-def training_digest(budget: Budget, sac: SACConfig) -> str:
-    """Short hash naming what every training of a check reads besides its design and seed: the
-    budget, the SAC settings and TRAINING_CODE_VERSION (the folder of the job results)."""
-    text = json.dumps({"budget": asdict(budget), "sac": asdict(sac), "code": TRAINING_CODE_VERSION}, sort_keys=True)
-    return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
 @dataclass(frozen=True)
@@ -100,101 +61,6 @@ class Entry:
     score: float | None
     source: str = "uniform"
     """Where the design comes from: "proposal", or the control's arm (sgmorph.design.controls)."""
-
-
-@dataclass(frozen=True)
-class TrainingJob:
-    """Train one design from scratch with one seed and evaluate it (a job of sgmorph.jobs)."""
-
-    folder: str
-    """<store>/verify/jobs/<training_digest>"""
-    store: str
-    family: str
-    morphology: str
-    identity: str
-    """Identity hash of the graph's body (Morphology.identity)."""
-    design: tuple[float, ...]
-    seed: int
-    budget: Budget
-    sac: SACConfig = field(default_factory=SACConfig)
-    threads: int = 1
-    device: str = "cpu"
-
-    @property
-    def key(self) -> str:
-        return job_key(self.family, self.morphology, self.identity, self.design, self.seed)
-
-    @property
-    def result_path(self) -> Path:
-        return Path(self.folder) / f"{self.key}.json"
-
-
-def job_key(family: str, morphology: str, identity: str, design: Sequence[float], seed: int) -> str:
-    """The name of one training: family, graph, its body's identity hash, design id and seed."""
-    return f"{family}-{morphology}-{identity}-{design_id(np.asarray(design, dtype=np.float64))}-s{seed}"
-
-
-def body_hash(morphology: Morphology) -> str:
-    """The identity hash of a graph's body, as a job key holds it."""
-    return identity_hash(morphology.identity())
-
-
-def train_and_evaluate(job: TrainingJob, report: Callable[[Event], None] | None = None) -> dict[str, Any]:
-    """Train the job's design from scratch (a fresh specialist, `budget.episodes` episodes with
-    `budget.updates` SAC updates after each), then run `budget.eval_episodes` deterministic
-    episodes; their mean return is the design's evaluation return. The episodes go to the job's
-    own store (training ones with purpose "training", evaluation ones "evaluation"); the result
-    file is written last, atomically. A change here that changes what a training gives bumps
-    TRAINING_CODE_VERSION."""
-    import torch
-
-    from sgmorph.collect import collect
-    from sgmorph.nn.device import resolve_device
-    from sgmorph.rl.sac import Specialist
-    from sgmorph.rl.specialist_policy import SpecialistPolicy, TrainedSpecialistPolicy
-    from sgmorph.store import Store
-
-    if job.threads > 0:
-        torch.set_num_threads(job.threads)
-    family = find_family(job.family, Store(job.store))
-    morphology = family.morphology(job.morphology)
-    x = np.asarray(job.design, dtype=np.float64)
-    work = Path(job.folder) / job.key
-    if work.exists():  # a job killed before its result: its episodes are redone from the start
-        shutil.rmtree(work)
-    store = Store(work)
-    device = resolve_device(job.device)
-    torch.manual_seed(job.seed)
-    specialist = Specialist(observation_size(morphology.dof), morphology.dof, job.sac, device)
-    policy = SpecialistPolicy(specialist, job.budget.updates, job.seed)
-
-    def tick(event: dict[str, Any]) -> None:
-        if report is not None:
-            report({"run": job.key, "event": "episode", "episode": event["episode"], "return": event["return"]})
-
-    trained = collect(store, morphology, x, job.budget.episodes, policy, seed=job.seed * 1000,
-                      progress=tick, flush_every=job.budget.episodes, max_steps=job.budget.max_steps, purpose=TRAINING)
-    specialist.actor.eval()
-    returns: list[float] = []
-    acting = TrainedSpecialistPolicy(specialist, None, deterministic=True)
-    evaluated = collect(store, morphology, x, job.budget.eval_episodes, acting, seed=EVAL_SEED_BASE + job.seed * 1000,
-                        progress=lambda e: returns.append(float(e["return"])), flush_every=job.budget.eval_episodes,
-                        max_steps=job.budget.max_steps, purpose=EVALUATION)
-    result = {"key": job.key, "morphology": job.morphology, "design": list(job.design), "seed": job.seed,
-              "achieved": evaluation_return(returns), "eval_returns": returns,
-              "train_mean_return": trained["mean_return"], "steps": trained["steps"] + evaluated["steps"]}
-    write_text_atomic(job.result_path, json.dumps(result, sort_keys=True))
-    return result
-
-
-def execute_training(job: TrainingJob, report: Callable[[Event], None]) -> Event:
-    """The job as sgmorph.jobs runs it: its end event, failed with its reason on any error."""
-    report({"run": job.key, "event": "start", "pid": os.getpid()})
-    try:
-        result = train_and_evaluate(job, report)
-    except Exception as exc:  # one training's failure is its own, the others go on
-        return {"run": job.key, "event": "end", "state": "failed", "error": one_line(exc)}
-    return {"run": job.key, "event": "end", "state": "finished", "result": result}
 
 
 @dataclass(frozen=True)
