@@ -148,12 +148,14 @@ def calibration_line(calibration: dict[str, Any]) -> str:
             f"(95 % bootstrap); {calibration['note']}")
     verified = calibration.get("verify")
     if verified is None:
-        return line + "\nnot verified: `sgmorph verify` trains the proposals and random designs of their graphs to check"
+        return line + ("\nnot verified: no `sgmorph verify` of proposals of this generalist and search settings "
+                       "(it trains the proposals and controls of their graphs to check)")
     low, high = verified["win_rate_interval"]
     ratio = "–" if verified.get("ratio") is None else f"{verified['ratio']:.2f}"
-    return line + (f"\nverified ({verified['verify_id']}): proposals won {verified['wins']} of {verified['pairs']} pairs "
-                   f"against random designs of their graphs ({verified['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), "
-                   f"achieved ratio {ratio}")
+    arms = ", ".join(verified.get("controls_from") or ["uniform"])
+    return line + (f"\nverified ({verified['verify_id']}, proposal set {verified['proposal_set']}, same search): "
+                   f"proposals won {verified['wins']} of {verified['pairs']} pairs against controls of their graphs "
+                   f"({arms}; {verified['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), achieved ratio {ratio}")
 
 
 FAR_CAPTION = ("! nearest stored design farther than {far} (RMS over parameters in [-1, 1] units, a quarter of each "

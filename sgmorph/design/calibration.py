@@ -75,8 +75,9 @@ class Calibration:
         low, high = v["win_rate_interval"]
         ratio = "–" if v.get("ratio") is None else f"{v['ratio']:.2f}"
         rho = v.get("spearman_within_graph")
-        return (f"verify {v['verify_id']}: proposals won {v['wins']} of {v['pairs']} pairs against random designs of "
-                f"their graphs ({v['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), ratio {ratio}, "
+        arms = ", ".join(v.get("controls_from") or ["uniform"])
+        return (f"verify {v['verify_id']}: proposals won {v['wins']} of {v['pairs']} pairs against controls of "
+                f"their graphs ({arms}; {v['win_rate']:.0%}, 95 % CI {low:.0%}–{high:.0%}), ratio {ratio}, "
                 f"ρ within graphs {'–' if rho is None else f'{rho:+.2f}'}")
 
     def to_json(self) -> dict[str, Any]:
