@@ -9,7 +9,7 @@ each, 32 SAC updates after each episode. Then, with the sgmorph commands themsel
 
     sgmorph train-generalist --env halfcheetah --iterations 3000 --seed 0 --store out/advice/s0
     sgmorph propose --env halfcheetah --top 7 --seed 0 --store out/advice/s0 --json
-    sgmorph verify --controls 2 --seeds 0 --store out/advice/s0 --json
+    sgmorph verify --controls 2 --controls-from uniform --seeds 0 --store out/advice/s0 --json
 
 `table` pools the `verify --json` outputs of one setting on several stores into a row of the
 lever table (docs/advisor.md): wins and the Wilson interval, the Wilcoxon p-value and the
