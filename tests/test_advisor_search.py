@@ -149,3 +149,18 @@ def test_convergence_of_the_paper_settings():
     """τ 0.01 and γ 0.975: ~12 % after 500 updates, 95 % after about 11,800."""
     assert critic_convergence(500, 0.01, 0.975) == pytest.approx(0.119, abs=0.001)
     assert 11_000 < updates_to_converge(0.01, 0.975) < 12_500
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.floats(0.01, 0.5))
+def test_near_data_designs_lie_within_the_radius_of_a_stored_design(seed, stored_count, radius):
+    """The near-data controls' draw: inside the bounds, each within `radius` of a stored design."""
+    from sgmorph.design.region import near_data_designs
+
+    space = load_family("halfcheetah").morphology("hc3b").design_space
+    rng = np.random.default_rng(seed)
+    stored = space.sample(stored_count, seed=rng)
+    designs = np.array(near_data_designs(space, stored, 6, radius, rng))
+    assert np.all(designs >= space.low - 1e-12) and np.all(designs <= space.high + 1e-12)
+    distance, _ = nearest_distance(space, designs, stored)
+    assert np.all(distance <= radius + 1e-9)
