@@ -62,6 +62,11 @@ def training_digest(budget: Budget, sac: SACConfig) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
+def training_record(budget: Budget, sac: SACConfig) -> dict[str, Any]:
+    """What a check's JSON says of its trainings: the digest, the SAC settings, the code version."""
+    return {"digest": training_digest(budget, sac), "sac": asdict(sac), "code_version": TRAINING_CODE_VERSION}
+
+
 @dataclass(frozen=True)
 class TrainingJob:
     """Train one design from scratch with one seed and evaluate it (a job of sgmorph.jobs)."""

@@ -40,8 +40,8 @@ from sgmorph.design.controls import (DEFAULT_CONTROL_ARMS, PROPOSAL, BestStored,
 from sgmorph.design.settings import SearchSettings
 from sgmorph.design.stats import (bootstrap_interval, paired_p_value, rank_correlation, win_rate_interval,
                                   within_graph_correlation)
-from sgmorph.design.training import (TRAINING_CODE_VERSION, Budget, TrainingJob, body_hash, execute_training, job_key,
-                                     training_digest)
+from sgmorph.design.training import (Budget, TrainingJob, body_hash, execute_training, job_key, training_digest,
+                                     training_record)
 from sgmorph.errors import VerifyError
 from sgmorph.jobs import Event, run_jobs
 from sgmorph.morphology import Family, Morphology, find_family
@@ -114,8 +114,7 @@ class VerifyPlan:
     def record(self) -> dict[str, Any]:
         """What the check's JSON says of its controls and trainings besides its statistics."""
         return {"controls_from": list(self.controls_from), "best_stored": [b.to_json() for b in self.best_stored],
-                "search": self.search, "training": {"digest": training_digest(self.budget, self.sac),
-                                                    "sac": asdict(self.sac), "code_version": TRAINING_CODE_VERSION}}
+                "search": self.search, "training": training_record(self.budget, self.sac)}
 
 
 Scorer = Callable[[Morphology, list[np.ndarray], dict[str, Any]], list[float]]
