@@ -7,17 +7,17 @@ A benchmark store (in the spirit of Design-Bench: fixed data, a fixed oracle) ho
 HalfCheetah graph:
 
 - **stored designs** (`--stored`, 4): uniform random designs, each trained from scratch with
-  verify's budget (sgmorph.design.verify.Budget: 8 episodes of 150 steps with 32 SAC updates
+  verify's budget (sgmorph.design.training.Budget: 8 episodes of 150 steps with 32 SAC updates
   after each, then 3 deterministic evaluation episodes). Their episodes (training and
   evaluation) are merged into `<out>/store`: the experience a lab has before it asks for
   advice, and the data a generalist is trained on.
 - **labelled designs**: the stored ones plus `--uniform` (4) uniform random designs and
   `--near` (4) near-data designs (within the trust radius of a random stored design, drawn as
-  the advisor's swarm start draws: sgmorph.design.advisor.swarm_start), each trained the same
+  verify's near-data controls are: sgmorph.design.region.near_stored), each trained the same
   way with its own job store. Their evaluation returns are the labels; they never enter the
   store's experience.
 
-Every training is a verify job (sgmorph.design.verify.train_and_evaluate), repeatable to the
+Every training is a verify job (sgmorph.design.training.train_and_evaluate), repeatable to the
 digit. The labels, with the early (first 40 steps) and late (after step 100) parts of the
 evaluation episodes and the discounted return from rest, are written to
 `<out>/labels.json` and committed as `bench/advice-labels/b<seed>.json`; `check` retrains and
@@ -36,9 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from sgmorph.design.advisor import swarm_start
-from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.verify import Budget, TrainingJob, execute_training
+from sgmorph.design.region import near_stored
+from sgmorph.design.training import Budget, TrainingJob, body_hash, execute_training
 from sgmorph.jobs import run_jobs
 from sgmorph.morphology import Morphology, design_id, load_family
 from sgmorph.outputs import write_text_atomic
@@ -63,14 +62,15 @@ def graph_rng(seed: int, morphology: Morphology, what: str) -> np.random.Generat
 
 def near_data(morphology: Morphology, stored: np.ndarray, count: int, seed: int) -> list[np.ndarray]:
     """`count` designs within the trust radius of a random stored design each, drawn as the
-    advisor's trust-region swarm starts (uniform noise of up to the radius per parameter)."""
+    advisor's trust-region swarm and verify's near-data controls are (sgmorph.design.region.
+    near_stored: uniform noise of up to the radius per parameter)."""
     rng = graph_rng(seed, morphology, "near-data")
-    pinned = PinnedSpace(morphology.design_space, {})
+    space = morphology.design_space
     out = []
     for _ in range(count):
-        centre = stored[rng.integers(len(stored))][None]
-        unit = swarm_start(pinned, centre, 1, TRUST_RADIUS, int(rng.integers(2**31)))
-        out.append(pinned.designs(unit)[0])
+        centre = space.normalise(stored[rng.integers(len(stored))][None])
+        unit = near_stored(centre, TRUST_RADIUS, np.random.default_rng(int(rng.integers(2**31))))
+        out.append(space.denormalise(unit)[0])
     return out
 
 
@@ -118,9 +118,10 @@ def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: i
     designs = plan(seed, stored, uniform, near)
     folder = out / "jobs"
     jobs = {}
+    family = load_family(FAMILY)
     for d in designs:
-        job = TrainingJob(str(folder), str(out / "store"), FAMILY, d["morphology"], tuple(d["design"]), TRAINING_SEED,
-                          budget)
+        job = TrainingJob(str(folder), str(out / "store"), FAMILY, d["morphology"],
+                          body_hash(family.morphology(d["morphology"])), tuple(d["design"]), TRAINING_SEED, budget)
         d["key"] = job.key
         jobs.setdefault(job.key, job)
     todo = [j for j in jobs.values() if not j.result_path.exists()]

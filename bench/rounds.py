@@ -6,7 +6,7 @@
 Each method starts from its own copy of a benchmark store (bench/labelled.py) and its
 generalist. A round of a learned method runs `sgmorph propose --advisor METHOD --top 7` (one
 design per graph), trains the 7 proposals from scratch with verify's budget (the benchmark's
-trainings: sgmorph.design.verify.train_and_evaluate, cached by design so methods that
+trainings: sgmorph.design.training.train_and_evaluate, cached by design so methods that
 propose the same design share it), and merges their episodes, training and evaluation ones,
 into the method's store, as `sgmorph verify --keep` does; their evaluation returns are then
 labels of the next round. Before rounds 2 and 3 the generalist goes on with
@@ -31,8 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from sgmorph.design.stats import compare_by_proposal
-from sgmorph.design.verify import Budget, TrainingJob, execute_training
+from sgmorph.design.training import Budget, TrainingJob, body_hash, execute_training
 from sgmorph.jobs import run_jobs
+from sgmorph.morphology import load_family
 from sgmorph.outputs import write_text_atomic
 from sgmorph.store import Store
 from sgmorph.store.merge import merge
@@ -53,8 +54,9 @@ def sgmorph(*args: str) -> Any:
 
 def train(jobs_folder: Path, store: Path, designs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
     """Each design ({morphology, design}) trained and evaluated once (cached): their results."""
-    jobs = [TrainingJob(str(jobs_folder), str(store), FAMILY, d["morphology"], tuple(d["design"]), TRAINING_SEED,
-                        Budget()) for d in designs]
+    family = load_family(FAMILY)
+    jobs = [TrainingJob(str(jobs_folder), str(store), FAMILY, d["morphology"], body_hash(family.morphology(d["morphology"])),
+                        tuple(d["design"]), TRAINING_SEED, Budget()) for d in designs]
     todo = {j.key: j for j in jobs if not j.result_path.exists()}
     jobs_folder.mkdir(parents=True, exist_ok=True)
     for event in run_jobs(list(todo.values()), execute_training, workers=workers):

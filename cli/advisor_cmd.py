@@ -62,7 +62,7 @@ def search_settings(scoring: dict[str, Any], seed: int, swarm: dict[str, Any] | 
                     pso_iters: int = DEFAULT_PSO_ITERS, min_episodes: int = DEFAULT_MIN_EVALUATIONS,
                     learned: dict[str, Any] | None = None) -> Any:
     """The SearchSettings of the options (a value outside a choice is a usage error)."""
-    from sgmorph.design.advisor import SearchSettings
+    from sgmorph.design.settings import SearchSettings
 
     given = {**scoring, **(swarm or {}), **(learned or {})}
     options.check_choice(given.get("advisor"), ADVISORS, "--advisor")
@@ -161,7 +161,8 @@ def calibration_line(calibration: dict[str, Any]) -> str:
             f"{rho(rank['spearman'], rank['spearman_interval'])} (95 % bootstrap); {calibration['note']}")
     verified = calibration.get("verify")
     if verified is None:
-        return line + "\nnot verified: `sgmorph verify` trains the proposals and random designs of their graphs to check"
+        return line + ("\nnot verified: no `sgmorph verify` of proposals of this generalist and search settings "
+                       "(it trains the proposals and controls of their graphs to check)")
     arms = verified.get("arms") or {"uniform": verified}  # a check recorded before arms: its one arm
     won = []
     for source, arm in arms.items():
@@ -169,7 +170,8 @@ def calibration_line(calibration: dict[str, Any]) -> str:
         ci = "" if low is None or high is None else f", 95 % CI {low:.0%}–{high:.0%}"
         ratio = "" if arm.get("ratio") is None else f", ratio {arm['ratio']:.2f}"
         won.append(f"{arm['wins']:g} of {arm['pairs']} pairs against {source} controls ({arm['win_rate']:.0%}{ci}{ratio})")
-    return line + f"\nverified ({verified['verify_id']}): proposals won " + "; ".join(won)
+    return line + (f"\nverified ({verified['verify_id']}, proposal set {verified.get('proposal_set')}, same search): "
+                   "proposals won " + "; ".join(won))
 
 
 FAR_CAPTION = ("! nearest stored design farther than {far} (RMS over parameters in [-1, 1] units, a quarter of each "
@@ -339,7 +341,7 @@ def register(app: typer.Typer) -> None:
 
 def _generalist_warnings(info: dict[str, Any], family: str) -> list[str]:
     """GeneralistInfo.warnings of a generalist described as JSON (score's rows carry it)."""
-    from sgmorph.design.advisor import GeneralistInfo
+    from sgmorph.design.records import GeneralistInfo
     from sgmorph.design.trust import Convergence
 
     c = info["convergence"]

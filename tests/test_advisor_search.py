@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgmorph.collect import RandomPolicy, collect
-from sgmorph.design.advisor import (SearchSettings, nearest_distance, optimise_pool, score_ties, swarm_start,
-                                    trust_penalty)
+from sgmorph.design.advisor import SearchSettings, optimise_pool
+from sgmorph.design.records import score_ties
+from sgmorph.design.region import nearest_distance, swarm_start, trust_penalty
 from sgmorph.design.objective import Objective
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import PSOSettings, pso_maximise
@@ -67,7 +68,27 @@ def test_swarm_starts_inside_the_region(scene):
     start = swarm_start(PinnedSpace(m.design_space, {}), m.design_space.denormalise(STORED), 20, 0.2, seed=0)
     d, _ = nearest_distance(m.design_space, m.design_space.denormalise(start), m.design_space.denormalise(STORED))
     assert start.shape == (20, 3) and np.all(d <= 0.2 + 1e-9)
+    np.testing.assert_allclose(start[:2], STORED, atol=1e-12)  # the stored designs themselves start the search
     assert trust_penalty(np.array([0.1, 0.3]), 0.2).tolist() == pytest.approx([0.0, 10.0])
+    assert trust_penalty(np.array([0.1, 0.3]), 0.2, scale=0.5).tolist() == pytest.approx([0.0, 5.0])
+
+
+class ScaledQ(KnownQ):
+    """KnownQ in other units: every Q value times 1,000."""
+
+    def critic(self, batch, action):
+        return 1000.0 * super().critic(batch, action)
+
+
+def test_the_trust_penalty_is_in_units_of_the_scores(scene):
+    """Scores in other units search alike: the penalty counts standard deviations of the scores."""
+    m, store, s0_global, s0_nodes = scene
+    s = SearchSettings(particles=24, pso_iters=30, trust_radius=0.1, precision="float32")
+    found = []
+    for q in (KnownQ(OPT), ScaledQ(OPT)):
+        (best,) = optimise_pool([Objective(q, m, s0_global, s0_nodes)], store, None, s)
+        found.append(m.design_space.normalise(best.design))
+    np.testing.assert_allclose(found[0], found[1], atol=1e-3)
 
 
 def test_reflective_boundaries_do_not_wrap_to_the_other_bound():
@@ -128,3 +149,18 @@ def test_convergence_of_the_paper_settings():
     """τ 0.01 and γ 0.975: ~12 % after 500 updates, 95 % after about 11,800."""
     assert critic_convergence(500, 0.01, 0.975) == pytest.approx(0.119, abs=0.001)
     assert 11_000 < updates_to_converge(0.01, 0.975) < 12_500
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.floats(0.01, 0.5))
+def test_near_data_designs_lie_within_the_radius_of_a_stored_design(seed, stored_count, radius):
+    """The near-data controls' draw: inside the bounds, each within `radius` of a stored design."""
+    from sgmorph.design.region import near_data_designs
+
+    space = load_family("halfcheetah").morphology("hc3b").design_space
+    rng = np.random.default_rng(seed)
+    stored = space.sample(stored_count, seed=rng)
+    designs = np.array(near_data_designs(space, stored, 6, radius, rng))
+    assert np.all(designs >= space.low - 1e-12) and np.all(designs <= space.high + 1e-12)
+    distance, _ = nearest_distance(space, designs, stored)
+    assert np.all(distance <= radius + 1e-9)

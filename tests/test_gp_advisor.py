@@ -20,7 +20,7 @@ from sgmorph.config import LearningConfig
 from sgmorph.design.gp import AUTO_LABELS, MIN_LABELS, auto_advisor, fit_labels, held_out_scores
 from sgmorph.design.learned import candidate_designs
 from sgmorph.design.pinning import PinnedSpace
-from sgmorph.design.verify import Budget, TrainingJob, train_and_evaluate
+from sgmorph.design.training import Budget, TrainingJob, body_hash, train_and_evaluate
 from sgmorph.measures import evaluation_return
 from sgmorph.morphology import load_family
 from sgmorph.rl.graph_sac import Generalist
@@ -123,7 +123,7 @@ def labelled(tmp_path_factory: pytest.TempPathFactory) -> Path:
         for k, design in enumerate(m.design_space.sample(4, seed=len(mid))):
             collect(store, m, design, episodes=2, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
             if k < 3:
-                jobs.append(TrainingJob(str(root.parent / "jobs"), str(root), "halfcheetah", mid,
+                jobs.append(TrainingJob(str(root.parent / "jobs"), str(root), "halfcheetah", mid, body_hash(m),
                                         tuple(float(v) for v in design), 0, BUDGET))
     torch.set_num_threads(1)
     for job in jobs:

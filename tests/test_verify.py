@@ -14,13 +14,25 @@ from typer.testing import CliRunner
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.measures import evaluation_return
 from sgmorph.store.provenance import EVALUATION, PURPOSE_SQL
-from sgmorph.design.verify import VERIFY_DIR, Budget, VerifyError, control_designs, job_key
-from sgmorph.morphology import load_family
+from sgmorph.config import SACConfig
+from sgmorph.design.controls import uniform_designs
+from sgmorph.design.training import Budget, body_hash, job_key, training_digest
+from sgmorph.design.checks import VERIFY_DIR
+from sgmorph.errors import VerifyError
+from sgmorph.morphology import Morphology, load_family
 from sgmorph.store import Store
 from sgmorph_cli.app import app
 
-TINY = ["--controls", "1", "--seeds", "0", "--episodes", "2", "--updates", "2", "--max-steps", "8",
+TINY = ["--controls", "1", "--controls-from", "uniform", "--seeds", "0", "--episodes", "2", "--updates", "2", "--max-steps", "8",
         "--eval-episodes", "2", "--workers", "1"]
+
+
+JOBS = Path(VERIFY_DIR) / "jobs" / training_digest(Budget(2, 2, 8, 2), SACConfig())
+"""The job folder of TINY's trainings, relative to the store."""
+
+
+def key(m: Morphology, design: list[float], seed: int = 0) -> str:
+    return job_key(m.family, m.id, body_hash(m), design, seed)
 
 
 def invoke(*args: str) -> tuple[int, str, str]:
@@ -28,21 +40,26 @@ def invoke(*args: str) -> tuple[int, str, str]:
     return result.exit_code, result.stdout, result.stderr
 
 
-@pytest.fixture(scope="module")
-def proposed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
-    """A store with episodes of hc2 and hc3b, a generalist trained on them, and a proposal set."""
-    root = tmp_path_factory.mktemp("verify") / "store"
+def build_proposed(root: Path, episodes: int, search: list[str]) -> list[dict]:
+    """Episodes of two designs of hc2 and one of hc3b, a generalist trained on them, and a
+    proposal set of both graphs searched with `search`; the proposal rows."""
     store = Store(root)
     fam = load_family("halfcheetah")
     for k, mid in enumerate(("hc2", "hc2", "hc3b")):
         m = fam.morphology(mid)
-        collect(store, m, "random", episodes=2, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
+        collect(store, m, "random", episodes=episodes, policy=RandomPolicy(m.dof, seed=k), seed=10 * k, max_steps=8)
     code, _, err = invoke("train-generalist", "--env", "halfcheetah", "--iterations", "3", "--store", str(root))
     assert code == 0, err
-    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--particles", "4", "--pso-iters", "2",
-                            "--start-states", "4", "--json", "--store", str(root))
+    code, out, err = invoke("propose", "--env", "halfcheetah", "--top", "2", "--json", "--store", str(root), *search)
     assert code == 0, err
-    return root, json.loads(out)
+    return json.loads(out)
+
+
+@pytest.fixture(scope="module")
+def proposed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
+    """A store with episodes of hc2 and hc3b, a generalist trained on them, and a proposal set."""
+    root = tmp_path_factory.mktemp("verify") / "store"
+    return root, build_proposed(root, 2, ["--particles", "4", "--pso-iters", "2", "--start-states", "4"])
 
 
 def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed):
@@ -73,9 +90,9 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
         if d["arm"] == "proposed":
             assert d["design"] == next(r["design"] for r in rows if r["morphology"] == d["morphology"])
         else:  # the control is the recorded seed's random design of the graph
-            assert d["design"] == pytest.approx(control_designs(m, 1, 0)[0].tolist())
+            assert d["design"] == pytest.approx(uniform_designs(m, 1, 0)[0].tolist())
         # the achieved value is the evaluation return of the stored deterministic episodes
-        job = Store(root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest() / job_key(m.id, d["design"], 0))
+        job = Store(root / JOBS / key(m, d["design"]))
         episodes = job.query(f'SELECT "return", num_steps, {PURPOSE_SQL} AS purpose FROM episodes')
         evaluation = [e for e in episodes if e["purpose"] == EVALUATION]
         training = [e for e in episodes if e["purpose"] != EVALUATION]
@@ -94,7 +111,7 @@ def test_verify_trains_proposals_and_controls_and_reports_the_contract(proposed)
 
 def test_a_rerun_trains_nothing_again_and_propose_shows_the_check(proposed):
     root, _ = proposed
-    jobs = root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest()
+    jobs = root / JOBS
     before = {p: p.stat().st_mtime_ns for p in jobs.glob("*.json")}
     code, out, err = invoke("verify", "--json", "--store", str(root), *TINY)
     assert code == 0, err
@@ -108,13 +125,13 @@ def test_a_rerun_trains_nothing_again_and_propose_shows_the_check(proposed):
 
 def test_a_killed_training_is_redone(proposed):
     root, rows = proposed
-    jobs = root / VERIFY_DIR / "jobs" / Budget(2, 2, 8, 2).digest()
-    key = job_key(rows[0]["morphology"], rows[0]["design"], 0)
-    (jobs / f"{key}.json").unlink()  # as if killed after its episodes, before its result
+    jobs = root / JOBS
+    name = key(load_family("halfcheetah").morphology(rows[0]["morphology"]), rows[0]["design"])
+    (jobs / f"{name}.json").unlink()  # as if killed after its episodes, before its result
     code, out, err = invoke("verify", "--json", "--store", str(root), *TINY)
     assert code == 0, err
-    assert (jobs / f"{key}.json").exists()
-    assert len(Store(jobs / key).query("SELECT * FROM episodes")) == 4  # redone from the start, not appended
+    assert (jobs / f"{name}.json").exists()
+    assert len(Store(jobs / name).query("SELECT * FROM episodes")) == 4  # redone from the start, not appended
 
 
 @pytest.mark.parametrize(("extra", "message"), [

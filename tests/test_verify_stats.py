@@ -170,7 +170,7 @@ def test_verify_results_gives_each_arm_its_statistics_and_one_rank_over_distinct
     """Three proposals (two of hc2 sharing their controls), a uniform and a near-data arm, two
     seeds: each arm is compared by proposal on its own pairs, the top level is the first arm's,
     and the rank counts every distinct scored design once."""
-    from sgmorph.design.verify import Budget, Entry, VerifyPlan, job_key, verify_results
+    from sgmorph.design.verify import Budget, Entry, VerifyPlan, verify_results
 
     def entry(arm, pair, graph, x, source):
         return Entry(arm, pair, graph, (x, x), x, source)
@@ -180,10 +180,11 @@ def test_verify_results_gives_each_arm_its_statistics_and_one_rank_over_distinct
         entries.append(entry("proposed", pair, graph, proposal, "proposal"))
         entries += [entry("control", pair, graph, 0.1, "uniform"), entry("control", pair, graph, 0.2, "uniform"),
                     entry("control", pair, graph, 0.5, "near-data")]
-    plan = VerifyPlan(str(tmp_path), "halfcheetah", "m", "p", tuple(entries), (0, 1), 2, 0, Budget())
+    plan = VerifyPlan(str(tmp_path), "halfcheetah", "m", "p", tuple(entries), (0, 1), 2, 0, Budget(),
+                      {"hc2": "body-hc2", "hc3": "body-hc3"})
     # achieved = the design's value, plus 0.01 for seed 1: proposals beat every uniform control,
     # and tie the near-data one of hc3 on seed 0 when it achieves 0.7 there
-    done = {job_key(e.morphology, e.design, s): {"achieved": (0.7 if e.morphology == "hc3" and e.source == "near-data"
+    done = {plan.key(e, s): {"achieved": (0.7 if e.morphology == "hc3" and e.source == "near-data"
                                                               and s == 0 else e.design[0]) + 0.01 * s}
             for e in entries for s in (0, 1)}
     result = verify_results(plan, done)

@@ -19,8 +19,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sgmorph.design.advisor import (Candidate, Progress, SearchSettings, data_support, optimise_pool, pinned_spaces,
-                                    swarm_start)
+from sgmorph.design.advisor import Progress, optimise_pool, pinned_spaces
+from sgmorph.design.records import Candidate
+from sgmorph.design.region import data_support, swarm_start
+from sgmorph.design.settings import SearchSettings
 from sgmorph.config import ADVISORS
 from sgmorph.design.gp import AUTO_LABELS, MIN_LABELS, auto_advisor, fit_labels
 from sgmorph.design.objective import Objective
