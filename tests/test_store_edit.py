@@ -133,7 +133,7 @@ def test_delete_lists_with_dry_run_then_moves_whole_batches_to_the_trash(mixed: 
     assert "removed 2 episodes" in out and all(len(line) <= 80 for line in table_lines(out))
     assert count(mixed) == info_episodes(mixed) == 5
     trash = sorted(p.relative_to(mixed.root / "trash") for p in (mixed.root / "trash").rglob("*.parquet"))
-    assert [p.parts[0] for p in trash] == ["episodes", "steps"]
+    assert [p.parts[0] for p in trash] == ["episodes", "morphologies", "steps"]  # the trash reads as a store
     assert len(Store(mixed.root).load_transitions("halfcheetah", "hc4", purpose=None)) == 12
     assert validate(Store(mixed.root)).ok
 

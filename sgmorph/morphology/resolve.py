@@ -14,6 +14,7 @@ one of its bodies.
 from __future__ import annotations
 
 import json
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -67,17 +68,28 @@ def find_family(name_or_path: str, store: FamilyStore | None = None) -> Family:
 
 
 def check_builtin(family: Family) -> None:
-    """SpecError if `family` takes a built-in family's name from another file and changes the
-    body of one of its morphology ids (it would be stored as the built-in robot)."""
+    """SpecError if `family` takes a built-in family's name from another file and is not the
+    built-in graph for graph: it adds, lacks or changes a graph (it would be stored as the
+    built-in robot, and the built-in would not know its graphs)."""
     path = builtin_path(family.name) if family.name in BUILTIN_FAMILIES else None
     if path is None or Path(family.source).resolve() == path.resolve():
         return
     shipped = {m.id: m for m in load_family_file(path).morphologies}
     for mine in family.morphologies:
-        if mine.id in shipped:
-            difference = identity_difference(shipped[mine.id].identity(), mine.identity())
-            if difference is not None:
-                raise SpecError(body_conflict(family.name, mine.id, difference, f"sgmorph's built-in {family.name}"))
+        if mine.id not in shipped:
+            raise SpecError(builtin_extended(family.name, family.source, f"adds the graph {mine.id!r}"))
+        difference = identity_difference(shipped[mine.id].identity(), mine.identity())
+        if difference is not None:
+            raise SpecError(body_conflict(family.name, mine.id, difference, f"sgmorph's built-in {family.name}"))
+    missing = sorted(set(shipped) - {m.id for m in family.morphologies})
+    if missing:
+        raise SpecError(builtin_extended(family.name, family.source, f"lacks the graph {missing[0]!r}"))
+
+
+def builtin_extended(name: str, where: str, change: str) -> str:
+    """The one-line refusal of a family that keeps a built-in's name but not its graphs."""
+    return (f"{where}: family {name!r} {change} of sgmorph's built-in {name}; a family that adds, "
+            "removes or changes graphs needs a new name (\"name\" in its file)")
 
 
 def stored_identity(row: dict[str, Any]) -> dict[str, Any] | None:
@@ -155,12 +167,36 @@ def row_difference(old: dict[str, Any], new: dict[str, Any]) -> tuple[str, Any, 
 
 
 def check_stored(family: Family, rows: list[dict[str, Any]], root: str) -> None:
-    """SpecError if a body of `family` differs from the one the store holds under its id
-    (what a store refuses to mix, see Store.write_episodes), naming the first field that differs."""
+    """SpecError if a body of `family` differs from the one the store holds under its id (what
+    a store refuses to mix, see Store.write_episodes), or from a graph of a family spec the
+    store holds under its name (graphs without episodes too: the store keeps one spec per
+    family), naming the first field that differs."""
+    mine = {m.id: m for m in family.morphologies}
     for row in rows:
-        mine = next((m for m in family.morphologies if m.id == row["morphology"]), None)
-        if mine is None:
-            continue
-        difference = body_difference(row, mine)
-        if difference is not None:
-            raise SpecError(body_conflict(family.name, mine.id, difference, f"the store {root}"))
+        if row["morphology"] in mine:
+            difference = body_difference(row, mine[row["morphology"]])
+            if difference is not None:
+                raise SpecError(body_conflict(family.name, row["morphology"], difference, f"the store {root}"))
+        for graph, identity in spec_identities(row.get("spec")).items():
+            if graph in mine:
+                difference = identity_difference(identity, mine[graph].identity())
+                if difference is not None:
+                    raise SpecError(body_conflict(family.name, graph, difference, f"the store {root}"))
+
+
+def spec_identities(spec_json: Any) -> dict[str, dict[str, Any]]:
+    """{graph id: identity} of every graph of the family spec a morphologies row's `spec` JSON
+    carries ({} for a row without one, or one this sgmorph cannot read)."""
+    return dict(_spec_identities(spec_json)) if isinstance(spec_json, str) else {}
+
+
+@lru_cache(maxsize=256)
+def _spec_identities(spec_json: str) -> tuple[tuple[str, dict[str, Any]], ...]:
+    try:
+        family_spec = json.loads(spec_json).get("family_spec")
+        if not family_spec:
+            return ()
+        family = family_from_spec(family_spec, "stored family")
+    except (ValueError, AttributeError, SpecError, UnknownMorphologyError):
+        return ()
+    return tuple((m.id, m.identity()) for m in family.morphologies)

@@ -1,23 +1,28 @@
 """`store delete --where SQL` and `store empty-trash`: remove episodes from a store without
 losing them by mistake (docs/store.md, "Removing episodes").
 
-The episodes chosen by a WHERE clause over the `episodes` view leave the store in one of two
-ways, each atomic for readers:
+A delete is all or nothing, for readers and after a kill (sgmorph.store.deletions). It plans
+every step before making one: which batch files leave whole, which are rewritten without the
+chosen episodes, where each removed file goes in `<store>/trash/<its path in the store>` (a
+name taken there by other bytes refuses the delete, nothing written). Then:
 
-- a batch file all of whose episodes are chosen is moved, episodes file first (which
-  uncommits the batch), then its steps file, to `<store>/trash/<its path in the store>`;
-- a batch file with some episodes chosen is rewritten without them as a compacted pair of
-  files that supersedes it (its steps file, then its episodes file, whose rename commits the
-  replacement), after which the old pair is moved to the trash.
+1. the plan is written as a pending delete record;
+2. each batch file with some episodes chosen is rewritten without them as a compacted pair
+   that supersedes it, not committed while the record is pending;
+3. the record is committed by one rename: every chosen batch is gone and every rewrite is
+   there, at once;
+4. the removed files (and the morphologies file of a morphology left without episodes, so
+   that its family spec goes with them) are moved to the trash.
 
-Nothing is deleted for good until `empty_trash`. The views, `validate` and training read only
-the table folders, so they no longer see the removed episodes.
+Nothing is deleted for good until `empty_trash`; the records stay, so that merging a store
+that still holds a deleted batch does not bring it back.
 """
 
 from __future__ import annotations
 
 import json
 import shutil
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,13 +31,15 @@ import numpy as np
 import pyarrow as pa
 
 from sgmorph.errors import StoreError
+from sgmorph.store.deletions import TRASH, commit, finish, trash_collision, trash_path, to_trash, write_pending
 from sgmorph.store.files import (
     FILE_RE,
+    META_DELETION,
     META_STEPS_SHA256,
     META_SUPERSEDES,
+    copy_file_atomic,
     file_name,
     file_sha256,
-    move_to,
     new_batch_id,
     read_parquet,
     supersedes,
@@ -44,9 +51,6 @@ from sgmorph.store.files import (
 from sgmorph.store.listing import Partition, list_store
 from sgmorph.store.schema import table_schema
 from sgmorph.store.store import Store
-
-TRASH = "trash"
-"""`store delete` moves removed files to <root>/trash/<their path in the store>."""
 
 
 @dataclass
@@ -81,8 +85,9 @@ def chosen_episodes(store: Store, where: str) -> list[dict[str, Any]]:
         raise StoreError(f"store delete --where {where!r}: {exc}") from None
 
 
-def _rewrite(part: Partition, i: int, keep: np.ndarray, dof: int) -> str:
-    """Write the kept episodes of batch file i of `part` as a compacted pair that supersedes it."""
+def _rewrite(part: Partition, i: int, keep: np.ndarray, dof: int, batch: str, delete_id: str) -> None:
+    """Write the kept episodes of batch file i of `part` as the compacted pair `batch` that
+    supersedes it, marked as a rewrite of delete `delete_id`."""
     meta = read_parquet(part.episodes[i]).cast(table_schema("episodes").arrow_schema())
     steps = read_parquet(part.steps[i]).cast(table_schema("steps").arrow_schema(dof))
     lengths = meta["num_steps"].to_numpy()
@@ -90,56 +95,98 @@ def _rewrite(part: Partition, i: int, keep: np.ndarray, dof: int) -> str:
     gone = {part.batches[i]}
     if FILE_RE.match(part.episodes[i].name)["compacted"]:  # type: ignore[index]
         gone.update(supersedes(part.episodes[i]))
-    name = file_name(new_batch_id(), table_schema("steps").major, compacted=True)
-    steps_path = part.steps[i].parent / name
-    write_parquet_atomic(steps_path, steps)
-    write_parquet_atomic(part.episodes[i].parent / name, meta, {META_SUPERSEDES: json.dumps(sorted(gone)).encode(),
-                                                               META_STEPS_SHA256: file_sha256(steps_path).encode()})
-    return str(part.episodes[i].parent / name)
+    steps_path, episodes_path = _rewritten(part, i, batch)
+    write_parquet_atomic(steps_path, steps, {META_DELETION: delete_id.encode()})
+    write_parquet_atomic(episodes_path, meta, {META_SUPERSEDES: json.dumps(sorted(gone)).encode(),
+                                               META_STEPS_SHA256: file_sha256(steps_path).encode(),
+                                               META_DELETION: delete_id.encode()})
 
 
-def _to_trash(root: Path, path: Path) -> str:
-    dest = root / TRASH / path.relative_to(root)
-    move_to(path, dest)
-    return f"{path} -> {dest}"
+def _rewritten(part: Partition, i: int, batch: str) -> tuple[Path, Path]:
+    """(steps file, episodes file) of the rewrite `batch` of batch file i of `part`."""
+    name = file_name(batch, table_schema("steps").major, compacted=True)
+    return part.steps[i].parent / name, part.episodes[i].parent / name
+
+
+@dataclass
+class _Plan:
+    """Every change of one delete, decided before the first is made."""
+
+    batches: dict[str, dict[str, Any]] = field(default_factory=dict)
+    files: list[Path] = field(default_factory=list)
+    """Files to move to the trash, each batch's episodes file before its steps file."""
+    rewrites: list[tuple[Partition, int, np.ndarray, int, str]] = field(default_factory=list)
+    """(partition, batch file, episodes kept, dof, batch id of the rewrite)."""
+    copies: list[Path] = field(default_factory=list)
+    """Morphologies files copied into the trash, so that it reads as a store."""
+
+
+def _plan(root: Path, chosen: set[str]) -> _Plan:
+    """The plan of removing the episodes `chosen` (StoreError for a trash name taken by other
+    bytes; DamagedFileError for a damaged batch file, so that no rewrite carries damage on)."""
+    plan = _Plan()
+    listing = list_store(root)
+    for key in sorted(listing.partitions):
+        part = listing.partitions[key]
+        hits = []
+        for i, path in enumerate(part.episodes):
+            ids = read_parquet(path, ["episode_id"])["episode_id"].to_pylist()
+            mask = np.array([e in chosen for e in ids], dtype=bool)
+            if mask.any():
+                hits.append((i, mask))
+        if not hits:
+            continue
+        dof = int(read_parquet(part.morphology_files[0])["dof"][0].as_py())
+        for i, mask in hits:
+            verify_file(part.episodes[i])
+            verify_steps(part.episodes[i], part.steps[i])
+            rewrite = None if mask.all() else new_batch_id()
+            plan.batches[part.batches[i]] = {"episodes_sha256": file_sha256(part.episodes[i]), "rewritten_as": rewrite}
+            if rewrite is not None:
+                plan.rewrites.append((part, i, ~mask, dof, rewrite))
+            elif FILE_RE.match(part.episodes[i].name)["compacted"]:  # type: ignore[index]
+                # files it superseded that a crash left behind would be seen again without it
+                replaced = set(supersedes(part.episodes[i]))
+                for path in listing.superseded:
+                    m = FILE_RE.match(path.name)
+                    if m and m["batch"] in replaced and path.parent in (part.episodes[i].parent, part.steps[i].parent):
+                        plan.files.append(path)
+            plan.files += [part.episodes[i], part.steps[i]]
+        emptied = len(hits) == len(part.batches) and all(mask.all() for _, mask in hits)
+        (plan.files if emptied else plan.copies).extend(part.morphology_files)
+    problems = [p for p in (trash_collision(root, path) for path in plan.files) if p]
+    if problems:
+        raise StoreError(f"{problems[0]}; nothing was deleted (move that file out of the trash, or empty the trash)")
+    return plan
 
 
 def delete(store: Store, where: str, dry_run: bool = False) -> DeleteReport:
-    """Remove the episodes `where` chooses, as the module docstring says (`dry_run`: list them and
-    change nothing). The batch files it touches are checked first (DamagedFileError: run
-    `store validate --fix`), so that no rewrite carries damage on. StoreError if there is no store."""
+    """Remove the episodes `where` chooses, all or nothing, as the module docstring says
+    (`dry_run`: list them and change nothing). StoreError, with nothing changed, if there is no
+    store, a damaged batch file would be rewritten (run `store validate --fix`) or a trash name
+    is taken by other bytes."""
     store.check_exists()
     report = DeleteReport(where, dry_run, chosen_episodes(store, where))
     if dry_run or not report.episodes:
         return report
-    chosen = {e["episode_id"] for e in report.episodes}
-    with writers_lock(store.root, exclusive=True):  # no compaction or second delete in between
-        listing = list_store(store.root)
-        for key in sorted(listing.partitions):
-            part = listing.partitions[key]
-            hits = []
-            for i, path in enumerate(part.episodes):
-                ids = read_parquet(path, ["episode_id"])["episode_id"].to_pylist()
-                mask = np.array([e in chosen for e in ids], dtype=bool)
-                if mask.any():
-                    hits.append((i, mask))
-            if not hits:
-                continue
-            dof = int(read_parquet(part.morphology_files[0])["dof"][0].as_py())
-            for i, mask in hits:
-                verify_file(part.episodes[i])
-                verify_steps(part.episodes[i], part.steps[i])
-                if not mask.all():
-                    report.rewritten.append(_rewrite(part, i, ~mask, dof))
-                elif FILE_RE.match(part.episodes[i].name)["compacted"]:  # type: ignore[index]
-                    # files it superseded that a crash left behind would be seen again without it
-                    replaced = set(supersedes(part.episodes[i]))
-                    for path in listing.superseded:
-                        m = FILE_RE.match(path.name)
-                        if m and m["batch"] in replaced and path.parent in (part.episodes[i].parent, part.steps[i].parent):
-                            report.moved.append(_to_trash(store.root, path))
-                report.moved.append(_to_trash(store.root, part.episodes[i]))
-                report.moved.append(_to_trash(store.root, part.steps[i]))
+    root = store.root
+    with writers_lock(root, exclusive=True):  # no compaction or second delete in between
+        finish(root)
+        plan = _plan(root, {e["episode_id"] for e in report.episodes})
+        delete_id = new_batch_id()
+        added = [p for part, i, _, _, batch in plan.rewrites for p in reversed(_rewritten(part, i, batch))]
+        pending = write_pending(root, delete_id, {
+            "where": where, "created_at": time.time_ns(), "batches": plan.batches,
+            "files": [str(p.relative_to(root)) for p in plan.files], "added": [str(p.relative_to(root)) for p in added]})
+        for path in plan.copies:
+            if not trash_path(root, path).exists():
+                copy_file_atomic(path, trash_path(root, path))
+        for part, i, keep, dof, batch in plan.rewrites:
+            _rewrite(part, i, keep, dof, batch, delete_id)
+            report.rewritten.append(str(_rewritten(part, i, batch)[1]))
+        commit(pending)
+        for path in plan.files:
+            report.moved.append(to_trash(root, path))
     store.refresh()
     return report
 

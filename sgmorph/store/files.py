@@ -39,6 +39,8 @@ META_CHECKSUMS = b"sgmorph.page_checksums"
 """Footer key of files written with a CRC-32 on every page (files of older sgmorph versions have none)."""
 META_STEPS_SHA256 = b"sgmorph.steps_sha256"
 """Footer key of an episodes file: the sha256 of its batch's steps file (written just before it)."""
+META_DELETION = b"sgmorph.deletion"
+"""Footer key of a file a delete rewrote: the delete's id (not committed while the delete is pending)."""
 HINT = "check the store with `sgmorph store validate`"
 TMP_PREFIX = ".tmp-"
 TMP_SUFFIX = ".partial"
@@ -277,8 +279,12 @@ def first_line(exc: Exception) -> str:
     return lines[0].strip() if lines else type(exc).__name__
 
 
+def footer(path: Path) -> dict[bytes, bytes]:
+    """The key-value metadata of a store file's Parquet footer."""
+    with open_parquet(path) as pf:
+        return dict(pf.schema_arrow.metadata or {})
+
+
 def supersedes(path: Path) -> list[str]:
     """Batches a compacted file replaces (read from its footer)."""
-    with open_parquet(path) as pf:
-        meta = pf.schema_arrow.metadata or {}
-    return json.loads(meta.get(META_SUPERSEDES, b"[]"))
+    return json.loads(footer(path).get(META_SUPERSEDES, b"[]"))

@@ -4,18 +4,22 @@ Rules (docs/store.md): a batch is committed when its episodes file exists; its s
 file was renamed into place before it. A batch named in the footer of a compacted
 episodes file of the same partition is superseded. Everything else under a table folder
 is a leftover of an interrupted write (ignored by readers) or an unknown file.
+A batch named in a committed delete record (sgmorph.store.deletions) is deleted wherever its
+files still are; a file rewritten by a delete that is still pending is not committed.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from sgmorph.errors import StoreError
-from sgmorph.store.files import FILE_RE, is_temporary, parse_partition, supersedes
+from sgmorph.store.deletions import read_deletions
+from sgmorph.store.files import FILE_RE, META_DELETION, META_SUPERSEDES, footer, is_temporary, parse_partition
 from sgmorph.store.schema import FLAT_TABLES, table_schema
 
 MORPH_RE = re.compile(r"^m(?P<hash>[0-9a-f]{16})-v(?P<major>\d+)\.parquet$")
@@ -44,6 +48,8 @@ class Listing:
     superseded: list[Path]
     unknown: list[Path]
     missing_steps: list[Path]
+    deleted: list[Path] = field(default_factory=list)
+    """Files of batches a committed delete removed, not yet moved to the trash."""
     verified: set[Path] = field(default_factory=set)
     """Files whose page checksums a query has checked (catalog.verify_views)."""
 
@@ -122,16 +128,27 @@ def _list_once(root: Path) -> Listing:
     episodes = _scan_partitioned(root, "episodes", leftovers, unknown)
     steps = _scan_partitioned(root, "steps", leftovers, unknown)
     morphs = _scan_partitioned(root, "morphologies", leftovers, unknown)
+    deletions = read_deletions(root)
+    deleted: list[Path] = []
     partitions: dict[Key, Partition] = {}
     for key in sorted(set(episodes) | set(steps) | set(morphs)):
         ep, st = episodes.get(key, {}), steps.get(key, {})
         gone: set[str] = set()
-        for path in ep.values():
-            if FILE_RE.match(path.name)["compacted"]:  # type: ignore[index]
-                gone.update(supersedes(path))
+        uncommitted: set[str] = set()  # rewritten by a delete still pending
+        for batch, path in ep.items():
+            if FILE_RE.match(path.name)["compacted"] and batch not in deletions.batches:  # type: ignore[index]
+                meta = footer(path)
+                if meta.get(META_DELETION, b"").decode() in deletions.pending:
+                    uncommitted.add(batch)
+                else:
+                    gone.update(json.loads(meta.get(META_SUPERSEDES, b"[]")))
         part = Partition(key[0], key[1], morphology_files=list(morphs.get(key, {}).values()))
         for batch, path in ep.items():
-            if batch in gone:
+            if batch in uncommitted:
+                leftovers.append(path)
+            elif batch in deletions.batches:
+                deleted.append(path)
+            elif batch in gone:
                 superseded.append(path)
             elif batch not in st:
                 missing.append(path)
@@ -140,10 +157,12 @@ def _list_once(root: Path) -> Listing:
                 part.episodes.append(path)
                 part.steps.append(st[batch])
         for batch, path in st.items():
-            if batch in gone:
+            if batch in deletions.batches:
+                deleted.append(path)
+            elif batch in gone:
                 superseded.append(path)
-            elif batch not in ep:
-                leftovers.append(path)  # steps of a batch whose episodes file never came
+            elif batch not in ep or batch in uncommitted:
+                leftovers.append(path)  # steps of a batch whose episodes file never came (or is not committed)
         partitions[key] = part
     return Listing(
         root,
@@ -153,6 +172,7 @@ def _list_once(root: Path) -> Listing:
         superseded,
         unknown,
         missing,
+        deleted,
     )
 
 

@@ -39,8 +39,10 @@ from sgmorph.store.files import (
     write_parquet_atomic,
     writers_lock,
 )
+from sgmorph.store.deletions import DELETIONS, PENDING, finish, read_deletions, to_trash
 from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.store.schema import FLAT_TABLES, check_table, table_schema
+from sgmorph.store.specs import Source, morphology_rows, spec_problems
 from sgmorph.store.store import Store
 
 COMPACT_TARGET_ROWS = 2_000_000
@@ -154,12 +156,19 @@ def _check_partition(part: Partition, report: Report, seen_ids: set[str]) -> Non
 
 
 def _remove_leftovers(store: Store, report: Report) -> None:
-    """Delete leftovers, holding the writers lock exclusively so no live writer's files go."""
+    """Delete leftovers (finishing or rolling back what killed deletes left, sgmorph.store.deletions)
+    and move morphologies files no committed episode uses to the trash (a family spec that
+    nothing was collected with), holding the writers lock exclusively so no live writer's
+    files go."""
     with writers_lock(store.root, exclusive=True):
+        report.removed += finish(store.root)
         listing = list_store(store.root)
         for path in listing.superseded + listing.leftovers:
             path.unlink(missing_ok=True)
             report.removed.append(str(path))
+        for part in listing.partitions.values():
+            if not part.batches:
+                report.removed += [to_trash(store.root, path) for path in part.morphology_files]
     store.refresh()
 
 
@@ -237,7 +246,10 @@ def _check(store: Store, env: str | None = None) -> Report:
         report.notes.append(f"{report.unchecked} files were written without page checksums (by an older sgmorph): "
                             "damage inside them cannot be detected")
     _check_bodies(listing, report, env)
-    report.leftovers = [str(p) for p in listing.leftovers + listing.superseded]
+    report.problems += spec_problems([Source(str(path), f"the morphologies file {path}", [row])
+                                      for path, row in morphology_rows(listing)])
+    report.leftovers = [str(p) for p in listing.leftovers + listing.superseded + listing.deleted]
+    report.leftovers += [str(store.root / DELETIONS / f"{i}{PENDING}") for i in sorted(read_deletions(store.root).pending)]
     return report
 
 
@@ -284,7 +296,7 @@ def validate(store: Store, fix: bool = False, strict: bool = False, env: str | N
             if not report.damaged:
                 break
         report.quarantined = quarantined
-    if fix and report.leftovers:
+    if fix:
         _remove_leftovers(store, report)
         report.leftovers = []
     if strict:  # each leftover is reported once: as a problem

@@ -29,8 +29,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from sgmorph.errors import StoreError
-from sgmorph.morphology.graph import body_conflict
-from sgmorph.morphology.resolve import row_difference
 from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
 from sgmorph.store.files import (
     FILE_RE,
@@ -46,6 +44,7 @@ from sgmorph.store.files import (
 )
 from sgmorph.store.listing import Key, Listing, list_store
 from sgmorph.store.schema import FLAT_TABLES
+from sgmorph.store.specs import listing_source, spec_problems
 from sgmorph.store.store import Store
 
 
@@ -95,31 +94,13 @@ def _verify(store: Store) -> Listing:
     return listing
 
 
-def _body_row(listing: Listing, key: Key) -> dict[str, Any] | None:
-    part = listing.partitions.get(key)
-    if part is None or not part.morphology_files:
-        return None
-    return {**read_parquet(part.morphology_files[0]).to_pylist()[0], "family": key[0], "morphology": key[1]}
-
-
 def _check_bodies(dst: Listing, sources: list[Listing]) -> None:
-    """StoreError (the message of a refused write) if two stores hold different bodies under one id."""
-    bodies: dict[Key, tuple[dict[str, Any], str]] = {}
-    for key in dst.partitions:
-        row = _body_row(dst, key)
-        if row is not None:
-            bodies[key] = (row, f"the store {dst.root}")
-    for listing in sources:
-        for key, part in sorted(listing.partitions.items()):
-            row = _body_row(listing, key) if part.batches or part.morphology_files else None
-            if row is None:
-                continue
-            if key in bodies:
-                difference = row_difference(bodies[key][0], row)
-                if difference is not None:
-                    raise StoreError(f"{listing.root}: " + body_conflict(key[0], key[1], difference, bodies[key][1]))
-            else:
-                bodies[key] = (row, f"the store {listing.root}")
+    """StoreError (the message of a refused write) if two stores, or a store and a built-in
+    family, vouch for different bodies under one id: their morphologies and every graph of
+    the family specs they carry (sgmorph.store.specs)."""
+    problems = spec_problems([listing_source(dst), *(listing_source(s) for s in sources)])
+    if problems:
+        raise StoreError(problems[0])
 
 
 def _same(a: Path, b: Path) -> bool:
