@@ -168,14 +168,15 @@ def register(app: typer.Typer) -> None:
     def merge_cmd(
         sources: list[Path] = typer.Argument(..., help="Stores to merge into --store (other runs, machines, collaborators)."),
         store: Path = options.StoreOption,
+        include_deleted: bool = typer.Option(False, "--include-deleted", help="Bring back batches --store deleted (store delete) that a source still holds; by default they stay deleted."),
         json_out: bool = options.JsonOption,
     ) -> None:
-        """Copy the episodes and registered models of SRC... into --store; what it holds already is skipped."""
+        """Copy the episodes and registered models of SRC... into --store; what it holds already, or deleted, is skipped."""
         from sgmorph.store.merge import merge
 
         roots = [options.store_path(src) for src in sources]
         report = errors.run(lambda: merge([Store(r, must_exist=True) for r in roots],
-                                          Store(options.store_path(store, write=True))))
+                                          Store(options.store_path(store, write=True)), include_deleted))
         if json_out:
             output.print_json(report.as_dict())
             return
@@ -183,7 +184,10 @@ def register(app: typer.Typer) -> None:
             f"merged {len(roots)} store{'s' if len(roots) != 1 else ''} into {options.store_path(store)}: "
             f"{report.batches} batches ({report.episodes} episodes, {report.steps} steps), {report.models} models, "
             f"{report.proposals} proposal files copied; {report.skipped_batches} batches, {report.skipped_models} "
-            f"models and {report.skipped_proposals} proposal files it held already", highlight=False, soft_wrap=True)
+            f"models and {report.skipped_proposals} proposal files it held already; {report.skipped_deleted} batches "
+            f"it deleted left out" + (f", {report.restored} brought back" if include_deleted else "")
+            + ("" if include_deleted or not report.skipped_deleted else " (--include-deleted brings them back)"),
+            highlight=False, soft_wrap=True)
 
     @store_app.command("delete")
     def delete_cmd(

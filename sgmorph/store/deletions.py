@@ -60,7 +60,8 @@ def read_deletions(root: Path) -> Deletions:
 
 def read_record(path: Path) -> dict[str, Any]:
     """One delete record: {"where", "batches": {batch: {"episodes_sha256", "rewritten_as"}},
-    "files": [paths in the store to move to the trash], "added": [paths of rewritten files]}."""
+    "files": [paths in the store to move to the trash], "added": [paths of rewritten files],
+    "discard": [paths of retired rewrites, to remove]} (paths relative to the store root)."""
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
         if not isinstance(record.get("batches"), dict) or not isinstance(record.get("files"), list):
@@ -129,9 +130,14 @@ def finish(root: Path) -> list[str]:
         return done
     for path in sorted(folder.iterdir()):
         if path.name.endswith(COMMITTED):
-            for rel in read_record(path)["files"]:
+            record = read_record(path)
+            for rel in record["files"]:
                 if (root / rel).is_file():
                     done.append(to_trash(root, root / rel))
+            for rel in record.get("discard", []):
+                if (root / rel).is_file():
+                    (root / rel).unlink()
+                    done.append(f"removed {root / rel}")
         elif path.name.endswith(PENDING):
             for rel in read_record(path).get("added", []):
                 if (root / rel).exists():
@@ -140,3 +146,27 @@ def finish(root: Path) -> list[str]:
             path.unlink()
             done.append(f"removed {path}")
     return done
+
+
+def bring_back(root: Path, path: Path, batches: dict[str, list[Path]], retire: dict[str, list[Path]]) -> None:
+    """Take `batches` (each with its files in the store, copied back already) out of the
+    committed record at `path`, and put the rewrites in `retire` (a partly deleted batch brought
+    back replaces the rewrite that kept the rest of it) in, their files to be removed (a copy
+    of part of that batch; in the trash it would hide it): one atomic replace, so that readers
+    see the batch or the rewrite, never both."""
+    record = read_record(path)
+    keep = {str(p.relative_to(root)) for files in batches.values() for p in files}
+    for batch in batches:
+        record["batches"].pop(batch, None)
+    record["files"] = [rel for rel in record["files"] if rel not in keep]
+    for batch, files in retire.items():
+        record["batches"][batch] = {"episodes_sha256": file_sha256(files[0]), "rewritten_as": None, "retired": True}
+        record["discard"] = record.get("discard", []) + [str(p.relative_to(root)) for p in files]
+    rewrite_record(path, record)
+
+
+def deleted_entry(path: Path, batch: str) -> dict[str, Any]:
+    """What the record at `path` says of `batch`: "rewritten_as", the batch that holds the
+    episodes the delete kept (None: removed whole); "retired": a rewrite that a batch brought
+    back replaced (never brought back itself: it would hide that batch)."""
+    return dict(read_record(path)["batches"].get(batch, {}))

@@ -30,6 +30,7 @@ from typing import Any, Sequence
 
 from sgmorph.errors import StoreError
 from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
+from sgmorph.store.deletions import bring_back, deleted_entry, read_deletions
 from sgmorph.store.files import (
     FILE_RE,
     copy_file_atomic,
@@ -42,7 +43,7 @@ from sgmorph.store.files import (
     verify_steps,
     writers_lock,
 )
-from sgmorph.store.listing import Key, Listing, list_store
+from sgmorph.store.listing import Key, Listing, Partition, list_store
 from sgmorph.store.schema import FLAT_TABLES
 from sgmorph.store.specs import listing_source, spec_problems
 from sgmorph.store.store import Store
@@ -62,6 +63,10 @@ class MergeReport:
     skipped_batches: int = 0
     skipped_models: int = 0
     skipped_proposals: int = 0
+    skipped_deleted: int = 0
+    """Batches DST deleted (its delete records name them), left out unless include_deleted."""
+    restored: int = 0
+    """Batches DST deleted that include_deleted brought back."""
 
     def as_dict(self) -> dict[str, Any]:
         return {"ok": True, **asdict(self)}
@@ -155,8 +160,38 @@ def _held_batches(listing: Listing) -> dict[Key, set[str]]:
     return held
 
 
-def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], report: MergeReport) -> None:
-    root = dst.root
+@dataclass
+class _Dst:
+    """What merge reads of DST before copying into it."""
+
+    store: Store
+    listing: Listing
+    held: dict[Key, set[str]]
+    deleted: dict[str, Path]
+    include_deleted: bool
+
+
+def _restorable(dst: _Dst, key: Key, batch: str) -> dict[str, list[Path]] | None:
+    """If `include_deleted` brings back the deleted `batch` (one removed whole, or one partly
+    removed whose rewrite is still a live batch of DST): the rewrite it retires, with its
+    episodes and steps files ({} for none). Else None."""
+    if not dst.include_deleted:
+        return None
+    entry = deleted_entry(dst.deleted[batch], batch)
+    rewrite = entry.get("rewritten_as")
+    if entry.get("retired"):
+        return None
+    if rewrite is None:
+        return {}
+    part = dst.listing.partitions.get(key)
+    if part is None or rewrite not in part.batches:
+        return None  # the rest of it was deleted or compacted since
+    i = part.batches.index(rewrite)
+    return {rewrite: [part.episodes[i], part.steps[i]]}
+
+
+def _merge_source(listing: Listing, dst: _Dst, report: MergeReport) -> None:
+    root = dst.store.root
     for key in sorted(listing.partitions):
         part = listing.partitions[key]
         if not part.batches:
@@ -166,13 +201,25 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
         if not (morph_dir.is_dir() and any(morph_dir.glob("m*-v*.parquet"))):
             copy_file_atomic(part.morphology_files[0], morph_dir / part.morphology_files[0].name)
             report.morphologies += 1
-        mine = held.setdefault(key, set())
-        todo = []
+        mine = dst.held.setdefault(key, set())
+        todo: list[tuple[str, Path, Path, Path]] = []
+        restore: dict[str, dict[str, list[Path]]] = {}
         for batch, episodes, steps in zip(part.batches, part.episodes, part.steps):
             dest = root / "episodes" / rel / episodes.name
             compacted = FILE_RE.match(episodes.name)["compacted"]  # type: ignore[index]
             replaced = set(supersedes(episodes)) if compacted else set()
-            if dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
+            if batch in dst.deleted:
+                back = _restorable(dst, key, batch)
+                if back is None:
+                    report.skipped_deleted += 1
+                else:
+                    restore[batch] = back
+                    if not dest.exists():
+                        todo.append((batch, episodes, steps, dest))
+            elif replaced & set(dst.deleted):
+                raise StoreError(f"{episodes}: this compacted file holds batches the store {root} deleted "
+                                 f"({sorted(replaced & set(dst.deleted))[0]}); delete them from the source first")
+            elif dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
                 if not _same(episodes, dest):
                     raise StoreError(f"{dest}: exists with other content than {episodes}; the stores cannot be merged")
                 report.skipped_batches += 1
@@ -182,10 +229,10 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
                 raise StoreError(f"{episodes}: this compacted file holds batches the store {root} holds already "
                                  f"({sorted(replaced & mine)[0]}); merge the store before compacting it")
             else:
-                todo.append((episodes, steps, dest))
+                todo.append((batch, episodes, steps, dest))
             mine.update({batch, *replaced})
         steps_pairs = []
-        for _, steps, _ in todo:  # a steps file is there already after a killed merge
+        for _, _, steps, _ in todo:  # a steps file is there already after a killed merge
             target = root / "steps" / rel / steps.name
             if target.exists():
                 if not _same(steps, target):
@@ -193,12 +240,11 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
             else:
                 steps_pairs.append((steps, target))
         copy_files_atomic(steps_pairs)  # every steps file first, in parallel: none is committed yet
-        for episodes, _, dest in todo:
-            copy_file_atomic(episodes, dest)  # commits the batch
-            table = read_parquet(episodes, ["num_steps"])
-            report.batches += 1
-            report.episodes += table.num_rows
-            report.steps += int(sum(table["num_steps"].to_pylist()))
+        for batch, episodes, _, dest in todo:
+            copy_file_atomic(episodes, dest)  # commits the batch (a deleted one: once out of its record)
+            if batch not in restore:
+                _count(report, episodes)
+        _bring_back(dst, part, rel, restore, report)
     for table, counted, skipped in (("models", "models", "skipped_models"),
                                     ("proposals", "proposals", "skipped_proposals")):
         for path in listing.files(table):
@@ -211,7 +257,33 @@ def _merge_source(listing: Listing, dst: Store, held: dict[Key, set[str]], repor
             setattr(report, counted if copied else skipped, getattr(report, counted if copied else skipped) + 1)
 
 
-def merge(sources: Sequence[Store | str | Path], dst: Store) -> MergeReport:
+def _count(report: MergeReport, episodes: Path) -> None:
+    table = read_parquet(episodes, ["num_steps"])
+    report.batches += 1
+    report.episodes += table.num_rows
+    report.steps += int(sum(table["num_steps"].to_pylist()))
+
+
+def _bring_back(dst: _Dst, part: Partition, rel: Path, restore: dict[str, dict[str, list[Path]]],
+                report: MergeReport) -> None:
+    """Take the deleted batches `restore` of one source partition (their files copied back
+    already) out of DST's delete records, each record in one atomic replace, with the
+    morphologies file they need and the rewrites they retire."""
+    root = dst.store.root
+    names = dict(zip(part.batches, (p.name for p in part.episodes)))
+    morphs = sorted((root / "morphologies" / rel).glob("m*-v*.parquet"))
+    by_record: dict[Path, list[str]] = {}
+    for batch in restore:
+        by_record.setdefault(dst.deleted.pop(batch), []).append(batch)
+    for record, batches in by_record.items():
+        files = {b: [root / "episodes" / rel / names[b], root / "steps" / rel / names[b], *morphs] for b in batches}
+        bring_back(root, record, files, {r: f for b in batches for r, f in restore[b].items()})
+        for batch in batches:
+            _count(report, root / "episodes" / rel / names[batch])
+            report.restored += 1
+
+
+def merge(sources: Sequence[Store | str | Path], dst: Store, include_deleted: bool = False) -> MergeReport:
     """Copy the committed batches and registered models (with their checkpoints) of `sources`
     into `dst`, as the module docstring says; StoreError (nothing written) for a damaged source
     file, a checkpoint that fails its hash, or a body that conflicts with DST's or another
@@ -223,12 +295,12 @@ def merge(sources: Sequence[Store | str | Path], dst: Store) -> MergeReport:
         if store.root.resolve() == dst.root.resolve():
             raise StoreError(f"{store.root}: is the destination store; a store cannot be merged into itself")
     listings = [_verify(store) for store in stores]
-    dst_listing = list_store(dst.root)
+    dst_listing = _verify(dst) if dst.root.exists() else list_store(dst.root)  # a damaged DST is refused too
     _check_bodies(dst_listing, listings)
     report = MergeReport(sources=[str(s.root) for s in stores])
-    held = _held_batches(dst_listing)
+    target = _Dst(dst, dst_listing, _held_batches(dst_listing), dict(read_deletions(dst.root).batches), include_deleted)
     with writers_lock(dst.root, exclusive=False):
         for listing in listings:
-            _merge_source(listing, dst, held, report)
+            _merge_source(listing, target, report)
     dst.refresh()
     return report

@@ -1,0 +1,167 @@
+"""Merge, delete and family files that meet in one store keep it whole: a merge whose family
+spec disagrees with DST's on any graph, and a family file that extends a built-in's name, are
+refused with the store byte-identical, and `store validate` reports such stores built by hand;
+a deleted batch stays deleted through merges unless --include-deleted brings it back, and
+the trash restores every batch after repeated deletes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from typer.testing import CliRunner
+
+from sgmorph.morphology import get_morphology, load_family_file
+from sgmorph.store import Store, validate
+from sgmorph.store.merge import merge
+from sgmorph_cli.app import app
+from tests.test_store_identity import family_copy, one_line_refusal, tree
+from tests.test_store_merge import episodes
+
+
+def cli(*args: str, code: int = 0) -> str:
+    result = CliRunner().invoke(app, list(args))
+    assert result.exit_code == code, result.output
+    return result.stdout if "--json" in args and code == 0 else result.output
+
+
+def hc2_mount(value: float):
+    def change(spec: dict[str, Any]) -> None:
+        entry = next(m for m in spec["morphologies"] if m["id"] == "hc2")
+        next(n for n in entry["nodes"] if n["name"] == "fthigh")["mount"] = value
+    return change
+
+
+def write(store: Store, family_file: Path, graph: str, seed: int, batches: int = 1, count: int = 2) -> None:
+    m = load_family_file(family_file).morphology(graph)
+    for b in range(batches):
+        store.write_episodes(m, m.design_space.sample(seed=seed + b), episodes(m.dof, count, 10 * seed + b))
+
+
+def test_a_merge_whose_spec_disagrees_on_a_graph_without_episodes_is_refused(tmp_path: Path) -> None:
+    """Reproduction 1: A holds mycheetah/hc2; B only mycheetah/hc4, from a copy whose hc2 has
+    fthigh.mount 0.2 instead of 1.0."""
+    ours, theirs = family_copy(tmp_path / "f1", "mycheetah"), family_copy(tmp_path / "f2", "mycheetah", hc2_mount(0.2))
+    a, b = Store(tmp_path / "a"), Store(tmp_path / "b")
+    write(a, ours, "hc2", 0)
+    write(b, theirs, "hc4", 1)
+    before = tree(a.root)
+    out = cli("store", "merge", str(b.root), "--store", str(a.root), code=1)
+    one_line_refusal(out, "mycheetah/hc2: fthigh.mount is 0.2 here but 1.0 in the store", "new id")
+    assert tree(a.root) == before
+    collected = cli("collect", "--env", str(theirs), "--morphology", "hc4", "--episodes", "1", "--max-steps", "3",
+                    "--store", str(a.root), code=1)  # the message collect gives
+    assert collected.strip().split(": ", 1)[1].split(" in the store")[0] == out.strip().split(": ", 2)[2].split(
+        " in the store")[0]
+    assert tree(a.root) == before
+    # built by hand, as the merge used to leave it: validate reports it
+    for table in ("morphologies", "episodes", "steps"):
+        shutil.copytree(b.root / table / "family=mycheetah" / "morphology=hc4",
+                        a.root / table / "family=mycheetah" / "morphology=hc4")
+    report = validate(Store(a.root))
+    assert not report.ok
+    assert any("mycheetah/hc2: fthigh.mount" in p for p in report.problems), report.problems
+    out = cli("store", "validate", "--store", str(a.root), code=1)
+    assert "mycheetah/hc2: fthigh.mount" in out
+    # the repair: delete the episodes collected with that spec; its morphologies file goes with them
+    cli("store", "delete", "--where", "morphology = 'hc4'", "--store", str(a.root))
+    assert validate(Store(a.root)).ok
+    assert cli("envs", "--env", "mycheetah", "--store", str(a.root))
+
+
+def test_a_damaged_destination_is_refused_before_the_merge_writes(tmp_path: Path) -> None:
+    ours = family_copy(tmp_path / "f1", "mycheetah")
+    a, b = Store(tmp_path / "a"), Store(tmp_path / "b")
+    write(a, ours, "hc2", 0)
+    write(b, ours, "hc4", 1)
+    (path,) = (a.root / "steps").rglob("*.parquet")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    before = tree(a.root)
+    out = cli("store", "merge", str(b.root), "--store", str(a.root), code=1)
+    one_line_refusal(out, str(path))
+    assert tree(a.root) == before
+
+
+def test_a_family_file_that_extends_a_builtin_name_is_refused(tmp_path: Path) -> None:
+    """Reproduction 3: a file keeping the name halfcheetah that adds a graph hc7."""
+    def add_hc7(spec: dict[str, Any]) -> None:
+        hc4 = next(m for m in spec["morphologies"] if m["id"] == "hc4")
+        spec["morphologies"].append({**hc4, "id": "hc7"})
+
+    def drop_hc6(spec: dict[str, Any]) -> None:
+        spec["morphologies"] = [m for m in spec["morphologies"] if m["id"] != "hc6"]
+
+    root = tmp_path / "store"
+    cli("collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "1", "--max-steps", "3",
+        "--store", str(root))
+    before = tree(root)
+    extra = family_copy(tmp_path / "fam", "halfcheetah", add_hc7).rename(tmp_path / "fam" / "hc_extra.json")
+    for change, graph, words in ((add_hc7, "hc7", "adds the graph 'hc7'"), (drop_hc6, "hc4", "lacks the graph 'hc6'")):
+        path = family_copy(tmp_path / "fam", "halfcheetah", change).rename(tmp_path / "fam" / f"hc_{graph}.json")
+        out = cli("collect", "--env", str(path), "--morphology", graph, "--episodes", "1", "--max-steps", "3",
+                  "--store", str(root), code=1)
+        one_line_refusal(out, words, "sgmorph's built-in halfcheetah", "needs a new name")
+        assert tree(root) == before
+    # built by hand (written past the check): validate reports it
+    store = Store(root)
+    write(store, extra, "hc7", 3)
+    report = validate(Store(root))
+    assert any("adds the graph 'hc7'" in p for p in report.problems), report.problems
+    assert cli("store", "validate", "--store", str(root), code=1)
+
+
+def ids(root: Path) -> set[str]:
+    return {r["episode_id"] for r in Store(root).query("SELECT episode_id FROM episodes")}
+
+
+def test_a_deleted_batch_stays_deleted_through_merges(tmp_path: Path) -> None:
+    """Reproduction 2: delete hc4, merge a source that still holds it; partly delete a batch of
+    hc2, merge again; then delete everything; restore it all from the trash."""
+    a = Store(tmp_path / "a")
+    for graph, seed in (("hc4", 0), ("hc2", 5)):
+        m = get_morphology("halfcheetah", graph)
+        for b in range(2):
+            a.write_episodes(m, m.design_space.sample(seed=seed + b), episodes(m.dof, 2, 10 * seed + b))
+    backup = Store(tmp_path / "backup")
+    merge([a], backup)
+    everything = ids(a.root)
+    cli("store", "delete", "--where", "morphology = 'hc4'", "--store", str(a.root))
+    one = sorted(ids(a.root))[0]
+    cli("store", "delete", "--where", f"episode_id = '{one}'", "--store", str(a.root))  # a batch rewritten
+    left = ids(a.root)
+    assert len(left) == 3
+    report = json.loads(cli("store", "merge", str(backup.root), "--store", str(a.root), "--json"))
+    assert (report["batches"], report["skipped_deleted"], report["skipped_batches"]) == (0, 3, 1)
+    assert ids(a.root) == left
+    out = cli("store", "merge", str(backup.root), "--store", str(a.root))
+    assert "3 batches it deleted left out (--include-deleted brings them back)" in out
+    assert ids(a.root) == left and validate(Store(a.root)).ok
+    report = json.loads(cli("store", "merge", str(backup.root), "--store", str(a.root), "--include-deleted", "--json"))
+    assert report["restored"] == 3 and report["episodes"] == 6
+    assert ids(a.root) == everything  # the rewrite that kept the rest of hc2's batch is retired
+    assert validate(Store(a.root), fix=True).ok and ids(a.root) == everything
+    cli("store", "delete", "--where", "true", "--store", str(a.root))  # the trash holds these files already
+    assert ids(a.root) == set() and validate(Store(a.root)).ok
+    cli("store", "merge", str(a.root / "trash"), "--store", str(a.root), "--include-deleted")  # the restore recipe
+    assert ids(a.root) == everything and validate(Store(a.root)).ok
+
+
+def test_a_trash_name_taken_by_other_bytes_refuses_the_whole_delete(tmp_path: Path) -> None:
+    a = Store(tmp_path / "a")
+    m = get_morphology("halfcheetah", "hc2")
+    for b in range(3):
+        a.write_episodes(m, m.design_space.sample(seed=b), episodes(m.dof, 2, b))
+    last = sorted((a.root / "steps").rglob("*.parquet"))[-1]
+    taken = a.root / "trash" / last.relative_to(a.root)
+    taken.parent.mkdir(parents=True)
+    taken.write_bytes(b"another file")
+    before = tree(a.root)
+    out = cli("store", "delete", "--where", "true", "--store", str(a.root), code=1)
+    one_line_refusal(out, str(taken), "exists already with other content", "nothing was deleted")
+    assert tree(a.root) == before
+    assert len(ids(a.root)) == 6 and np.all([validate(Store(a.root)).ok])
