@@ -165,3 +165,60 @@ def test_a_trash_name_taken_by_other_bytes_refuses_the_whole_delete(tmp_path: Pa
     one_line_refusal(out, str(taken), "exists already with other content", "nothing was deleted")
     assert tree(a.root) == before
     assert len(ids(a.root)) == 6 and np.all([validate(Store(a.root)).ok])
+
+
+DELETER = """
+import sys
+from sgmorph.store import Store
+from sgmorph.store.edit import delete
+delete(Store(sys.argv[1]), sys.argv[2])
+"""
+
+
+def killed(root: Path, where: str, moment: str) -> None:
+    """Run a delete in a process of its own and SIGKILL it as soon as a delete record named
+    `*<moment>` appears (".pending": planned, not committed; ".json": committed)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", DELETER, str(root), where], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300  # a loaded machine can take long to start Python
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (root / "deletions").is_dir() and any(p.name.endswith(moment) for p in (root / "deletions").iterdir()):
+                break
+            time.sleep(0.001)
+        assert proc.poll() is None, f"the delete finished before it could be killed: {proc.stderr.read()!r}"  # type: ignore[union-attr]
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+
+
+def test_a_delete_killed_with_sigkill_is_all_or_nothing(tmp_path: Path) -> None:
+    """A delete that rewrites 12 batch files and moves 36 whole ones, killed for real once it
+    has planned and once it has committed: readers see the store before it or after it, and
+    `validate --fix` rolls back the first (no file left of it) and finishes the second (the
+    removed episodes in the trash)."""
+    template = Store(tmp_path / "template")
+    m = get_morphology("halfcheetah", "hc2")
+    for b in range(48):
+        template.write_episodes(m, m.design_space.sample(seed=b), episodes(m.dof, 2, b, steps=100))
+    everything = ids(template.root)
+    where = "episode_id LIKE '%-0000' OR batch < (SELECT quantile_disc(batch, 0.75) FROM episodes)"
+    after = everything - {r["episode_id"] for r in template.query(f"SELECT episode_id FROM episodes WHERE {where}")}
+    assert 0 < len(after) < len(everything)
+    for moment, want in ((".pending", everything), (".json", after)):
+        root = tmp_path / f"killed{moment}"
+        shutil.copytree(template.root, root)
+        killed(root, where, moment)
+        assert ids(root) == want
+        report = validate(Store(root))
+        assert report.ok and (report.leftovers if want == after else True)  # killed amid its moves
+        fixed = validate(Store(root), fix=True)
+        assert fixed.ok and not fixed.leftovers and ids(root) == want
+        assert not any(p.name.endswith(".pending") for p in (root / "deletions").iterdir())
+        trashed = ids(root / "trash") if (root / "trash" / "episodes").is_dir() else set()
+        assert everything - after <= trashed if want == after else trashed == set()
+        assert tree(root / "episodes") == tree(template.root / "episodes") or want == after
