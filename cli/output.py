@@ -18,30 +18,50 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+ID_HEADERS = frozenset({"model", "parent", "set", "batch", "run", "family", "morphology", "proposal_set"})
+"""Columns whose values a user copies into another command (`--model`, `--proposals`, `--where`):
+never cut. So is every column whose header ends in `_id`."""
+
+
+def is_id(header: str) -> bool:
+    return header in ID_HEADERS or header.endswith("_id")
+
+
 def fitted_table(headers: list[str], rows: list[list[str | tuple[str, str]]], width: int, title: str | None = None,
                  justify: dict[str, str] | None = None) -> Table:
     """A table of plain-text cells (or (text, style) pairs) that fits `width` columns: every header
-    whole on one line, long cells cut short with an ellipsis (lists first, then the widest), and
-    the cell padding dropped when the headers alone would not fit with it. `--json` is where
-    long values are shown whole."""
+    whole on one line and every id (is_id) whole. Descriptive cells are cut short with an
+    ellipsis (lists first, then the widest) down to their header's width, the cell padding is
+    dropped, and then whole descriptive columns from the right (then ids after the first), named
+    in the caption, until it fits. `--json` is where everything is shown whole."""
     texts = [[c if isinstance(c, str) else c[0] for c in row] for row in rows]
-    n = len(headers)
     natural = [max([len(h), *(len(r[k]) for r in texts)]) for k, h in enumerate(headers)]
-    pad = 1 if sum(len(h) for h in headers) + n * 3 + 1 <= width else 0
-    widths, budget = list(natural), width - (n * (1 + 2 * pad) + 1)
-    lists = [any(r[k].startswith("[") for r in texts) for k in range(n)]  # cut before ids and numbers
-    while sum(widths) > budget:
-        slack = [w - len(h) for w, h in zip(widths, headers)]
-        widest = max(range(n), key=lambda k: (slack[k] > 0, lists[k] and slack[k] > 0, widths[k]))
+    least = [natural[k] if is_id(h) else len(h) for k, h in enumerate(headers)]
+    shown = list(range(len(headers)))
+
+    def fits(pad: int) -> bool:
+        return sum(least[k] for k in shown) + len(shown) * (1 + 2 * pad) + 1 <= width
+
+    while len(shown) > 1 and not fits(0):
+        ids = [k for k in shown if is_id(headers[k])]
+        shown.remove(next((k for k in reversed(shown) if k not in ids), ids[-1]))
+    pad = 1 if fits(1) else 0
+    widths, budget = {k: natural[k] for k in shown}, width - (len(shown) * (1 + 2 * pad) + 1)
+    lists = {k: any(r[k].startswith("[") for r in texts) for k in shown}  # cut before numbers
+    while sum(widths.values()) > budget:
+        slack = {k: widths[k] - least[k] for k in shown}
+        widest = max(shown, key=lambda k: (slack[k] > 0, lists[k] and slack[k] > 0, widths[k]))
         if slack[widest] <= 0:
-            break  # not even the headers fit: the terminal crops the table
+            break  # one id wider than the terminal: the terminal crops it
         widths[widest] -= 1
-    table = Table(title=title, title_justify="left", padding=(0, pad))
-    for header, w in zip(headers, widths):
-        table.add_column(header, width=w, no_wrap=True, overflow="ellipsis",
-                         justify=(justify or {}).get(header, "left"))  # type: ignore[arg-type]
+    hidden = [headers[k] for k in range(len(headers)) if k not in shown]
+    caption = f"not shown in {width} columns: {', '.join(hidden)} (--json has every column)" if hidden else None
+    table = Table(title=title, title_justify="left", padding=(0, pad), caption=caption, caption_justify="left")
+    for k in shown:
+        table.add_column(headers[k], width=widths[k], no_wrap=True, overflow="ellipsis",
+                         justify=(justify or {}).get(headers[k], "left"))  # type: ignore[arg-type]
     for row in rows:
-        table.add_row(*(Text(c) if isinstance(c, str) else Text(c[0], style=c[1]) for c in row))
+        table.add_row(*(Text(c) if isinstance(c, str) else Text(c[0], style=c[1]) for c in (row[k] for k in shown)))
     return table
 
 
