@@ -1,5 +1,5 @@
 """Commands about the experience store: `store info|query|validate|compact|merge|delete|
-empty-trash|models|proposals` and `collect`."""
+empty-trash|settings|models|proposals` and `collect`."""
 
 from __future__ import annotations
 
@@ -222,6 +222,24 @@ def register(app: typer.Typer) -> None:
             output.print_json({"ok": True, "deleted": files})
         else:
             output.console.print(f"deleted {len(files)} files from the trash", highlight=False)
+
+    @store_app.command("settings")
+    def settings_cmd(
+        store: Path = options.StoreOption,
+        provenance: str = typer.Option(None, "--provenance", help="What the provenance of each batch written from now on records: full (host name, whole command line) or private (host name as a hash, paths cut to file names)."),
+        json_out: bool = options.JsonOption,
+    ) -> None:
+        """Show the store's settings, or change them (--provenance)."""
+        from sgmorph.store.settings import PROVENANCE_LEVELS, change_settings
+
+        options.check_choice(provenance, PROVENANCE_LEVELS, "--provenance")
+        root = options.store_path(store, write=provenance is not None)
+        settings = errors.run(lambda: change_settings(Store(root, must_exist=provenance is None).root, provenance))
+        if json_out:
+            output.print_json(settings)
+        else:
+            for key, value in settings.items():
+                output.console.print(f"{key}: {value}", highlight=False)
 
     @store_app.command("models")
     def models_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:

@@ -86,6 +86,7 @@ def session(tmp: Path) -> dict[str, Any]:
     out["store compact"] = run_json(runner, "store", "compact", *st)
     out["store models"] = run_json(runner, "store", "models", *st)
     out["store proposals"] = run_json(runner, "store", "proposals", *st)
+    out["store settings"] = run_json(runner, "store", "settings", *st)
     merged = ["--store", str(tmp / "merged")]
     out["store merge"] = run_json(runner, "store", "merge", str(tmp / "store"), *merged)
     one = f"episode_id = '{out['import']['episode_ids'][0]}'"

@@ -194,3 +194,29 @@ def test_store_models_and_proposals(mixed: Store) -> None:
     collect(empty, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
     assert "holds no models" in cli("store", "models", "--store", str(empty.root))
     assert "holds no proposals" in cli("store", "proposals", "--store", str(empty.root))
+
+
+def test_a_private_store_records_the_host_as_a_hash_and_no_folders(tmp_path: Path) -> None:
+    import platform
+
+    root = tmp_path / "lab" / "store"
+    out = json.loads(cli("store", "settings", "--provenance", "private", "--store", str(root), "--json"))
+    assert out == {"provenance": "private"}
+    cli("collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "1", "--max-steps", "3",
+        "--seed", "0", "--store", str(root))
+    store = Store(root)
+    collect(store, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
+    (p, q) = provenances(store)
+    for rec in (p, q):
+        assert rec["host"]["name"].startswith("sha256:") and platform.node() not in json.dumps(rec)
+        assert str(tmp_path) not in json.dumps(rec) and "lab" not in rec["command_line"]
+    from sgmorph.store.provenance import private
+
+    line = private({"command_line": "/home/ada/.venv/bin/sgmorph import /home/ada/runs/a.csv --out=~/x.png -n 2",
+                    "source_path": "/home/ada/runs/a.csv", "host": {"name": "ada-laptop"}})
+    assert line["command_line"] == "sgmorph import a.csv --out=x.png -n 2" and line["source_path"] == "a.csv"
+    assert json.loads(cli("store", "settings", "--store", str(root), "--json")) == {"provenance": "private"}
+    cli("store", "settings", "--provenance", "everything", "--store", str(root), code=2)
+    full = Store(tmp_path / "full")
+    collect(full, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
+    assert provenances(full)[0]["host"]["name"] == platform.node()

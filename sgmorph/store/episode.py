@@ -15,7 +15,7 @@ import sgmorph
 from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM
-from sgmorph.store.provenance import batch_provenance
+from sgmorph.store.provenance import batch_provenance, private
 from sgmorph.store.schema import table_schema
 
 SOURCES = ("sim", "lab")
@@ -88,9 +88,11 @@ def _fixed(parts: list[np.ndarray], width: int) -> pa.Array:
 
 
 def batch_tables(
-    morphology: Morphology, design: np.ndarray, episodes: list[Episode], batch: str
+    morphology: Morphology, design: np.ndarray, episodes: list[Episode], batch: str, provenance: str = "full"
 ) -> tuple[pa.Table, pa.Table, list[str]]:
-    """(steps table, episodes table, episode ids) of one batch, in the store's schemas."""
+    """(steps table, episodes table, episode ids) of one batch, in the store's schemas, its
+    provenance as the store's setting `provenance` says (sgmorph.store.settings)."""
+    recorded = private if provenance == "private" else dict
     n = morphology.dof
     eps = [check_episode(ep, n, k) for k, ep in enumerate(episodes)]
     ids = [f"{batch}-{k:04d}" for k in range(len(eps))]
@@ -140,7 +142,8 @@ def batch_tables(
                 "start.observation.nodes": ep.obs_nodes[0].reshape(-1).tolist(),
                 "created_at": now,
                 "sgmorph_version": sgmorph.__version__,
-                "provenance": json.dumps(batch_provenance(ep.provenance, ep.policy, ep.seed), sort_keys=True, default=str),
+                "provenance": json.dumps(recorded(batch_provenance(ep.provenance, ep.policy, ep.seed)), sort_keys=True,
+                                         default=str),
             }
             for k, ep in enumerate(eps)
         ],

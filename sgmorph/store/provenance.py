@@ -11,11 +11,14 @@ Each batch's provenance holds at least:
 - `seed`, `sgmorph_version`, `command_line` (the process's argv) and `host` ({"name": the
   host's name, "device": the torch device the policy ran on, "cpu" for one that runs no torch}).
 
-Keys the writer gives win; the store fills in those it leaves out.
+Keys the writer gives win; the store fills in those it leaves out. A store whose settings
+say `"provenance": "private"` (sgmorph.store.settings) writes what `private` leaves of it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import platform
 import shlex
 import sys
@@ -66,3 +69,29 @@ def batch_provenance(provenance: dict[str, Any], policy: str, seed: int | None =
     host = out.get("host") if isinstance(out.get("host"), dict) else {}
     out["host"] = {"name": platform.node(), "device": "cpu", **host}
     return out
+
+
+def private(provenance: dict[str, Any]) -> dict[str, Any]:
+    """`provenance` as a store shared with other labs keeps it: the host's name as
+    "sha256:<16 hex digits>" (batches of one machine still group together), and every path, in
+    the command line or as a value, cut to its file name (folders hold user and project names)."""
+    out = {k: _file_name(v) if isinstance(v, str) and k != "command_line" else v for k, v in provenance.items()}
+    host = dict(out.get("host") or {})
+    if host.get("name") and not str(host["name"]).startswith("sha256:"):
+        host["name"] = "sha256:" + hashlib.sha256(str(host["name"]).encode()).hexdigest()[:16]
+    out["host"] = host
+    if isinstance(out.get("command_line"), str):
+        try:
+            words = shlex.split(out["command_line"])
+        except ValueError:  # unbalanced quotes: keep no words that could be paths
+            words = out["command_line"].split()
+        out["command_line"] = shlex.join(_file_name(w) for w in words)
+    return out
+
+
+def _file_name(word: str) -> str:
+    """A path's file name ("--out=/home/me/x.png" → "--out=x.png"); other words as they are."""
+    flag, sep, value = word.partition("=") if word.startswith("-") else ("", "", word)
+    if os.sep in value or value.startswith("~"):
+        value = os.path.basename(value.rstrip(os.sep)) or value
+    return f"{flag}{sep}{value}"

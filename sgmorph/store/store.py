@@ -40,6 +40,7 @@ from sgmorph.store.listing import Listing, Partition, list_store
 from sgmorph.measures import best_episodic_return, evaluation_return
 from sgmorph.store.provenance import DEFAULT_PURPOSE, EVALUATION, PURPOSE_SQL, check_purpose
 from sgmorph.store.schema import table_schema
+from sgmorph.store.settings import read_settings
 
 T = TypeVar("T")
 SUMMARY_GROUPS = ("design", "policy")
@@ -134,13 +135,14 @@ class Store:
         """Commit episodes of one robot (G, ξ) as one batch; return their episode ids.
 
         Steps file first, episodes file last: the batch is visible only when both are complete.
+        Their provenance is recorded as the store's settings say (sgmorph.store.settings).
         Raises StoreError (and writes nothing) if an episode has a wrong shape or bad values.
         """
         if not episodes:
             return []
         x = morphology.validate_design(design)
         batch = new_batch_id()
-        steps, meta, ids = batch_tables(morphology, x, list(episodes), batch)
+        steps, meta, ids = batch_tables(morphology, x, list(episodes), batch, read_settings(self.root)["provenance"])
         name = file_name(batch, table_schema("steps").major)
         with writers_lock(self.root, exclusive=False):
             self._ensure_morphology(morphology)
