@@ -31,9 +31,10 @@ def fitted_table(headers: list[str], rows: list[list[str | tuple[str, str]]], wi
                  justify: dict[str, str] | None = None) -> Table:
     """A table of plain-text cells (or (text, style) pairs) that fits `width` columns: every header
     whole on one line and every id (is_id) whole. Descriptive cells are cut short with an
-    ellipsis (lists first, then the widest) down to their header's width, the cell padding is
-    dropped, and then whole descriptive columns from the right (then ids after the first), named
-    in the caption, until it fits. `--json` is where everything is shown whole."""
+    ellipsis (lists first, then the widest) down to their header's width and the cell padding
+    is dropped; where that is not enough, whole columns are left out from the right (callers
+    put the columns that matter most first; the first id column always stays) and named in
+    the caption. `--json` is where everything is shown whole."""
     texts = [[c if isinstance(c, str) else c[0] for c in row] for row in rows]
     natural = [max([len(h), *(len(r[k]) for r in texts)]) for k, h in enumerate(headers)]
     least = [natural[k] if is_id(h) else len(h) for k, h in enumerate(headers)]
@@ -42,10 +43,12 @@ def fitted_table(headers: list[str], rows: list[list[str | tuple[str, str]]], wi
     def fits(pad: int) -> bool:
         return sum(least[k] for k in shown) + len(shown) * (1 + 2 * pad) + 1 <= width
 
+    first = next((k for k in shown if is_id(headers[k])), 0)
     while len(shown) > 1 and not fits(0):
-        ids = [k for k in shown if is_id(headers[k])]
-        shown.remove(next((k for k in reversed(shown) if k not in ids), ids[-1]))
-    pad = 1 if fits(1) else 0
+        shown.remove(next(k for k in reversed(shown) if k != first))
+    whole = sum(natural[k] for k in shown)
+    # the cell padding goes where that saves a cut, else only where the least widths need it
+    pad = 0 if whole + len(shown) * 3 + 1 > width >= whole + len(shown) + 1 else int(fits(1))
     widths, budget = {k: natural[k] for k in shown}, width - (len(shown) * (1 + 2 * pad) + 1)
     lists = {k: any(r[k].startswith("[") for r in texts) for k in shown}  # cut before numbers
     while sum(widths.values()) > budget:

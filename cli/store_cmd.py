@@ -243,13 +243,13 @@ def register(app: typer.Typer) -> None:
 
     @store_app.command("models")
     def models_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
-        """Registered models: kind, family, parent, iterations, interrupted or not, device, created."""
+        """Registered models: kind, iterations, interrupted or not, created, family, parent, device."""
         from sgmorph.store.inventory import model_rows
 
         _print_listing(store, json_out, "models", model_rows, lambda r: {
-            "model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
-            "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "", "device": r["device"],
-            "created": _when(r["created_at"])})
+            "model": r["model_id"], "kind": r["kind"], "iters": r["iterations"],
+            "stopped": "yes" if r["interrupted"] else "", "created": _when(r["created_at"]), "family": r["family"],
+            "parent": r["parent"], "device": r["device"]})
 
     @store_app.command("proposals")
     def proposals_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
@@ -257,7 +257,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store.inventory import proposal_sets
 
         _print_listing(store, json_out, "proposals", proposal_sets, lambda r: {
-            "set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"], "best": r["best_score"],
-            "worst": r["worst_score"], "selected": r["selected"], "created": _when(r["created_at"])})
+            "set": r["proposal_set"], "selected": r["selected"], "designs": r["designs"], "best": r["best_score"],
+            "worst": r["worst_score"], "created": _when(r["created_at"]), "model": r["model_id"]})
 
 

@@ -103,13 +103,13 @@ def test_store_models_proposals_and_delete_tables_keep_ids_whole(store: Store) -
     root = str(store.root)
     models = json.loads(run("store", "models", "--store", root, "--json"))
     ids = {m["model_id"] for m in models}
-    columns = ["model", "kind", "family", "parent", "iters", "stopped", "device", "created"]
+    columns = ["model", "kind", "iters", "stopped", "created", "family", "parent", "device"]
     hidden = check(run("store", "models", "--store", root), columns,
                    {"model": ids, "parent": ids | {""}, "family": {"halfcheetah"}})
     assert "model" not in hidden
     sets = json.loads(run("store", "proposals", "--store", root, "--json"))
-    columns = ["set", "model", "designs", "best", "worst", "selected", "created"]
-    check(run("store", "proposals", "--store", root), columns, {"set": {s["proposal_set"] for s in sets}, "model": ids})
+    columns = ["set", "selected", "designs", "best", "worst", "created", "model"]
+    assert "selected" not in check(run("store", "proposals", "--store", root), columns, {"set": {s["proposal_set"] for s in sets}, "model": ids})
     listed = json.loads(run("store", "delete", "--where", "true", "--dry-run", "--store", root, "--json"))["episodes"]
     values = {c: {str(e[c]) for e in listed} for c in ("family", "morphology", "episode_id", "design_id")}
     hidden = check(run("store", "delete", "--where", "true", "--dry-run", "--store", root), list(listed[0]), values)

@@ -180,7 +180,11 @@ def test_store_models_and_proposals(mixed: Store) -> None:
     table = cli("store", "models", "--store", str(root))
     lines = table_lines(table)
     assert all(len(line) <= 80 for line in lines)
-    assert all(h in lines[1] for h in ("model", "kind", "family", "parent", "iters", "stopped", "device", "created"))
+    columns = ("model", "kind", "iters", "stopped", "created", "family", "parent", "device")
+    shown = [h for h in columns if h in lines[1]]
+    assert shown[:5] == list(columns[:5]) and all(rows[k]["model_id"] in table for k in (0, 1))
+    left_out = [h for h in columns if h not in shown]
+    assert not left_out or f"not shown in 80 columns: {', '.join(left_out)}" in " ".join(table.split())
     design = np.full(HC4.design_space.dim, 0.4)
     mixed.append_proposals([{"rank": k + 1, "family": "halfcheetah", "morphology": m, "dof": 4, "design": design,
                              "params": {}, "score": s, "model_id": first, "selected": k == 1}

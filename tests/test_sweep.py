@@ -96,7 +96,7 @@ def test_a_failing_run_is_shown_failed_in_the_table_and_the_others_finish(tmp_pa
     check_complete(Store(tmp_path / specs[0].run_id), specs[0], run_results(tmp_path / specs[0].run_id))
     console = Console(width=250, record=True)
     console.print(runs_table(statuses, "sweep", width=250))
-    lines = {line.split()[1]: line for line in console.export_text().splitlines() if "halfcheetah" in line}
+    lines = {line.split("│")[1].strip(): line for line in console.export_text().splitlines() if "halfcheetah" in line}
     assert "failed" in lines[specs[1].run_id] and "not a co-adaptation run (holds list" in lines[specs[1].run_id]
     assert "finished" in lines[specs[0].run_id]
 
