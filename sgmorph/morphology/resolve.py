@@ -77,18 +77,18 @@ def check_builtin(family: Family) -> None:
     shipped = {m.id: m for m in load_family_file(path).morphologies}
     for mine in family.morphologies:
         if mine.id not in shipped:
-            raise SpecError(builtin_extended(family.name, family.source, f"adds the graph {mine.id!r}"))
+            raise SpecError(builtin_extended(family.name, family.source, f"adds the graph {mine.id!r} to"))
         difference = identity_difference(shipped[mine.id].identity(), mine.identity())
         if difference is not None:
             raise SpecError(body_conflict(family.name, mine.id, difference, f"sgmorph's built-in {family.name}"))
     missing = sorted(set(shipped) - {m.id for m in family.morphologies})
     if missing:
-        raise SpecError(builtin_extended(family.name, family.source, f"lacks the graph {missing[0]!r}"))
+        raise SpecError(builtin_extended(family.name, family.source, f"lacks the graph {missing[0]!r} of"))
 
 
 def builtin_extended(name: str, where: str, change: str) -> str:
     """The one-line refusal of a family that keeps a built-in's name but not its graphs."""
-    return (f"{where}: family {name!r} {change} of sgmorph's built-in {name}; a family that adds, "
+    return (f"{where}: family {name!r} {change} sgmorph's built-in {name}; a family that adds, "
             "removes or changes graphs needs a new name (\"name\" in its file)")
 
 

@@ -80,7 +80,7 @@ def spec_problems(sources: list[Source]) -> list[str]:
             for graph, claim in found:
                 if family in builtins and graph not in builtins[family]:
                     line = f"{source.prefix}: " + builtin_extended(family, f"the spec of {family}/{row['morphology']}",
-                                                                    f"adds the graph {graph!r}")
+                                                                    f"adds the graph {graph!r} to")
                     if line not in problems:
                         problems.append(line)
                     continue
