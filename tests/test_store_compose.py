@@ -218,7 +218,7 @@ def test_a_delete_killed_with_sigkill_is_all_or_nothing(tmp_path: Path) -> None:
         assert report.ok and (report.leftovers if want == after else True)  # killed amid its moves
         fixed = validate(Store(root), fix=True)
         assert fixed.ok and not fixed.leftovers and ids(root) == want
-        assert not any(p.name.endswith(".pending") for p in (root / "deletions").iterdir())
+        assert not any(p.name.endswith(".pending") for p in (root / "deletions").iterdir())  # rolled back or committed
         trashed = ids(root / "trash") if (root / "trash" / "episodes").is_dir() else set()
         assert everything - after <= trashed if want == after else trashed == set()
         assert tree(root / "episodes") == tree(template.root / "episodes") or want == after

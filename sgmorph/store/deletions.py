@@ -7,7 +7,8 @@ is there. Renaming the record to `<id>.json` (a tombstone) commits the whole del
 from then on readers ignore every batch it names, wherever its files are, and see the
 rewritten files. Moving the removed files to the trash comes after and is finished by the next
 delete or `store validate --fix` if a kill stops it; a `.pending` record that was never
-committed is rolled back by them (its rewritten files removed, then the record).
+committed is rolled back by them (its rewritten files removed, then the record renamed to
+`<id>.rolledback`, which keeps any copy of them that is left uncommitted).
 
 Tombstones stay after the trash is emptied, so that `store merge` does not bring a deleted
 batch back (unless asked: `--include-deleted`, which takes the batch out of its tombstone).
@@ -29,7 +30,7 @@ DELETIONS = "deletions"
 """Folder of the delete records (tombstones) under the store root."""
 TRASH = "trash"
 """`store delete` moves removed files to <root>/trash/<their path in the store>."""
-PENDING, COMMITTED = ".pending", ".json"
+PENDING, COMMITTED, ROLLED_BACK = ".pending", ".json", ".rolledback"
 
 
 @dataclass
@@ -39,7 +40,9 @@ class Deletions:
     batches: dict[str, Path]
     """Every batch a committed record removes, with its record."""
     pending: set[str]
-    """Ids of deletes planned but not committed (their rewritten files are not committed)."""
+    """Ids of deletes planned but not committed, or rolled back (their rewritten files are not
+    committed: a reader that listed one before the rollback removed it must not take it for
+    committed)."""
 
 
 def read_deletions(root: Path) -> Deletions:
@@ -49,8 +52,8 @@ def read_deletions(root: Path) -> Deletions:
     if not folder.is_dir():
         return out
     for path in sorted(folder.iterdir()):
-        if path.name.endswith(PENDING):
-            out.pending.add(path.name[: -len(PENDING)])
+        if path.name.endswith(PENDING) or path.name.endswith(ROLLED_BACK):
+            out.pending.add(path.name.rsplit(".", 1)[0])
         elif path.name.endswith(COMMITTED):
             for batch in read_record(path)["batches"]:
                 out.batches[batch] = path
@@ -143,8 +146,8 @@ def finish(root: Path) -> list[str]:
                 if (root / rel).exists():
                     (root / rel).unlink()
                     done.append(f"removed {root / rel}")
-            path.unlink()
-            done.append(f"removed {path}")
+            os.rename(path, path.with_name(path.name[: -len(PENDING)] + ROLLED_BACK))
+            done.append(f"rolled back {path}")
     return done
 
 
