@@ -72,6 +72,19 @@ def test_a_merge_whose_spec_disagrees_on_a_graph_without_episodes_is_refused(tmp
     assert cli("envs", "--env", "mycheetah", "--store", str(a.root))
 
 
+def test_a_family_file_that_changes_a_stored_graph_without_episodes_is_refused(tmp_path: Path) -> None:
+    """The store's spec says hc2's front leg is at 1.0 although only hc4 has episodes: a file
+    that moves it is refused, for any of its graphs, before anything is written."""
+    root = tmp_path / "store"
+    write(Store(root), family_copy(tmp_path / "f1", "mycheetah"), "hc4", 0)
+    before = tree(root)
+    moved = family_copy(tmp_path / "f2", "mycheetah", hc2_mount(0.2))
+    out = cli("collect", "--env", str(moved), "--morphology", "hc4", "--episodes", "1", "--max-steps", "3",
+              "--store", str(root), code=1)
+    one_line_refusal(out, "mycheetah/hc2: fthigh.mount is 0.2 here but 1.0 in the store", "new id")
+    assert tree(root) == before
+
+
 def test_a_damaged_destination_is_refused_before_the_merge_writes(tmp_path: Path) -> None:
     ours = family_copy(tmp_path / "f1", "mycheetah")
     a, b = Store(tmp_path / "a"), Store(tmp_path / "b")
