@@ -216,9 +216,8 @@ def _merge_source(listing: Listing, dst: _Dst, report: MergeReport) -> None:
                     restore[batch] = back
                     if not dest.exists():
                         todo.append((batch, episodes, steps, dest))
-            elif replaced & set(dst.deleted):
-                raise StoreError(f"{episodes}: this compacted file holds batches the store {root} deleted "
-                                 f"({sorted(replaced & set(dst.deleted))[0]}); delete them from the source first")
+            elif replaced & set(dst.deleted):  # a source's compaction of a batch DST deleted: it stays out
+                report.skipped_deleted += 1
             elif dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
                 if not _same(episodes, dest):
                     raise StoreError(f"{dest}: exists with other content than {episodes}; the stores cannot be merged")
