@@ -1,4 +1,4 @@
-"""Every table of the store commands at 80 columns (what a pipe gets): each header whole, each
+"""Every table of the store commands and of sweep at 80 columns (what a pipe gets): each header whole, each
 id whole and the same as --json has it, the columns left out named; long descriptive values
 are what gets cut."""
 
@@ -126,3 +126,25 @@ def test_fitted_table_cuts_descriptions_before_it_leaves_columns_out() -> None:
     assert row[0] in text and "a long description" in text and "…" in text and "not shown" not in text
     hidden = check(text, ["model", "note", "iters"], {"model": {row[0]}})
     assert hidden == []
+
+
+def test_the_sweep_table_keeps_run_ids_whole() -> None:
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from sgmorph_cli.sweep_cmd import runs_table
+
+    def table(run: str) -> tuple[str, list[str]]:
+        statuses = [SimpleNamespace(run_id=f"{run}-s{k}", state="failed", cycle=0, cycles=50, episodes=0, best=None,
+                                    skipped=False, error="/home/someone/runs/coadapt.json: not a co-adaptation run " * 2)
+                    for k in range(2)]
+        console = Console(width=80, record=True, file=open("/dev/null", "w"))
+        console.print(runs_table(statuses, "sweep"))
+        text = console.export_text()
+        columns = ["run", "state", "cycle", "episodes", "best so far", "note"]
+        return text, check(text, columns, {"run": {s.run_id for s in statuses}})
+
+    text, hidden = table("halfcheetah-random-tiny~1b0906b6")
+    assert hidden == [] and "…" in text  # the note is what is cut
+    assert table("multiped-stairs-sgmorph-paper~1b0906b6")[1] == ["note"]  # no room for it next to a long id
