@@ -226,7 +226,7 @@ def register(app: typer.Typer) -> None:
     @store_app.command("settings")
     def settings_cmd(
         store: Path = options.StoreOption,
-        provenance: str = typer.Option(None, "--provenance", help="What the provenance of each batch written from now on records: full (host name, whole command line) or private (host name as a hash, paths cut to file names)."),
+        provenance: str = typer.Option(None, "--provenance", help="What the provenance of each batch written or merged in from now on records: full (host name, whole command line) or private (host name as a hash, paths cut to file names)."),
         json_out: bool = options.JsonOption,
     ) -> None:
         """Show the store's settings, or change them (--provenance)."""

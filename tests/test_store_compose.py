@@ -235,3 +235,25 @@ def test_a_delete_killed_with_sigkill_is_all_or_nothing(tmp_path: Path) -> None:
         trashed = ids(root / "trash") if (root / "trash" / "episodes").is_dir() else set()
         assert everything - after <= trashed if want == after else trashed == set()
         assert tree(root / "episodes") == tree(template.root / "episodes") or want == after
+
+
+def test_a_store_set_private_keeps_private_provenance_of_what_is_merged_into_it(tmp_path: Path) -> None:
+    import platform
+
+    a = Store(tmp_path / "home" / "ada" / "runs")
+    m = get_morphology("halfcheetah", "hc2")
+    batch = episodes(m.dof, 2, 0)
+    for ep in batch:
+        ep.provenance = {"source_path": str(tmp_path / "home" / "ada" / "data.csv")}
+    a.write_episodes(m, m.design_space.sample(seed=0), batch)
+    shared = tmp_path / "shared"
+    cli("store", "settings", "--provenance", "private", "--store", str(shared))
+    merge([a], Store(shared))
+    rows = [json.loads(r["provenance"]) for r in Store(shared).query("SELECT provenance FROM episodes")]
+    assert len(rows) == 2 and all(r["host"]["name"].startswith("sha256:") and r["source_path"] == "data.csv"
+                                  for r in rows)
+    assert platform.node() not in json.dumps(rows) and str(tmp_path) not in json.dumps(rows)
+    assert validate(Store(shared)).ok
+    before = tree(shared)
+    again = merge([a], Store(shared))
+    assert (again.batches, again.skipped_batches) == (0, 1) and tree(shared) == before

@@ -4,29 +4,35 @@ stores (other runs, machines, collaborators) copied into one (docs/store.md, "Me
 Order of work, so that a refusal writes nothing and a kill at any point leaves DST readable
 with nothing half-visible:
 
-1. every source is listed and every one of its committed files checked: steps files against
-   the sha256 their episodes files recorded, the other files by their page checksums, and
-   every registered checkpoint against the hashes recorded when it was registered;
-2. every body (family/morphology id) is compared with DST's and with the other sources'
-   under the same id (Morphology.identity): a conflict is refused with the message of a write;
-3. the files are copied byte for byte under their own names (batch ids are unique), each as a
-   store write is made (temporary file, fsync, rename): a morphology's file first, then per
-   batch its steps file and last its episodes file, which commits the batch; a checkpoint's
-   folder before the models file that registers it.
+1. every source and DST is listed and every one of its committed files checked: steps files
+   against the sha256 their episodes files recorded, the other files by their page checksums,
+   and every registered checkpoint against the hashes recorded when it was registered;
+2. every body (family/morphology id) and every graph of every family spec is compared with
+   DST's and with the other sources' under the same id (sgmorph.store.specs): a conflict is
+   refused with the message of a write;
+3. the files are copied byte for byte under their own names (batch ids are unique; the
+   episodes files into a DST whose settings say private provenance are rewritten with it),
+   each as a store write is made (temporary file, fsync, rename): a morphology's file first,
+   then per batch its steps file and last its episodes file, which commits the batch; a
+   checkpoint's folder before the models file that registers it.
 
-What DST holds already is skipped: a file of the same name and the same sha256, or a batch that
-a compaction of DST has merged into another file. Merging twice therefore changes nothing, and
-a merge killed midway completes when it is run again.
+What DST holds already is skipped: a file of the same name and the same content, or a batch
+that a compaction of DST has merged into another file. Merging twice therefore changes
+nothing, and a merge killed midway completes when it is run again. A batch DST deleted stays
+out unless `include_deleted` (sgmorph.store.deletions).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
+
+import pyarrow as pa
 
 from sgmorph.errors import StoreError
 from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
@@ -41,10 +47,13 @@ from sgmorph.store.files import (
     supersedes,
     verify_file,
     verify_steps,
+    write_parquet_atomic,
     writers_lock,
 )
 from sgmorph.store.listing import Key, Listing, Partition, list_store
+from sgmorph.store.provenance import private
 from sgmorph.store.schema import FLAT_TABLES
+from sgmorph.store.settings import read_settings
 from sgmorph.store.specs import listing_source, spec_problems
 from sgmorph.store.store import Store
 
@@ -112,6 +121,31 @@ def _same(a: Path, b: Path) -> bool:
     return file_sha256(a) == file_sha256(b)
 
 
+def _private_episodes(path: Path) -> pa.Table:
+    """An episodes file's table with each row's provenance as a private store keeps it (its
+    footer, with the sha256 of its steps file, unchanged: the steps are copied as they are)."""
+    table = read_parquet(path)
+    column = table.schema.get_field_index("provenance")
+    kept = [json.dumps(private(json.loads(p)), sort_keys=True, default=str) if p else p
+            for p in table["provenance"].to_pylist()]
+    return table.set_column(column, table.schema.field(column), pa.array(kept, table.schema.field(column).type))
+
+
+def _copy_episodes(src: Path, dest: Path, private_provenance: bool) -> None:
+    """Copy a batch's episodes file into DST byte for byte, or rewritten with private provenance."""
+    if private_provenance:
+        write_parquet_atomic(dest, _private_episodes(src))
+    else:
+        copy_file_atomic(src, dest)
+
+
+def _same_batch(src: Path, dest: Path, private_provenance: bool) -> bool:
+    """Whether DST's episodes file `dest` is the source's `src` as _copy_episodes copies it."""
+    if not private_provenance:
+        return _same(src, dest)
+    return _private_episodes(src).equals(read_parquet(dest)) or _same(src, dest)
+
+
 def _copy_once(src: Path, dest: Path) -> bool:
     """Copy `src` to `dest` unless `dest` holds the same bytes (False: it did). StoreError if
     `dest` exists with other bytes (two stores cannot both have written one batch)."""
@@ -169,6 +203,8 @@ class _Dst:
     held: dict[Key, set[str]]
     deleted: dict[str, Path]
     include_deleted: bool
+    private: bool
+    """DST's settings say provenance "private": the episodes files copied in keep only that much."""
 
 
 def _restorable(dst: _Dst, key: Key, batch: str) -> dict[str, list[Path]] | None:
@@ -219,7 +255,7 @@ def _merge_source(listing: Listing, dst: _Dst, report: MergeReport) -> None:
             elif replaced & set(dst.deleted):  # a source's compaction of a batch DST deleted: it stays out
                 report.skipped_deleted += 1
             elif dest.exists():  # its footer records its steps file's sha256: equal bytes, same batch
-                if not _same(episodes, dest):
+                if not _same_batch(episodes, dest, dst.private):
                     raise StoreError(f"{dest}: exists with other content than {episodes}; the stores cannot be merged")
                 report.skipped_batches += 1
             elif batch in mine:  # merged before, then compacted in DST
@@ -240,7 +276,7 @@ def _merge_source(listing: Listing, dst: _Dst, report: MergeReport) -> None:
                 steps_pairs.append((steps, target))
         copy_files_atomic(steps_pairs)  # every steps file first, in parallel: none is committed yet
         for batch, episodes, _, dest in todo:
-            copy_file_atomic(episodes, dest)  # commits the batch (a deleted one: once out of its record)
+            _copy_episodes(episodes, dest, dst.private)  # commits the batch (a deleted one: once out of its record)
             if batch not in restore:
                 _count(report, episodes)
         _bring_back(dst, part, rel, restore, report)
@@ -297,7 +333,8 @@ def merge(sources: Sequence[Store | str | Path], dst: Store, include_deleted: bo
     dst_listing = _verify(dst) if dst.root.exists() else list_store(dst.root)  # a damaged DST is refused too
     _check_bodies(dst_listing, listings)
     report = MergeReport(sources=[str(s.root) for s in stores])
-    target = _Dst(dst, dst_listing, _held_batches(dst_listing), dict(read_deletions(dst.root).batches), include_deleted)
+    target = _Dst(dst, dst_listing, _held_batches(dst_listing), dict(read_deletions(dst.root).batches), include_deleted,
+                  read_settings(dst.root)["provenance"] == "private")
     with writers_lock(dst.root, exclusive=False):
         for listing in listings:
             _merge_source(listing, target, report)
