@@ -37,19 +37,8 @@ import pyarrow as pa
 from sgmorph.errors import StoreError
 from sgmorph.store.checkpoints import check_checkpoint, checkpoint_sha256
 from sgmorph.store.deletions import bring_back, deleted_entry, read_deletions
-from sgmorph.store.files import (
-    FILE_RE,
-    copy_file_atomic,
-    copy_files_atomic,
-    file_sha256,
-    fsync_dir,
-    read_parquet,
-    supersedes,
-    verify_file,
-    verify_steps,
-    write_parquet_atomic,
-    writers_lock,
-)
+from sgmorph.store.files import (FILE_RE, copy_file_atomic, copy_files_atomic, file_sha256, fsync_dir, read_parquet,
+                                 supersedes, verify_file, verify_steps, write_parquet_atomic, writers_lock)
 from sgmorph.store.listing import Key, Listing, Partition, list_store
 from sgmorph.store.provenance import private
 from sgmorph.store.schema import FLAT_TABLES
