@@ -1,5 +1,5 @@
 """Commands about the experience store: `store info|query|validate|compact|merge|delete|
-empty-trash|models|proposals` and `collect`."""
+empty-trash|settings|models|proposals` and `collect`."""
 
 from __future__ import annotations
 
@@ -168,14 +168,15 @@ def register(app: typer.Typer) -> None:
     def merge_cmd(
         sources: list[Path] = typer.Argument(..., help="Stores to merge into --store (other runs, machines, collaborators)."),
         store: Path = options.StoreOption,
+        include_deleted: bool = typer.Option(False, "--include-deleted", help="Bring back batches --store deleted (store delete) that a source still holds; by default they stay deleted."),
         json_out: bool = options.JsonOption,
     ) -> None:
-        """Copy the episodes and registered models of SRC... into --store; what it holds already is skipped."""
+        """Copy the episodes and registered models of SRC... into --store; what it holds already, or deleted, is skipped."""
         from sgmorph.store.merge import merge
 
         roots = [options.store_path(src) for src in sources]
         report = errors.run(lambda: merge([Store(r, must_exist=True) for r in roots],
-                                          Store(options.store_path(store, write=True))))
+                                          Store(options.store_path(store, write=True)), include_deleted))
         if json_out:
             output.print_json(report.as_dict())
             return
@@ -183,7 +184,10 @@ def register(app: typer.Typer) -> None:
             f"merged {len(roots)} store{'s' if len(roots) != 1 else ''} into {options.store_path(store)}: "
             f"{report.batches} batches ({report.episodes} episodes, {report.steps} steps), {report.models} models, "
             f"{report.proposals} proposal files copied; {report.skipped_batches} batches, {report.skipped_models} "
-            f"models and {report.skipped_proposals} proposal files it held already", highlight=False, soft_wrap=True)
+            f"models and {report.skipped_proposals} proposal files it held already; {report.skipped_deleted} batches "
+            f"it deleted left out" + (f", {report.restored} brought back" if include_deleted else "")
+            + ("" if include_deleted or not report.skipped_deleted else " (--include-deleted brings them back)"),
+            highlight=False, soft_wrap=True)
 
     @store_app.command("delete")
     def delete_cmd(
@@ -219,15 +223,33 @@ def register(app: typer.Typer) -> None:
         else:
             output.console.print(f"deleted {len(files)} files from the trash", highlight=False)
 
+    @store_app.command("settings")
+    def settings_cmd(
+        store: Path = options.StoreOption,
+        provenance: str = typer.Option(None, "--provenance", help="What the provenance of each batch written or merged in from now on records: full (host name, whole command line) or private (host name as a hash, paths cut to file names)."),
+        json_out: bool = options.JsonOption,
+    ) -> None:
+        """Show the store's settings, or change them (--provenance)."""
+        from sgmorph.store.settings import PROVENANCE_LEVELS, change_settings
+
+        options.check_choice(provenance, PROVENANCE_LEVELS, "--provenance")
+        root = options.store_path(store, write=provenance is not None)
+        settings = errors.run(lambda: change_settings(Store(root, must_exist=provenance is None).root, provenance))
+        if json_out:
+            output.print_json(settings)
+        else:
+            for key, value in settings.items():
+                output.console.print(f"{key}: {value}", highlight=False)
+
     @store_app.command("models")
     def models_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
-        """Registered models: kind, family, parent, iterations, interrupted or not, device, created."""
+        """Registered models: kind, iterations, interrupted or not, created, family, parent, device."""
         from sgmorph.store.inventory import model_rows
 
         _print_listing(store, json_out, "models", model_rows, lambda r: {
-            "model": r["model_id"], "kind": r["kind"], "family": r["family"], "parent": r["parent"],
-            "iters": r["iterations"], "stopped": "yes" if r["interrupted"] else "", "device": r["device"],
-            "created": _when(r["created_at"])})
+            "model": r["model_id"], "kind": r["kind"], "iters": r["iterations"],
+            "stopped": "yes" if r["interrupted"] else "", "created": _when(r["created_at"]), "family": r["family"],
+            "parent": r["parent"], "device": r["device"]})
 
     @store_app.command("proposals")
     def proposals_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
@@ -235,7 +257,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store.inventory import proposal_sets
 
         _print_listing(store, json_out, "proposals", proposal_sets, lambda r: {
-            "set": r["proposal_set"], "model": r["model_id"], "designs": r["designs"], "best": r["best_score"],
-            "worst": r["worst_score"], "selected": r["selected"], "created": _when(r["created_at"])})
+            "set": r["proposal_set"], "selected": r["selected"], "designs": r["designs"], "best": r["best_score"],
+            "worst": r["worst_score"], "created": _when(r["created_at"]), "model": r["model_id"]})
 
 

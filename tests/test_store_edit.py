@@ -133,7 +133,7 @@ def test_delete_lists_with_dry_run_then_moves_whole_batches_to_the_trash(mixed: 
     assert "removed 2 episodes" in out and all(len(line) <= 80 for line in table_lines(out))
     assert count(mixed) == info_episodes(mixed) == 5
     trash = sorted(p.relative_to(mixed.root / "trash") for p in (mixed.root / "trash").rglob("*.parquet"))
-    assert [p.parts[0] for p in trash] == ["episodes", "steps"]
+    assert [p.parts[0] for p in trash] == ["episodes", "morphologies", "steps"]  # the trash reads as a store
     assert len(Store(mixed.root).load_transitions("halfcheetah", "hc4", purpose=None)) == 12
     assert validate(Store(mixed.root)).ok
 
@@ -180,7 +180,11 @@ def test_store_models_and_proposals(mixed: Store) -> None:
     table = cli("store", "models", "--store", str(root))
     lines = table_lines(table)
     assert all(len(line) <= 80 for line in lines)
-    assert all(h in lines[1] for h in ("model", "kind", "family", "parent", "iters", "stopped", "device", "created"))
+    columns = ("model", "kind", "iters", "stopped", "created", "family", "parent", "device")
+    shown = [h for h in columns if h in lines[1]]
+    assert shown[:5] == list(columns[:5]) and all(rows[k]["model_id"] in table for k in (0, 1))
+    left_out = [h for h in columns if h not in shown]
+    assert not left_out or f"not shown in 80 columns: {', '.join(left_out)}" in " ".join(table.split())
     design = np.full(HC4.design_space.dim, 0.4)
     mixed.append_proposals([{"rank": k + 1, "family": "halfcheetah", "morphology": m, "dof": 4, "design": design,
                              "params": {}, "score": s, "model_id": first, "selected": k == 1}
@@ -194,3 +198,29 @@ def test_store_models_and_proposals(mixed: Store) -> None:
     collect(empty, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
     assert "holds no models" in cli("store", "models", "--store", str(empty.root))
     assert "holds no proposals" in cli("store", "proposals", "--store", str(empty.root))
+
+
+def test_a_private_store_records_the_host_as_a_hash_and_no_folders(tmp_path: Path) -> None:
+    import platform
+
+    root = tmp_path / "lab" / "store"
+    out = json.loads(cli("store", "settings", "--provenance", "private", "--store", str(root), "--json"))
+    assert out == {"provenance": "private"}
+    cli("collect", "--env", "halfcheetah", "--morphology", "hc2", "--episodes", "1", "--max-steps", "3",
+        "--seed", "0", "--store", str(root))
+    store = Store(root)
+    collect(store, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
+    (p, q) = provenances(store)
+    for rec in (p, q):
+        assert rec["host"]["name"].startswith("sha256:") and platform.node() not in json.dumps(rec)
+        assert str(tmp_path) not in json.dumps(rec) and "lab" not in rec["command_line"]
+    from sgmorph.store.provenance import private
+
+    line = private({"command_line": "/home/ada/.venv/bin/sgmorph import /home/ada/runs/a.csv --out=~/x.png -n 2",
+                    "source_path": "/home/ada/runs/a.csv", "host": {"name": "ada-laptop"}})
+    assert line["command_line"] == "sgmorph import a.csv --out=x.png -n 2" and line["source_path"] == "a.csv"
+    assert json.loads(cli("store", "settings", "--store", str(root), "--json")) == {"provenance": "private"}
+    cli("store", "settings", "--provenance", "everything", "--store", str(root), code=2)
+    full = Store(tmp_path / "full")
+    collect(full, HC2, "random", 1, RandomPolicy(HC2.dof, 0), seed=0, max_steps=3)
+    assert provenances(full)[0]["host"]["name"] == platform.node()
