@@ -34,7 +34,7 @@ def test_distilled_mlp_matches_the_gnn_on_held_out_states() -> None:
     )
     gen = Generalist(2, config.graph_sac)
     with torch.no_grad():  # make the GNN's outputs vary clearly from state to state
-        for layer in (gen.actor.output.layers[-1], *(o.layers[-1] for o in gen.critic.outputs)):
+        for layer in (gen.actor.output.layers[-1], gen.critic.output.layers[-1]):
             layer.weight.mul_(8.0)
     design = morph.design_space.sample(seed=1)
     specialist, metrics = distill(gen, morph, design, states(4, 6000, seed=0), config)

@@ -12,6 +12,10 @@ body layout of node i and e_{j->i} the edge features (sgmorph.morphology.BODY_FE
 EDGE_FEATURES). The processing and message nets are one tanh layer each (size 64). The
 terms that do not change between rounds, W_x [x, f] + b and W_e e + b_m, are computed once
 per forward pass; W_h h is computed per node before it is gathered onto the edges.
+
+The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
+every tensor of a pass has a leading twin dimension [K, nodes, ...], each product is one
+batched product for all twins, and the gathers and scatters over the graph run once.
 """
 
 from __future__ import annotations
@@ -25,41 +29,42 @@ from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import split_mean_log_std
 from sgmorph.nn.mlp import MLP
+from sgmorph.nn.stacked import linear, stack_members
 
 
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
-    """Sum aggregation m̂^i = Σ of the messages on edges into node i: [edges, M] -> [nodes, M]."""
-    return messages.new_zeros(num_nodes, messages.shape[-1]).index_add_(0, dst, messages)
+    """Sum aggregation m̂^i = Σ of the messages on edges into node i: [..., edges, M] -> [..., nodes, M]."""
+    return messages.new_zeros(*messages.shape[:-2], num_nodes, messages.shape[-1]).index_add_(-2, dst, messages)
 
 
 class MessageNet(nn.Module):
     """M(h^j, e_{j->i}) = tanh(W_h h^j + W_e e_{j->i} + b_m): what node j sends along edge j -> i."""
 
-    def __init__(self, hidden_state: int, edge_features: int, message_size: int) -> None:
+    def __init__(self, hidden_state: int, edge_features: int, message_size: int, k: int | None = None) -> None:
         super().__init__()
-        self.state = nn.Linear(hidden_state, message_size, bias=False)
-        self.edge = nn.Linear(edge_features, message_size)
+        self.state = linear(hidden_state, message_size, bias=False, k=k)
+        self.edge = linear(edge_features, message_size, k=k)
 
     def edge_term(self, edge_attr: Tensor) -> Tensor:
-        """W_e e + b_m [edges, M], the same in every round."""
+        """W_e e + b_m [(K,) edges, M], the same in every round."""
         return self.edge(edge_attr)
 
     def forward(self, h: Tensor, edge_term: Tensor, src: Tensor) -> Tensor:
-        """Messages [edges, M] from the hidden states h [nodes, H] of the edges' sources."""
-        return torch.tanh(self.state(h).index_select(0, src) + edge_term)
+        """Messages [(K,) edges, M] from the hidden states h [(K,) nodes, H] of the edges' sources."""
+        return torch.tanh(self.state(h).index_select(-2, src) + edge_term)
 
 
 class ProcessingNet(nn.Module):
     """P(x^i, f^i, m̂^i, h^i) = tanh(W_x [x^i, f^i] + W_m m̂^i + W_s h^i + b): the next hidden state."""
 
-    def __init__(self, in_features: int, message_size: int, hidden_state: int) -> None:
+    def __init__(self, in_features: int, message_size: int, hidden_state: int, k: int | None = None) -> None:
         super().__init__()
-        self.input = nn.Linear(in_features, hidden_state)
-        self.message = nn.Linear(message_size, hidden_state, bias=False)
-        self.state = nn.Linear(hidden_state, hidden_state, bias=False)
+        self.input = linear(in_features, hidden_state, k=k)
+        self.message = linear(message_size, hidden_state, bias=False, k=k)
+        self.state = linear(hidden_state, hidden_state, bias=False, k=k)
 
     def input_term(self, x: Tensor, body: Tensor) -> Tensor:
-        """W_x [x, f] + b [nodes, H], the same in every round."""
+        """W_x [x, f] + b [(K,) nodes, H], the same in every round (x [nodes, F] is shared by the K nets)."""
         return self.input(torch.cat([x, body.to(x.dtype)], dim=-1))
 
     def forward(self, input_term: Tensor, m_hat: Tensor, h: Tensor) -> Tensor:
@@ -67,22 +72,24 @@ class ProcessingNet(nn.Module):
 
 
 class MessagePassing(nn.Module):
-    """T rounds of message and processing nets over a whole batch: node inputs x -> h_T [nodes, hidden]."""
+    """T rounds of message and processing nets over a whole batch: node inputs x -> h_T [nodes, hidden]
+    (K networks with stacked weights when k is given: -> [K, nodes, hidden])."""
 
-    def __init__(self, in_features: int, hidden_state: int, message_size: int, rounds: int) -> None:
+    def __init__(self, in_features: int, hidden_state: int, message_size: int, rounds: int,
+                 k: int | None = None) -> None:
         super().__init__()
         if rounds < 1:
             raise ValueError("message passing needs at least one round")
-        self.rounds, self.hidden_state = rounds, hidden_state
-        self.processing = ProcessingNet(in_features + len(BODY_FEATURES), message_size, hidden_state)
-        self.message = MessageNet(hidden_state, len(EDGE_FEATURES), message_size)
+        self.rounds, self.hidden_state, self.k = rounds, hidden_state, k
+        self.processing = ProcessingNet(in_features + len(BODY_FEATURES), message_size, hidden_state, k)
+        self.message = MessageNet(hidden_state, len(EDGE_FEATURES), message_size, k)
 
     def forward(self, x: Tensor, batch: GraphBatch) -> Tensor:
         """h_T of every node; x [nodes, in_features], the body layout and edges from the batch."""
         s = batch.structure
         input_term = self.processing.input_term(x, s.node_attr)
         edge_term = self.message.edge_term(s.edge_attr.to(x.dtype))
-        h = x.new_zeros(x.shape[0], self.hidden_state)
+        h = x.new_zeros(*input_term.shape[:-1], self.hidden_state)
         for _ in range(self.rounds):
             m_hat = aggregate(self.message(h, edge_term, s.src), s.dst, x.shape[0])
             h = self.processing(input_term, m_hat, h)
@@ -98,11 +105,11 @@ class GNNShape:
     rounds: int = 4
     output_hidden: tuple[int, ...] = (256, 256)
 
-    def message_passing(self, in_features: int) -> MessagePassing:
-        return MessagePassing(in_features, self.hidden_state, self.message_size, self.rounds)
+    def message_passing(self, in_features: int, k: int | None = None) -> MessagePassing:
+        return MessagePassing(in_features, self.hidden_state, self.message_size, self.rounds, k)
 
-    def output(self, out_features: int) -> MLP:
-        return MLP(self.hidden_state, self.output_hidden, out_features)
+    def output(self, out_features: int, k: int | None = None) -> MLP:
+        return MLP(self.hidden_state, self.output_hidden, out_features, k)
 
 
 class GraphPolicy(nn.Module):
@@ -124,14 +131,40 @@ class GraphPolicy(nn.Module):
 
 
 class GraphQ(nn.Module):
-    """Twin per-node Q networks (node input ++ the node's action); Q of a transition = node average."""
+    """Twin per-node Q networks (node input ++ the node's action); Q of a transition = node average.
+
+    The K twins are independent networks computed in one pass with stacked weights. A state
+    dict of K separate networks (keys `gnns.{k}.…` and `outputs.{k}.…`, the layout before the
+    weights were stacked) loads too: its tensors are stacked on the way in.
+    """
 
     def __init__(self, in_features: int, shape: GNNShape = GNNShape(), k: int = 2) -> None:
         super().__init__()
-        self.gnns = nn.ModuleList(shape.message_passing(in_features + 1) for _ in range(k))
-        self.outputs = nn.ModuleList(shape.output(1) for _ in range(k))
+        self.k = k
+        self.gnn = shape.message_passing(in_features + 1, k)
+        self.output = shape.output(1, k)
+        self.register_load_state_dict_pre_hook(_stack_separate_twins)
 
     def forward(self, batch: GraphBatch, action: Tensor) -> Tensor:
         """Node-level Q values [K, nodes] for per-node actions [nodes]."""
         x = torch.cat([batch.x, action.unsqueeze(-1)], dim=-1)
-        return torch.stack([out(gnn(x, batch)).squeeze(-1) for gnn, out in zip(self.gnns, self.outputs)])
+        return self.output(self.gnn(x, batch)).squeeze(-1)
+
+
+SEPARATE_TWINS = {"gnn.": "gnns.", "output.": "outputs."}
+"""Prefix of a stacked GraphQ submodule -> prefix of its K separate members in older checkpoints."""
+
+
+def separate_twin_names(critic: GraphQ) -> list[str]:
+    """The parameter names of `critic` laid out as K separate networks, in their registration
+    order (all of twin 0's message passing, twin 1's, ..., then the output nets likewise)."""
+    names = [name for name, _ in critic.named_parameters()]
+    return [f"{old}{k}.{name[len(new):]}" for new, old in SEPARATE_TWINS.items()
+            for k in range(critic.k) for name in names if name.startswith(new)]
+
+
+def _stack_separate_twins(module: GraphQ, state: dict[str, Tensor], prefix: str, *_: object) -> None:
+    """load_state_dict pre-hook: the keys of K separate twin networks as stacked weights."""
+    for new, old in SEPARATE_TWINS.items():
+        if f"{prefix}{old}0." in {key[: len(prefix) + len(old) + 2] for key in state}:
+            stack_members(state, [f"{prefix}{old}{k}." for k in range(module.k)], prefix + new)

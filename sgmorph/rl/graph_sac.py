@@ -27,14 +27,13 @@ from sgmorph.config import GraphSACConfig
 from sgmorph.morphology import BODY_FEATURES, EDGE_FEATURES
 from sgmorph.morphology.task import GLOBAL_DIM, NODE_DIM
 from sgmorph.nn.device import CPU
-from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
+from sgmorph.nn.gnn import SEPARATE_TWINS, GNNShape, GraphPolicy, GraphQ, separate_twin_names
 from sgmorph.nn.graph_batch import GraphBatch
 from sgmorph.nn.heads import sample_tanh_gaussian
 from sgmorph.nn.precision import matmul_precision
 from sgmorph.rl.replay import GraphTransitions
 from sgmorph.rl.core import ActorCritic
 from sgmorph.rl.updates import frozen, soft_update
-
 
 
 def input_layout(params_per_node: int) -> dict[str, list[str]]:
@@ -136,3 +135,26 @@ class Generalist(ActorCritic):
     def describe(self) -> dict[str, Any]:
         """Shapes needed to rebuild the networks from a checkpoint."""
         return {"params_per_node": self.params_per_node, "input_layout": input_layout(self.params_per_node)}
+
+    def load_tensors(self, tensors: dict[str, Tensor]) -> None:
+        """Inverse of tensors(); also reads checkpoints whose twin critics were separate networks."""
+        actor_params = len(list(self.actor.parameters()))
+        super().load_tensors(stack_twin_optimizer_state(tensors, actor_params, self.critic))
+
+
+def stack_twin_optimizer_state(tensors: dict[str, Tensor], actor_params: int, critic: GraphQ) -> dict[str, Tensor]:
+    """Checkpoint tensors whose Adam state follows the parameters of K separate twin critics
+    (each twin's weights their own parameters) renumbered and stacked for the stacked critic;
+    other checkpoints as they are. (The weights themselves are stacked by GraphQ's loader.)"""
+    if not any(key.startswith("critic.gnns.") for key in tensors):
+        return tensors
+    old_index = {name: actor_params + i for i, name in enumerate(separate_twin_names(critic))}
+    out = {k: v for k, v in tensors.items() if not k.startswith("optim.") or int(k.split(".")[1]) < actor_params}
+    for j, (name, _) in enumerate(critic.named_parameters()):
+        new, old = next((new, old) for new, old in SEPARATE_TWINS.items() if name.startswith(new))
+        members = [old_index[f"{old}{k}.{name[len(new):]}"] for k in range(critic.k)]
+        first = f"optim.{members[0]}."
+        for state in [key[len(first):] for key in tensors if key.startswith(first)]:
+            values = [tensors[f"optim.{i}.{state}"] for i in members]
+            out[f"optim.{actor_params + j}.{state}"] = values[0] if values[0].dim() == 0 else torch.stack(values)
+    return out

@@ -1,0 +1,57 @@
+"""K linear layers of one shape as one module with stacked weights: one batched product
+(`torch.baddbmm`) per layer instead of K small ones. The twin critics of Graph-SAC are built
+from it (sgmorph.nn.gnn.GraphQ), so both twins share one pass of gathers and scatters.
+
+A stacked weight [K, out, in] is the stack of the K nn.Linear weights [out, in] it replaces
+(bias [K, out]), so a checkpoint of K separate networks loads by stacking (`stack_members`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class StackedLinear(nn.Module):
+    """K independent y_k = x_k W_kᵀ + b_k: [K, rows, in] -> [K, rows, out]. A shared input
+    [rows, in] (the same rows for every k) is one product with the K weights side by side."""
+
+    def __init__(self, k: int, in_features: int, out_features: int, bias: bool = True) -> None:
+        super().__init__()
+        self.k, self.in_features, self.out_features = k, in_features, out_features
+        self.weight = nn.Parameter(torch.empty(k, out_features, in_features))
+        self.bias = nn.Parameter(torch.empty(k, out_features)) if bias else None
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """nn.Linear's initialisation, member by member."""
+        bound = 1.0 / math.sqrt(self.in_features)
+        for k in range(self.k):
+            nn.init.kaiming_uniform_(self.weight[k], a=math.sqrt(5))
+        if self.bias is not None:
+            nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.dim() == 2:  # shared input: [rows, in] @ [in, K * out]
+            flat_bias = None if self.bias is None else self.bias.reshape(-1)
+            y = F.linear(x, self.weight.reshape(-1, self.in_features), flat_bias)
+            return y.reshape(x.shape[0], self.k, self.out_features).transpose(0, 1)
+        w = self.weight.transpose(1, 2)
+        return torch.bmm(x, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), x, w)
+
+
+def linear(in_features: int, out_features: int, bias: bool = True, k: int | None = None) -> nn.Module:
+    """nn.Linear, or K of them stacked (StackedLinear) when k is given."""
+    return nn.Linear(in_features, out_features, bias) if k is None else StackedLinear(k, in_features, out_features, bias)
+
+
+def stack_members(state: dict[str, Tensor], members: list[str], stacked: str) -> None:
+    """Rewrite, in place, the keys `{member}{name}` of K separate layers' state dict (one
+    prefix per member, in order) as the stacked keys `{stacked}{name}`: the K tensors stacked."""
+    first = members[0]
+    for key in [k for k in state if k.startswith(first)]:
+        name = key[len(first):]
+        state[stacked + name] = torch.stack([state.pop(member + name) for member in members])
