@@ -11,7 +11,8 @@ x^i = s^g ++ s^i ++ ξ^i (++ a^i for Q) are the node inputs of a transition, f^i
 body layout of node i and e_{j->i} the edge features (sgmorph.morphology.BODY_FEATURES,
 EDGE_FEATURES). The processing and message nets are one tanh layer each (size 64). The
 terms that do not change between rounds, W_x [x, f] + b and W_e e + b_m, are computed once
-per forward pass; W_h h is computed per node before it is gathered onto the edges.
+per forward pass; W_h h is computed per node before it is gathered onto the edges. In the
+first round h_0 = 0, so its products W_h h_0 and W_s h_0 are skipped (they are zero).
 
 The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
 every tensor of a pass has a leading twin dimension [K, nodes, ...], each product is one
@@ -49,8 +50,11 @@ class MessageNet(nn.Module):
         """W_e e + b_m [(K,) edges, M], the same in every round."""
         return self.edge(edge_attr)
 
-    def forward(self, h: Tensor, edge_term: Tensor, src: Tensor) -> Tensor:
-        """Messages [(K,) edges, M] from the hidden states h [(K,) nodes, H] of the edges' sources."""
+    def forward(self, h: Tensor | None, edge_term: Tensor, src: Tensor) -> Tensor:
+        """Messages [(K,) edges, M] from the hidden states h [(K,) nodes, H] of the edges' sources
+        (h None: h_0 = 0, whose product W_h h_0 is zero and is skipped)."""
+        if h is None:
+            return torch.tanh(edge_term)
         return torch.tanh(self.state(h).index_select(-2, src) + edge_term)
 
 
@@ -67,7 +71,10 @@ class ProcessingNet(nn.Module):
         """W_x [x, f] + b [(K,) nodes, H], the same in every round (x [nodes, F] is shared by the K nets)."""
         return self.input(torch.cat([x, body.to(x.dtype)], dim=-1))
 
-    def forward(self, input_term: Tensor, m_hat: Tensor, h: Tensor) -> Tensor:
+    def forward(self, input_term: Tensor, m_hat: Tensor, h: Tensor | None) -> Tensor:
+        """h_{t+1} [(K,) nodes, H] (h None: h_0 = 0, whose product W_s h_0 is skipped)."""
+        if h is None:
+            return torch.tanh(input_term + self.message(m_hat))
         return torch.tanh(input_term + self.message(m_hat) + self.state(h))
 
 
@@ -89,7 +96,7 @@ class MessagePassing(nn.Module):
         s = batch.structure
         input_term = self.processing.input_term(x, s.node_attr)
         edge_term = self.message.edge_term(s.edge_attr.to(x.dtype))
-        h = x.new_zeros(*input_term.shape[:-1], self.hidden_state)
+        h = None  # h_0 = 0
         for _ in range(self.rounds):
             m_hat = aggregate(self.message(h, edge_term, s.src), s.dst, x.shape[0])
             h = self.processing(input_term, m_hat, h)
