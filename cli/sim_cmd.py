@@ -10,7 +10,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from sgmorph.morphology import Family, Morphology, family_names, find_family
-from sgmorph.sim.render import render_design
 from sgmorph.store import Store
 from sgmorph_cli import errors
 from sgmorph_cli import options
@@ -116,6 +115,8 @@ def register(app: typer.Typer) -> None:
             errors.usage_error("--episode films a stored episode of its own robot: leave out --env and --morphology")
 
         def picture() -> dict[str, Any]:
+            from sgmorph.sim.render import render_design  # PyBullet: only when a robot is drawn
+
             m = find_family(env, Store(options.store_path(store))).morphology(morphology)
             chosen = resolve_design(m, design, seed)
             path = render_design(m, chosen, out or Path("robot.png"))

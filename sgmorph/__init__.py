@@ -2,6 +2,6 @@
 
 __version__ = "0.1.0"
 
-from sgmorph.gymnasium_envs import register_envs  # noqa: E402
+from sgmorph.gymnasium_envs import register_with_gymnasium  # noqa: E402
 
-register_envs()  # sgmorph/<family>-v0 for gymnasium.make
+register_with_gymnasium()  # sgmorph/<family>-v0 for gymnasium.make, once gymnasium is imported
