@@ -1,5 +1,5 @@
 """The command line of a benchmark: one option per keyword, `--name-with-dashes`, of its
-default's type."""
+default's type (a bool default: a flag that sets it)."""
 
 from __future__ import annotations
 
@@ -11,5 +11,9 @@ def arguments(doc: str, **defaults: int | float | str) -> argparse.Namespace:
     description of --help)."""
     parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     for name, default in defaults.items():
-        parser.add_argument("--" + name.replace("_", "-"), type=type(default), default=default)
+        flag = "--" + name.replace("_", "-")
+        if isinstance(default, bool):
+            parser.add_argument(flag, action="store_true", default=default)
+        else:
+            parser.add_argument(flag, type=type(default), default=default)
     return parser.parse_args()

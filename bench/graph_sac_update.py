@@ -8,26 +8,46 @@ with index_add, nn.Linear on concatenated inputs in every round, torch.tanh, a m
 transition's nodes by index_add; twin Q networks; one Adam per network (actor, twin critic); a
 critic step, then an actor step with the critics frozen; one foreach Polyak update.
 
-    python -m bench.graph_sac_update [--runs 5] [--updates 20] [--threads 2]
+    python -m bench.graph_sac_update [--runs 5] [--updates 20] [--threads 2] [--precisions float32,bfloat16]
+
+Time to a converged critic (`--converge`): `train_generalist` (what `sgmorph train-generalist`
+runs) on a store of the 7 halfcheetah graphs (synthetic episodes, 2 designs each), timed
+over `--converge-updates` updates after 3 untimed ones, and the time it takes to make the
+updates after which the critic reaches 95 % of its fixed point (updates_to_converge) at the
+paper's τ = 0.01 and at τ = 0.05, γ = 0.975. `--converge-updates 11832` is the full run at τ = 0.01.
+
+    python -m bench.graph_sac_update --converge [--converge-updates 30] [--threads 1]
+
+`--profile`: the top 10 operators (self CPU time) of `--updates` float32 sgmorph updates
+under torch.profiler, after 3 untimed ones.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import random
+import tempfile
+import time
 from functools import partial
+from pathlib import Path
 from typing import Callable
 
 import torch
 from torch import nn
 
 from bench.args import arguments
+from bench.store_common import episodes
 from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian
-from sgmorph.config import GraphSACConfig
+from sgmorph.config import GraphSACConfig, LearningConfig
+from sgmorph.design.trust import updates_to_converge
 from sgmorph.morphology import load_family
 from sgmorph.nn.graph_batch import design_features
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, GraphTransitions
+from sgmorph.rl.training import train_generalist
+from sgmorph.store import Store
 
 MORPHOLOGIES = ("hc2", "hc3b", "hc4", "hc5f", "hc6")
 
@@ -125,14 +145,60 @@ def replay() -> GraphReplay:
     return GraphReplay(buckets)
 
 
+def converge(updates: int) -> dict[str, object]:
+    """Seconds per train-generalist update on 7 graphs, and the time to a converged critic."""
+    family = load_family("halfcheetah")
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(Path(tmp))
+        for k, morph in enumerate(family.morphologies):
+            for d in range(2):
+                store.write_episodes(morph, morph.design_space.sample(seed=d), episodes(morph, 4, 100, 10 * k + d))
+        stamps: list[float] = []
+        config = LearningConfig()
+        load = [os.getloadavg()[0]]
+        train_generalist(store, "halfcheetah", config, iterations=updates + 3, seed=0,
+                         progress=lambda it, _: stamps.append(time.perf_counter()))
+        load.append(os.getloadavg()[0])
+    per_update = (stamps[-1] - stamps[2]) / updates
+    gamma = config.graph_sac.gamma
+    targets = {f"tau {tau:g}": updates_to_converge(tau, gamma) for tau in (config.graph_sac.tau, 0.05)}
+    return {"graphs": len(family.morphologies), "timed_updates": updates, "threads": torch.get_num_threads(),
+            "load_average": load, "seconds_per_update": round(per_update, 4),
+            "updates_to_95_percent": targets,
+            "minutes_to_95_percent": {k: round(n * per_update / 60, 1) for k, n in targets.items()}}
+
+
+def profile(updates: int) -> str:
+    """torch.profiler's table of the top 10 operators of `updates` float32 Generalist updates."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as profiler
+
+    data, rng = replay(), random.Random(0)
+    generalist = Generalist(1, GraphSACConfig(precision="float32"))
+    for _ in range(3):
+        generalist.update(data.sample(128, 5, rng=rng))
+    with profiler(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            generalist.update(data.sample(128, 5, rng=rng))
+    return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10)
+
+
 def main() -> None:
-    args = arguments(__doc__, runs=5, updates=20, threads=2)
+    args = arguments(__doc__, runs=5, updates=20, threads=2, precisions="float32,bfloat16", converge=False,
+                     converge_updates=30, profile=False)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.converge:
+        print(json.dumps(converge(args.converge_updates), indent=2))
+        return
+    if args.profile:
+        print(f"load average {os.getloadavg()[0]:.1f}, {args.threads} threads, {args.updates} updates")
+        print(profile(args.updates))
+        return
     data, rng = replay(), random.Random(0)
     plain = plain_graph_sac(data.sample(128, 5, rng=rng))
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
-    for precision in ("float32", "bfloat16"):
+    for precision in args.precisions.split(","):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
         variants[f"sgmorph {resolve_precision(precision)}"] = partial(
             lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
