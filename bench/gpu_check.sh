@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The first run on a GPU machine, every figure into one file, in at most about 5 minutes:
-# tests/test_cuda.py, `python -m bench.device` (GPU against CPU, with the captured MLP update)
-# and a tiny co-adaptation run on the GPU.
+# tests/test_cuda.py (with the stacked twin critics against two separate networks, and the
+# Graph-SAC update on the GPU against the CPU's), `python -m bench.device` (GPU against CPU:
+# the Graph-SAC update there is the one with the twins in one pass; with the captured MLP
+# update) and a tiny co-adaptation run on the GPU.
 #
 #   bench/gpu_check.sh [--device cuda|cuda:N|cpu] [--out gpu-check.txt]
 #

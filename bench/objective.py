@@ -2,14 +2,15 @@
 states on a 6-node graph (halfcheetah hc6), against a plain reference measured in the same run.
 
 Reference: what a careful engineer writes without tricks: under torch.no_grad, all 80 x 256
-design x start-state pairs in one forward pass of the generalist's policy and twin critic, the
-node mean, the min over the twins and the mean over the start states. Ours: Objective.evaluate
+design x start-state pairs in one forward pass of the generalist's policy and of each twin
+critic as its own network (the generalist's weights, one twin at a time), the node mean, the
+min over the twins and the mean over the start states. Ours: Objective.evaluate
 (chunked forward passes, inference mode) in float32 for several chunk sizes, whose values must
 agree with the reference's (< 1e-4), and with bfloat16 hidden products at the default chunk
 size (its largest deviation from the reference is reported beside the spread of the scores
 over the designs).
 
-    python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,4096,8192,16384]
+    python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,4096,8192,16384] [--no-bfloat16]
 """
 
 from __future__ import annotations
@@ -23,19 +24,36 @@ import time
 import torch
 
 from sgmorph.design.objective import DEFAULT_CHUNK, Objective
-from sgmorph.morphology import Morphology, load_family
+from sgmorph.morphology import BODY_FEATURES, Morphology, load_family
+from sgmorph.nn.gnn import GNNShape
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
 
 
+def separate_twins(gen: Generalist) -> list[torch.nn.Module]:
+    """Each twin of the generalist's critic as its own network (message passing, output net),
+    with its slice of the stacked weights: node inputs ++ action -> Q per node."""
+    c, critic = gen.config, gen.critic
+    shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
+    in_features = critic.gnn.processing.input.in_features - len(BODY_FEATURES)
+    twins = []
+    for k in range(critic.k):
+        gnn, out = shape.message_passing(in_features), shape.output(1)
+        gnn.load_state_dict({n: t[k] for n, t in critic.gnn.state_dict().items()})
+        out.load_state_dict({n: t[k] for n, t in critic.output.state_dict().items()})
+        twins.append(torch.nn.ModuleDict({"gnn": gnn, "output": out}))
+    return twins
+
+
 @torch.no_grad()
-def reference(gen: Generalist, morphology: Morphology, designs: torch.Tensor, s0_global: torch.Tensor,
-              s0_nodes: torch.Tensor) -> torch.Tensor:
+def reference(gen: Generalist, twins: list[torch.nn.Module], morphology: Morphology, designs: torch.Tensor,
+              s0_global: torch.Tensor, s0_nodes: torch.Tensor) -> torch.Tensor:
     """Scores [P]: all P x S pairs in one pass; Q at the mean action, node mean, min over twins, mean over states."""
     p, s, n = designs.shape[0], s0_global.shape[0], morphology.dof
     batch = GraphBatch.from_design_grid(morphology.graph, design_features(morphology.design_space, designs), s0_global, s0_nodes)
     mean, _ = gen.policy(batch)
-    q = gen.critic(batch, torch.tanh(mean))  # [twins, P * S * N], transition p * S + k, its nodes inside
+    x = torch.cat([batch.x, torch.tanh(mean).unsqueeze(-1)], dim=-1)
+    q = torch.stack([t["output"](t["gnn"](x, batch)).squeeze(-1) for t in twins])  # [twins, P * S * N]
     return q.reshape(-1, p, s, n).mean(-1).min(0).values.mean(-1)
 
 
@@ -53,24 +71,27 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--chunks", default=f"1024,2048,{DEFAULT_CHUNK},8192,16384")
     ap.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    ap.add_argument("--no-bfloat16", action="store_true", help="leave out the bfloat16 variant (emulated on AVX2 hosts)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     m = load_family("halfcheetah").morphology(args.morphology)
     gen = Generalist(m.design_space.params_per_node)
+    twins = separate_twins(gen)
     designs = torch.as_tensor(m.design_space.sample(args.designs, seed=0))
     g = torch.Generator().manual_seed(0)
     s0_global, s0_nodes = torch.randn(args.states, 5, generator=g), torch.randn(args.states, m.dof, 2, generator=g)
     chunks = [int(c) for c in args.chunks.split(",")]
     objectives = {f"float32 chunk {c}": Objective(gen, m, s0_global, s0_nodes, c) for c in chunks}
-    objectives[f"bfloat16 chunk {DEFAULT_CHUNK}"] = Objective(gen, m, s0_global, s0_nodes, DEFAULT_CHUNK, "bfloat16")
+    if not args.no_bfloat16:
+        objectives[f"bfloat16 chunk {DEFAULT_CHUNK}"] = Objective(gen, m, s0_global, s0_nodes, DEFAULT_CHUNK, "bfloat16")
     times: dict[str, list[float]] = {"reference": []} | {name: [] for name in objectives}
     for obj in objectives.values():
         obj.evaluate(designs[:2])  # warm-up (thread pool, allocator, oneDNN kernels)
     bf16_error = 0.0
     for _ in range(args.repeats):  # interleaved, so that load from other processes hits all alike
-        t, ref = timed(lambda: reference(gen, m, designs, s0_global, s0_nodes))
+        t, ref = timed(lambda: reference(gen, twins, m, designs, s0_global, s0_nodes))
         times["reference"].append(t)
         for name, obj in objectives.items():
             t, ours = timed(lambda: obj.evaluate(designs))

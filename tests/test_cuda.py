@@ -46,6 +46,7 @@ from sgmorph.store import Store  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 from test_coadapt import micro  # noqa: E402
 from test_coadapt_resume import Stop, check_complete, stop_after  # noqa: E402
+from test_twin_critics import F_IN, SHAPE, SeparateTwins, mixed_batch  # noqa: E402
 
 GPU = resolve_device("cuda")
 SMALL = {"sac": {"hidden": [32, 32], "precision": "float32"},
@@ -170,6 +171,19 @@ def test_one_generalist_update_on_the_gpu_is_the_update_on_the_cpu(store: Store,
         same_noise()
         gen.update(transitions_of(on, [i.to(gen.device) for i in idx]))
     assert_same_tensors(on_gpu.tensors(), on_cpu.tensors(), **UPDATE_TOL)
+
+
+def test_the_stacked_twins_on_the_gpu_equal_two_separate_networks() -> None:
+    from sgmorph.nn.gnn import GraphQ
+    from sgmorph.nn.graph_batch import GraphBatch, graph_structure
+
+    torch.manual_seed(0)
+    separate, fused = SeparateTwins(F_IN, SHAPE).to(GPU), GraphQ(F_IN, SHAPE).to(GPU)
+    fused.load_state_dict(separate.state_dict())
+    on_cpu, action = mixed_batch()
+    batch, action = GraphBatch(on_cpu.x.to(GPU), graph_structure(on_cpu.structure.layout, GPU)), action.to(GPU)
+    with torch.no_grad():
+        torch.testing.assert_close(fused(batch, action), separate(batch, action), rtol=0, atol=1e-6)
 
 
 def test_the_real_update_loops_wait_for_the_gpu_only_to_read_their_losses(store: Store) -> None:
