@@ -4,7 +4,6 @@ weights and Adam state, and resumes training."""
 
 from __future__ import annotations
 
-import random
 from pathlib import Path
 
 import pytest
@@ -19,7 +18,7 @@ from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
 from sgmorph.nn.mlp import MLP
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.models import load_generalist
-from sgmorph.rl.replay import Bucket, GraphReplay
+from sgmorph.rl.replay import GraphTransitions
 from sgmorph.rl.updates import make_adam, module_tensors
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -79,18 +78,6 @@ def test_the_stacked_twins_equal_two_separate_networks_values_and_gradients() ->
         torch.testing.assert_close(grad, expected, rtol=0, atol=1e-6)
 
 
-def replay(seed: int = 0) -> GraphReplay:
-    g, family, out = torch.Generator().manual_seed(seed), load_family("halfcheetah"), []
-    for mid in ("hc2", "hc3b", "hc6"):
-        morph, m = family.morphology(mid), 64
-        n = morph.dof
-        out.append(Bucket(mid, morph.graph, design_features(morph.design_space, morph.design_space.sample(seed=0)),
-                          torch.randn(m, 5, generator=g), torch.randn(m, n, 2, generator=g),
-                          torch.rand(m, n, generator=g) * 2 - 1, torch.randn(m, generator=g),
-                          torch.randn(m, 5, generator=g), torch.randn(m, n, 2, generator=g), torch.zeros(m)))
-    return GraphReplay(out)
-
-
 def old_checkpoint(folder: Path) -> tuple[SeparateTwins, SeparateTwins, torch.optim.Adam]:
     """A generalist checkpoint in the layout of separate twins, after 3 Adam steps: written
     from the old networks' own state-dict names and their own Adam, parameter by parameter.
@@ -134,5 +121,8 @@ def test_a_checkpoint_of_separate_twins_loads_with_its_adam_state_and_resumes(tm
             expected = torch.stack([adam.state[m][key] for m in members])
             torch.testing.assert_close(gen.optimizer.state[p][key], expected, rtol=0, atol=0)
         assert float(gen.optimizer.state[p]["step"]) == 3.0
-    stats = gen.update(replay().sample(16, 3, rng=random.Random(0)))  # resumes: one more update runs
+    next_batch, _ = mixed_batch(3)  # the same layout, other states
+    g = torch.Generator().manual_seed(3)
+    t = GraphTransitions(batch, next_batch.x, action, torch.randn(batch.num_graphs, generator=g), torch.zeros(batch.num_graphs))
+    stats = gen.update(t)  # resumes: one more update runs
     assert all(torch.isfinite(v) for v in stats.values())
