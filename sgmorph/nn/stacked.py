@@ -11,13 +11,12 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 
 class StackedLinear(nn.Module):
-    """K independent y_k = x_k W_kᵀ + b_k: [K, rows, in] -> [K, rows, out]. A shared input
-    [rows, in] (the same rows for every k) is one product with the K weights side by side."""
+    """K independent y_k = x_k W_kᵀ + b_k: [K, rows, in] -> [K, rows, out]; a shared input
+    [rows, in] is the same rows for every k."""
 
     def __init__(self, k: int, in_features: int, out_features: int, bias: bool = True) -> None:
         super().__init__()
@@ -35,10 +34,8 @@ class StackedLinear(nn.Module):
             nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: Tensor) -> Tensor:
-        if x.dim() == 2:  # shared input: [rows, in] @ [in, K * out]
-            flat_bias = None if self.bias is None else self.bias.reshape(-1)
-            y = F.linear(x, self.weight.reshape(-1, self.in_features), flat_bias)
-            return y.reshape(x.shape[0], self.k, self.out_features).transpose(0, 1)
+        if x.dim() == 2:  # shared input: the same rows for every k (a view, no copy)
+            x = x.expand(self.k, *x.shape)
         w = self.weight.transpose(1, 2)
         return torch.bmm(x, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), x, w)
 
