@@ -87,7 +87,7 @@ class MessagePassing(nn.Module):
         super().__init__()
         if rounds < 1:
             raise ValueError("message passing needs at least one round")
-        self.rounds, self.hidden_state, self.k = rounds, hidden_state, k
+        self.rounds, self.hidden_state = rounds, hidden_state
         self.processing = ProcessingNet(in_features + len(BODY_FEATURES), message_size, hidden_state, k)
         self.message = MessageNet(hidden_state, len(EDGE_FEATURES), message_size, k)
 
