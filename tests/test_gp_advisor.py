@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.gp import AUTO_LABELS, MIN_LABELS, auto_advisor, fit_labels, held_out_scores
-from sgmorph.design.learned import candidate_designs
+from sgmorph.design.learned import FEW_DESIGNS, candidate_designs
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.training import Budget, TrainingJob, body_hash, train_and_evaluate
 from sgmorph.measures import evaluation_return
@@ -167,7 +167,8 @@ def test_propose_with_a_learned_advisor(labelled, advisor):
     info = rows[0]["advisor"]
     assert info["requested"] == advisor and info["used"] == used
     assert {g["morphology"]: (g["designs"], g["labels"]) for g in info["graphs"]} == {"hc2": (4, 3), "hc3b": (4, 3)}
-    enough = 3 >= AUTO_LABELS[used]  # 3 labels per graph: enough for hybrid, too few for gp
+    # 3 labels per graph: enough for hybrid, too few for gp; 4 stored designs: too few for q
+    enough = 4 >= FEW_DESIGNS if used == "q" else 3 >= AUTO_LABELS[used]
     assert info["enough_data"] is enough
     assert info["note"] is None if enough else "`sgmorph verify --keep`" in info["note"]
     store = Store(labelled)

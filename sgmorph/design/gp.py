@@ -34,10 +34,12 @@ import torch
 SCORE_WEIGHT_PRIOR = (1.0, 1.0)
 """hybrid: Normal(mean, sd) prior of the weight a of the critic's standardised score in the prior
 mean (1: the critic is believed to rank as the labels do until they say otherwise)."""
-AUTO_LABELS = {"hybrid": 3, "gp": 12}
+AUTO_LABELS = {"hybrid": 4, "gp": 12}
 """auto: the fewest labels per graph from which each learned advisor is used (below them all:
-q). Placeholders until the labelled-design benchmark (bench/advice.py) measures where each
-advisor starts to rank held-out designs better than the one before; set them from its rows."""
+q). Measured on the labelled-design benchmark (docs/advisor.md, "The labelled-design
+benchmark"): with 2 labels per graph the GPs rank held-out designs at Kendall τ-b ≈ 0, worse
+than the generalist's score (+0.27); from 4 labels they rank at +0.29 to +0.38, hybrid at
+least as well as gp up to 11 labels. One store's figures, with overlapping intervals."""
 MIN_LABELS = 2
 """A GP needs at least this many labels of a graph."""
 QMC_SAMPLES = 256
