@@ -15,9 +15,11 @@ is random search at the same number of trainings: round r takes the r-th of the 
 uniform labelled designs of each graph (already trained).
 
 Per method and round the result gives every proposal's evaluation return, the best so far
-(over the method's trainings), and the proposals' wins against the benchmark's near-data
-labelled designs of their graph (random designs near the stored ones: what a lab would
-otherwise build), by proposal (sgmorph.design.stats.compare_by_proposal).
+(over the method's trainings), and the proposals' wins against each arm of controls of their
+graph, by proposal (sgmorph.design.stats.compare_by_proposal): the benchmark's uniform and
+near-data labelled designs (random designs near the stored ones: what a lab would otherwise
+build) and its best stored design, all trained as the proposals are.
+`--summary` recomputes the arms of a finished run's rounds.json and prints them.
 """
 
 from __future__ import annotations
@@ -65,16 +67,25 @@ def train(jobs_folder: Path, store: Path, designs: list[dict[str, Any]], workers
     return [json.loads(j.result_path.read_text()) | {"job": str(jobs_folder / j.key)} for j in jobs]
 
 
-def wins_near_data(results: list[dict[str, Any]], labels: list[dict[str, Any]]) -> dict[str, Any]:
-    """The proposals against the near-data labelled designs of their graph, by proposal."""
-    proposal, proposed, control = [], [], []
-    for k, r in enumerate(results):
-        for label in labels:
-            if label["morphology"] == r["morphology"] and label["kind"] == "near-data":
+def control_arms(results: list[dict[str, Any]], labels: list[dict[str, Any]]) -> dict[str, Any]:
+    """The proposals against each arm of controls of their graph, by proposal: the benchmark's
+    uniform and near-data labelled designs, and its best stored design (all trained as the
+    proposals are)."""
+    arms: dict[str, Any] = {}
+    for arm in ("uniform", "near-data", "best-stored"):
+        proposal, proposed, control = [], [], []
+        for k, r in enumerate(results):
+            graph = [x for x in labels if x["morphology"] == r["morphology"]]
+            if arm == "best-stored":
+                chosen = [max((x for x in graph if x["kind"] == "stored"), key=lambda x: x["achieved"])]
+            else:
+                chosen = [x for x in graph if x["kind"] == arm]
+            for x in chosen:
                 proposal.append(k)
                 proposed.append(r["achieved"])
-                control.append(label["achieved"])
-    return compare_by_proposal(proposal, proposed, control).to_json()
+                control.append(x["achieved"])
+        arms[arm] = compare_by_proposal(proposal, proposed, control).to_json()
+    return arms
 
 
 def run_method(method: str, bench: Path, out: Path, rounds: int, resume_updates: int, workers: int) -> list[dict]:
@@ -105,20 +116,38 @@ def run_method(method: str, bench: Path, out: Path, rounds: int, resume_updates:
                      "achieved": [float(x["achieved"]) for x in results],
                      "designs": [{"morphology": x["morphology"], "design": x["design"]} for x in results],
                      "best": float(max(x["achieved"] for x in tried)),
-                     "vs_near_data": wins_near_data(results, labels)})
+                     "arms": control_arms(results, labels)})
         print(json.dumps({k: rows[-1][k] for k in ("method", "round", "best")}), flush=True)
     return rows
+
+
+def summary(bench: Path, rounds_json: Path) -> list[dict[str, Any]]:
+    """Per method and round of a finished run: trainings, best so far, and the win rate with its
+    interval against each arm (control_arms)."""
+    labels = json.loads((bench / "labels.json").read_text())["labels"]
+    out = []
+    for method, rows in json.loads(rounds_json.read_text())["methods"].items():
+        for row in rows:
+            results = [{"morphology": d["morphology"], "achieved": a} for d, a in zip(row["designs"], row["achieved"])]
+            arms = control_arms(results, labels)
+            out.append({"method": method, "round": row["round"], "trainings": row["trainings"], "best": row["best"],
+                        **{arm: [a["win_rate"], a["win_rate_interval"], a["pairs"]] for arm, a in arms.items()}})
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bench", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--summary", action="store_true", help="recompute the arms of <out>/rounds.json, print them")
     parser.add_argument("--methods", default="q,gp,auto,random")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--resume-updates", type=int, default=500)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    if args.summary:
+        print(json.dumps(summary(args.bench, args.out / "rounds.json"), indent=1))
+        return
     methods = [m for m in args.methods.split(",") if m]
     for m in methods:
         if m not in (*LEARNED, "random"):

@@ -142,6 +142,13 @@ def advice_line(advice: dict[str, Any]) -> str:
     graphs = ", ".join(f"{g['morphology']} {g['designs']}/{g['labels']}" for g in advice["graphs"])
     chosen = advice["used"] if advice["requested"] == advice["used"] else f"{advice['used']} (auto)"
     line = f"advisor {chosen}; stored designs/labels per graph: {graphs}"
+    bench = advice.get("measured")
+    if bench is not None:
+        low, high = bench["kendall_tau_b_interval"]
+        data = "stored designs" if advice["used"] == "q" else "labels"
+        line += (f"\nmeasured with {bench['per_graph']} {data} per graph on the labelled-design benchmark: it ranked "
+                 f"held-out designs of a graph at Kendall τ-b {bench['kendall_tau_b']:+.2f} [{low:+.2f}, {high:+.2f}] "
+                 f"({bench['where']})")
     return line if advice["note"] is None else f"{line}\n{advice['note']}"
 
 

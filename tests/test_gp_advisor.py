@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from sgmorph.collect import RandomPolicy, collect
 from sgmorph.config import LearningConfig
 from sgmorph.design.gp import AUTO_LABELS, MIN_LABELS, auto_advisor, fit_labels, held_out_scores
-from sgmorph.design.learned import FEW_DESIGNS, candidate_designs
+from sgmorph.design.learned import FEW_DESIGNS, candidate_designs, measured
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.training import Budget, TrainingJob, body_hash, train_and_evaluate
 from sgmorph.measures import evaluation_return
@@ -171,6 +171,7 @@ def test_propose_with_a_learned_advisor(labelled, advisor):
     enough = 4 >= FEW_DESIGNS if used == "q" else 3 >= AUTO_LABELS[used]
     assert info["enough_data"] is enough
     assert info["note"] is None if enough else "`sgmorph verify --keep`" in info["note"]
+    assert info["measured"] == measured(used, 4 if used == "q" else 3)  # the benchmark's row for this much data
     store = Store(labelled)
     fam = load_family("halfcheetah")
     for r in rows:
@@ -198,3 +199,9 @@ def test_a_gp_without_labels_is_one_line_and_a_bad_advisor_a_usage_error(labelle
     code, out, err = invoke("propose", "--advisor", "auto", "--json", "--store", str(bare), *TINY)
     assert code == 0, err
     assert json.loads(out)[0]["advisor"]["used"] == "q"
+
+
+def test_propose_quotes_the_benchmark_row_for_as_much_data_as_the_poorest_graph_has():
+    assert measured("gp", 3)["per_graph"] == 2 and measured("gp", 100)["per_graph"] == 11
+    assert measured("hybrid", 4)["kendall_tau_b"] == pytest.approx(0.29)
+    assert measured("q", 2) is None and measured("gp", 1) is None  # nothing measured with that little

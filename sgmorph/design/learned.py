@@ -41,6 +41,26 @@ designs per graph its proposals won about half their pairs against random design
 about four in five (docs/advisor.md)."""
 
 
+BENCHMARK_TAU = {"q": {4: (0.27, -0.02, 0.56)},
+                 "gp": {2: (0.04, -0.20, 0.28), 4: (0.29, 0.02, 0.53), 8: (0.35, 0.14, 0.56), 11: (0.37, 0.10, 0.59)},
+                 "hybrid": {2: (-0.02, -0.25, 0.21), 4: (0.29, 0.02, 0.56), 8: (0.34, 0.08, 0.58),
+                            11: (0.38, 0.11, 0.64)}}
+"""What the labelled-design benchmark measured (docs/advisor.md, its rows on store b10): per
+advisor and designs (q: stored designs) or labels per graph, the within-graph Kendall τ-b of
+its score against held-out evaluation returns and its 95 % interval."""
+
+
+def measured(advisor: str, per_graph: int) -> dict[str, Any] | None:
+    """The benchmark's row nearest below `per_graph` designs (q) or labels (gp, hybrid) per graph
+    for `advisor` (BENCHMARK_TAU), or None when it measured none that small."""
+    rows = {n: v for n, v in BENCHMARK_TAU.get(advisor, {}).items() if n <= per_graph}
+    if not rows:
+        return None
+    n = max(rows)
+    tau, low, high = rows[n]
+    return {"per_graph": n, "kendall_tau_b": tau, "kendall_tau_b_interval": [low, high], "where": "docs/advisor.md"}
+
+
 @dataclass(frozen=True)
 class GraphData:
     """How much a graph of the pool had to learn from."""
@@ -81,10 +101,15 @@ class Advice:
                 "trains the newest proposal set and random designs of its graphs and adds their episodes and labels "
                 "to the store")
 
+    def measured(self) -> dict[str, Any] | None:
+        """What the benchmark measured for this advisor with as much data as the poorest graph has."""
+        fewest = min((g.designs if self.used == "q" else g.labels) for g in self.graphs)
+        return measured(self.used, fewest)
+
     def to_json(self) -> dict[str, Any]:
         return {"requested": self.requested, "used": self.used, "training_labels": self.training_labels,
                 "graphs": [g.to_json() for g in self.graphs], "enough_data": not self.short_of(),
-                "note": self.note()}
+                "note": self.note(), "measured": self.measured()}
 
 
 def graph_labels(store: Store, morphology: Morphology, training: bool = False) -> tuple[np.ndarray, np.ndarray]:
