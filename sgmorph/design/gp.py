@@ -38,8 +38,9 @@ AUTO_LABELS = {"hybrid": 4, "gp": 12}
 """auto: the fewest labels per graph from which each learned advisor is used (below them all:
 q). Measured on the labelled-design benchmark (docs/advisor.md, "The labelled-design
 benchmark"): with 2 labels per graph the GPs rank held-out designs at Kendall τ-b ≈ 0, worse
-than the generalist's score (+0.27); from 4 labels they rank at +0.29 to +0.38, hybrid at
-least as well as gp up to 11 labels. One store's figures, with overlapping intervals."""
+than the generalist's score (+0.22); from 4 labels at +0.26 to +0.49, hybrid level with gp at 4
+and ahead from 8. gp was never measured ahead of hybrid (at most 11 held-out labels per
+graph), so it waits for 12. Two stores' figures, with overlapping intervals."""
 MIN_LABELS = 2
 """A GP needs at least this many labels of a graph."""
 QMC_SAMPLES = 256

@@ -41,13 +41,13 @@ designs per graph its proposals won about half their pairs against random design
 about four in five (docs/advisor.md)."""
 
 
-BENCHMARK_TAU = {"q": {4: (0.27, -0.02, 0.56)},
-                 "gp": {2: (0.04, -0.20, 0.28), 4: (0.29, 0.02, 0.53), 8: (0.35, 0.14, 0.56), 11: (0.37, 0.10, 0.59)},
-                 "hybrid": {2: (-0.02, -0.25, 0.21), 4: (0.29, 0.02, 0.56), 8: (0.34, 0.08, 0.58),
-                            11: (0.38, 0.11, 0.64)}}
-"""What the labelled-design benchmark measured (docs/advisor.md, its rows on store b10): per
-advisor and designs (q: stored designs) or labels per graph, the within-graph Kendall τ-b of
-its score against held-out evaluation returns and its 95 % interval."""
+BENCHMARK_TAU = {"q": {4: (0.22, -0.02, 0.44)},
+                 "gp": {2: (0.04, -0.12, 0.21), 4: (0.26, 0.09, 0.42), 8: (0.32, 0.15, 0.48), 11: (0.37, 0.19, 0.54)},
+                 "hybrid": {2: (-0.01, -0.17, 0.15), 4: (0.27, 0.08, 0.46), 8: (0.37, 0.20, 0.54),
+                            11: (0.49, 0.29, 0.66)}}
+"""What the labelled-design benchmark measured (docs/advisor.md, its rows on stores b10 and b11):
+per advisor and designs (q: stored designs) or labels per graph, the within-graph Kendall τ-b
+of its score against held-out evaluation returns and its 95 % interval."""
 
 
 def measured(advisor: str, per_graph: int) -> dict[str, Any] | None:
