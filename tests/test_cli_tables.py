@@ -5,8 +5,6 @@ are what gets cut."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
