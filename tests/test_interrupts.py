@@ -115,7 +115,17 @@ def test_ctrl_c_in_collect_commits_the_finished_episodes_and_says_how_many(tmp_p
     strictly_valid(root)
 
 
-def test_resume_after_ctrl_c_makes_the_updates_the_interrupted_run_had_left(small_store: Path) -> None:
+@pytest.fixture
+def terminal_ctrl_c():
+    """Python's own Ctrl-C handler for the test: a Ctrl-C ignored when the process started (a
+    background job's) stays ignored by design, and this test is of a terminal's Ctrl-C."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_resume_after_ctrl_c_makes_the_updates_the_interrupted_run_had_left(small_store: Path,
+                                                                              terminal_ctrl_c: None) -> None:
     """The run plans 8 updates and is interrupted after the 3rd: --resume without --iterations
     makes the 5 left, and a resume of the finished generalist makes graph_sac.iterations more."""
     store, config = Store(small_store), load_config(overrides=["graph_sac.iterations=4"])
