@@ -36,9 +36,9 @@ from sgmorph.store import Store
 CANDIDATES = 1024
 """Designs per graph among which the GP advisors' acquisition picks."""
 FEW_DESIGNS = 5
-"""Below this many stored designs per graph the generalist's advice is starved of data: with 2
-designs per graph its proposals won about half their pairs against random designs, with 5–7
-about four in five (docs/advisor.md)."""
+"""Below this many stored designs per graph the generalist's advice is starved of data: with 4
+designs per graph its score ranks the designs of a graph at Kendall τ-b +0.21 [+0.01, +0.41]
+on the labelled-design benchmark (docs/advisor.md)."""
 
 
 BENCHMARK_TAU = {"q": {4: (0.22, -0.02, 0.44)},
