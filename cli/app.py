@@ -2,7 +2,7 @@
 
 A command's module (and what it imports: torch, PyBullet, DuckDB) is imported only when that
 command runs or shows its own help: `sgmorph --help` lists the commands from COMMANDS, so a
-shell user waits for none of them (docs/benchmarks.md, "CLI start-up").
+shell user waits for none of them (docs/benchmarks.md, row "CLI start-up").
 """
 
 from __future__ import annotations
