@@ -181,6 +181,7 @@ def main() -> None:
     r.add_argument("--states", default="start")
     r.add_argument("--start-states", type=int, default=32)
     r.add_argument("--twin", default="min")
+    r.add_argument("--head", default="q", choices=["q", "mc"], help="score by the critic or by the design head")
     r.add_argument("--gap-penalty", type=float, default=0.0)
     r.add_argument("--kinds", default="", help="comma list of label kinds to rank (stored, uniform, near-data); all by default")
     r.add_argument("--out", type=Path, default=None, help="also write the row here as JSON")
@@ -197,7 +198,7 @@ def main() -> None:
     if args.what == "rank":
         torch.set_num_threads(1)
         settings = SearchSettings(states=args.states, start_states=args.start_states, twin=args.twin,
-                                  gap_penalty=args.gap_penalty)
+                                  head=args.head, gap_penalty=args.gap_penalty)
         models = args.model or [None] * len(args.bench)
         if len(models) != len(args.bench):
             parser.error("give one --model per --bench, or none")

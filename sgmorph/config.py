@@ -41,6 +41,11 @@ TWIN_REDUCTIONS = ("min", "mean")
 """How a design's score combines the generalist's two Q heads: the pessimistic min (as
 Graph-SAC's policy loss) or their mean."""
 DEFAULT_TWIN = "min"
+SCORE_HEADS = ("q", "mc")
+"""What the design objective reads at (s0, π(s0), ξ): the twin critic Q (the paper's Eq. mopt)
+or the design head regressed on Monte-Carlo returns-to-go (a generalist trained with
+graph_sac.mc_head; sgmorph.rl.graph_sac.design_head_loss)."""
+DEFAULT_SCORE_HEAD = "q"
 DEFAULT_GAP_PENALTY = 0.0
 """Conservatism: the score subtracts this many twin gaps (max_k Q_k - min_k Q_k)."""
 DEFAULT_TRUST_RADIUS = 0.25
@@ -133,9 +138,15 @@ class GraphSACConfig(SoftActorCritic):
     """Updates made by one `train-generalist` run."""
     iters_per_episode: int = 100
     """Updates after each episode of a co-adaptation run."""
+    n_step: int = 1
+    """Rewards summed before the critic's target bootstraps (1: the paper's one-step target;
+    sgmorph.rl.returns.n_step_window)."""
+    mc_head: bool = False
+    """Also train a design head on the stored episodes' Monte-Carlo returns-to-go (not in the
+    paper; the advisor can score designs with it: sgmorph.rl.returns.returns_to_go)."""
 
 
-GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden")
+GNN_ARCHITECTURE = ("hidden_state", "message_size", "rounds", "output_hidden", "mc_head")
 """The graph_sac settings that shape the generalist's weights (fixed once it is trained)."""
 
 
@@ -186,7 +197,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {"precision": PRECISIONS}
 """Allowed values of the string settings, by key."""
 
 _AT_LEAST_ONE = ("batch_size", "replay_size", "batch_per_graph", "graphs_per_batch", "hidden_state",
-                 "message_size", "rounds", "iterations", "dataset_size", "chunk_size")
+                 "message_size", "rounds", "iterations", "dataset_size", "chunk_size", "n_step")
 _BOUNDS: dict[str, tuple[Callable[[float], bool], str]] = {
     "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),

@@ -58,13 +58,15 @@ class GeneralistLearner:
             return
         family = find_family(self.family, self.store)
         for row in stored:
-            for bucket in buckets_of(self.store, family.morphology(row["morphology"]), self.device):
+            for bucket in buckets_of(self.store, family.morphology(row["morphology"]), self.device,
+                                     config=self.config.graph_sac):
                 self.buckets[bucket.key] = bucket
 
     def refresh(self, morphology: Morphology, design: Any) -> str:
         """Reload the stored transitions of one (G, ξ) into its bucket; return the bucket key."""
         t = self.store.load_transitions(self.family, morphology.id, design_ids=[design_id(design)])
-        bucket = design_bucket(morphology, torch.as_tensor(design, dtype=torch.float32), t, self.device)
+        bucket = design_bucket(morphology, torch.as_tensor(design, dtype=torch.float32), t, self.device,
+                               self.config.graph_sac)
         self.buckets[bucket.key] = bucket
         return bucket.key
 

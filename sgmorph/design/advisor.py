@@ -34,7 +34,7 @@ from sgmorph.config import DEFAULT_OBJECTIVE_STATES, OBJECTIVE_STATES
 from sgmorph.design.calibration import calibrate
 from sgmorph.design.checks import latest_verify
 from sgmorph.design.generalist import find_generalist
-from sgmorph.design.objective import GeneralistNets, Objective, search_precision
+from sgmorph.design.objective import GeneralistNets, Objective, scoring_nets, search_precision
 from sgmorph.design.pinning import PinnedSpace
 from sgmorph.design.pso import optimise_design
 from sgmorph.design.records import Candidate, GeneralistInfo, Proposal, score_ties
@@ -152,7 +152,7 @@ def pool_objectives(
     for k, m in enumerate(pool):
         start_global, start_nodes = objective_states(store, m, settings.start_states, first + k, settings.states,
                                                      until=until)
-        objectives.append(Objective(generalist, m, to_device(start_global, device), to_device(start_nodes, device),
+        objectives.append(Objective(scoring_nets(generalist, settings.head), m, to_device(start_global, device), to_device(start_nodes, device),
                                     twin=settings.twin, gap_penalty=settings.gap_penalty))
     return objectives
 

@@ -71,6 +71,32 @@ class GeneralistNets(Protocol):
         ...
 
 
+class DesignHeadNets:
+    """A generalist's policy with its design head in place of the twin critic (one head, so
+    the twin gap is 0): the objective then averages the Monte-Carlo returns-to-go the head
+    predicts at (s0, π(s0), ξ) instead of Q (SearchSettings.head "mc")."""
+
+    def __init__(self, generalist: GeneralistNets, head: torch.nn.Module) -> None:
+        self.generalist, self.head = generalist, head
+
+    def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
+        return self.generalist.policy(batch)
+
+    def critic(self, batch: GraphBatch, action: Tensor) -> Tensor:
+        return self.head(batch, action)
+
+
+def scoring_nets(generalist: GeneralistNets, head: str) -> GeneralistNets:
+    """What the objective reads: the generalist itself (head "q") or its design head ("mc")."""
+    if head == "q":
+        return generalist
+    design_head = getattr(generalist, "design_head", None)
+    if design_head is None:
+        raise AdvisorError("this generalist has no design head to score with (--head mc): "
+                           "train it with `--set graph_sac.mc_head=true`")
+    return DesignHeadNets(generalist, design_head)
+
+
 @dataclass(frozen=True)
 class ObjectiveValues:
     """P designs: score [P] (conservative_score of Eq. mopt) and uncertainty [P] (twin gap)."""

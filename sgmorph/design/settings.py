@@ -10,7 +10,7 @@ from typing import Any
 from sgmorph.config import (
     ADVISORS, DEFAULT_ADVISOR, DEFAULT_BOUNDARY, DEFAULT_GAP_PENALTY, DEFAULT_MIN_EVALUATIONS, DEFAULT_OBJECTIVE_STATES,
     DEFAULT_PARTICLES, DEFAULT_PSO_ITERS, DEFAULT_START_STATES, DEFAULT_TRAINING_LABELS, DEFAULT_TRUST_RADIUS,
-    DEFAULT_TWIN, OBJECTIVE_STATES, PSO_BOUNDARIES, TWIN_REDUCTIONS,
+    DEFAULT_TWIN, OBJECTIVE_STATES, PSO_BOUNDARIES, TWIN_REDUCTIONS, DEFAULT_SCORE_HEAD, SCORE_HEADS,
 )
 from sgmorph.design.pso import PSOSettings
 from sgmorph.errors import AdvisorError
@@ -26,6 +26,8 @@ class SearchSettings:
     """States per graph in the objective (a seeded random subset of the stored ones)."""
     states: str = DEFAULT_OBJECTIVE_STATES
     twin: str = DEFAULT_TWIN
+    head: str = DEFAULT_SCORE_HEAD
+    """q (the twin critic) or mc (the design head of a generalist trained with graph_sac.mc_head)."""
     gap_penalty: float = DEFAULT_GAP_PENALTY
     trust_radius: float = DEFAULT_TRUST_RADIUS
     """0 or below: search the whole design space."""
@@ -46,6 +48,7 @@ class SearchSettings:
         if min(self.particles, self.pso_iters, self.start_states, self.min_episodes) < 1:
             raise AdvisorError("--particles, --pso-iters, --start-states and --min-episodes must be at least 1")
         for value, allowed, option in ((self.states, OBJECTIVE_STATES, "--states"), (self.twin, TWIN_REDUCTIONS, "--twin"),
+                                       (self.head, SCORE_HEADS, "--head"),
                                        (self.boundary, PSO_BOUNDARIES, "--boundary"), (self.advisor, ADVISORS, "--advisor")):
             if value not in allowed:
                 raise AdvisorError(f"{option} must be one of {', '.join(allowed)}, not {value!r}")
@@ -61,7 +64,7 @@ class SearchSettings:
         return PSOSettings(self.particles, self.pso_iters, self.seed + graph, self.boundary)
 
     def to_json(self) -> dict[str, Any]:
-        return {"states": self.states, "start_states": self.start_states, "twin": self.twin,
+        return {"states": self.states, "start_states": self.start_states, "twin": self.twin, "head": self.head,
                 "gap_penalty": self.gap_penalty, "trust_radius": self.trust_radius if self.trust_region else None,
                 "boundary": self.boundary, "particles": self.particles, "pso_iters": self.pso_iters, "seed": self.seed,
                 "advisor": self.advisor, "training_labels": self.training_labels}
@@ -73,4 +76,5 @@ class SearchSettings:
         r = recorded or {}
         return cls(start_states=int(r.get("start_states", DEFAULT_START_STATES)),
                    states=str(r.get("states", DEFAULT_OBJECTIVE_STATES)), twin=str(r.get("twin", DEFAULT_TWIN)),
+                   head=str(r.get("head", DEFAULT_SCORE_HEAD)),
                    gap_penalty=float(r.get("gap_penalty", DEFAULT_GAP_PENALTY)), seed=int(r.get("seed", 0)))

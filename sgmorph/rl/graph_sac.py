@@ -52,16 +52,19 @@ def graph_q_target(
     terminated: Tensor,
     next_q: Tensor,
     next_log_prob: Tensor,
-    gamma: float,
+    gamma: float | Tensor,
     alpha: float,
 ) -> Tensor:
     """Per-node soft target of Eq. GNN::value:
     y_i = r + γ (1 - done) (1/N Σ_j Q̂_j(s', a') - α log π_i(a'_i | s')).
 
     next_q [transitions] is the node-averaged target Q (min over the twins), next_log_prob [nodes].
+    With n-step targets (not in the paper) r sums k rewards, s' is the state k steps on and
+    `gamma` is γ^k per transition [transitions] (sgmorph.rl.returns.n_step_window).
     """
     owner = batch.structure.graph_of_node
-    return reward[owner] + gamma * (1.0 - terminated[owner]) * (next_q[owner] - alpha * next_log_prob)
+    discount = gamma[owner] if isinstance(gamma, Tensor) else gamma
+    return reward[owner] + discount * (1.0 - terminated[owner]) * (next_q[owner] - alpha * next_log_prob)
 
 
 def graph_q_loss(batch: GraphBatch, q_nodes: Tensor, target_nodes: Tensor) -> Tensor:
@@ -79,6 +82,14 @@ def graph_policy_loss(batch: GraphBatch, q_of_policy_action: Tensor, log_prob_no
     return (alpha * batch.node_mean(log_prob_nodes) - q_of_policy_action).mean()
 
 
+def design_head_loss(batch: GraphBatch, value_nodes: Tensor, return_to_go: Tensor) -> Tensor:
+    """The design head's regression (not in the paper): E [1/N Σ_i ||M_i(s, a) - G||²], every
+    node's output regressed on its transition's Monte-Carlo return-to-go G [transitions]
+    (sgmorph.rl.returns.returns_to_go), as the critic's nodes regress on y in Eq. GNN::value."""
+    owner = batch.structure.graph_of_node
+    return batch.node_mean((value_nodes - return_to_go[owner]).square()).mean()
+
+
 class Generalist(ActorCritic):
     """Graph-SAC actor and twin critic shared by every morphology of one family.
 
@@ -94,6 +105,10 @@ class Generalist(ActorCritic):
         shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
         super().__init__(GraphPolicy(in_features, shape, log_std_bounds=(c.log_std_min, c.log_std_max)),
                          lambda: GraphQ(in_features, shape), c, device)
+        self.design_head: GraphQ | None = None
+        if c.mc_head:  # a one-headed critic on returns-to-go, in the same Adam (its state after the critic's)
+            self.design_head = GraphQ(in_features, shape, k=1).to(device)
+            self.optimizer.add_param_group({"params": list(self.design_head.parameters()), "lr": c.critic_lr})
 
     def policy(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
         """(mean, log_std) [nodes] of each node's pre-tanh Gaussian; the mean action is tanh(mean)."""
@@ -120,17 +135,26 @@ class Generalist(ActorCritic):
                 next_batch = t.next_batch
                 next_action, next_log_prob = sample_tanh_gaussian(*self.policy(next_batch))
                 next_q = self.q(next_batch, next_action, target=True)
-                target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, c.gamma, c.alpha)
+                discount = c.gamma if t.discount is None else t.discount
+                target = graph_q_target(batch, t.reward, t.terminated, next_q, next_log_prob, discount, c.alpha)
             q_loss = graph_q_loss(batch, self.critic(batch, t.action), target)
             action, log_prob = sample_tanh_gaussian(*self.policy(batch))
             with frozen(self.critic):
                 q_pi = self.q(batch, action)
             policy_loss = graph_policy_loss(batch, q_pi, log_prob, c.alpha)
+            loss, stats = q_loss + policy_loss, {}
+            if self.design_head is not None and t.return_to_go is not None:
+                head_loss = design_head_loss(batch, self.design_head(batch, t.action)[0], t.return_to_go)
+                loss, stats = loss + head_loss, {"design_head_loss": head_loss.detach()}
         self.optimizer.zero_grad(set_to_none=True)
-        (q_loss + policy_loss).backward()
+        loss.backward()
         self.optimizer.step()
         soft_update(self.critic_target, self.critic, c.tau)
-        return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "q": q_pi.mean().detach()}
+        return {"q_loss": q_loss.detach(), "policy_loss": policy_loss.detach(), "q": q_pi.mean().detach(), **stats}
+
+    def _modules(self) -> dict[str, torch.nn.Module]:
+        modules = super()._modules()
+        return modules if self.design_head is None else {**modules, "design_head": self.design_head}
 
     def describe(self) -> dict[str, Any]:
         """Shapes needed to rebuild the networks from a checkpoint."""

@@ -106,6 +106,8 @@ def load_generalist(
     if morphology is not None:
         gen.actor.eval()
         gen.critic.eval()
+        if gen.design_head is not None:
+            gen.design_head.eval()
     return gen, meta
 
 

@@ -93,6 +93,10 @@ class GraphTransitions:
     """[transitions]"""
     terminated: Tensor
     """[transitions] 0/1"""
+    discount: Tensor | None = None
+    """[transitions] γ^k of n-step targets (k steps summed in `reward`); None: one-step, γ."""
+    return_to_go: Tensor | None = None
+    """[transitions] Monte-Carlo returns-to-go, for the design head (graph_sac.mc_head)."""
 
     @property
     def next_batch(self) -> GraphBatch:
@@ -113,6 +117,8 @@ class Bucket:
     next_obs_global: Tensor
     next_obs_nodes: Tensor
     terminated: Tensor  # [M] float 0/1
+    discount: Tensor | None = None  # [M] γ^k of n-step targets (reward then sums k steps)
+    return_to_go: Tensor | None = None  # [M]
 
     def __len__(self) -> int:
         return int(self.reward.shape[0])
@@ -194,4 +200,13 @@ def transitions_of(buckets: Sequence[Bucket], idx: Sequence[Tensor]) -> GraphTra
         action=torch.cat([b.action[i].reshape(-1) for b, i in zip(buckets, idx)]),
         reward=torch.cat([b.reward[i] for b, i in zip(buckets, idx)]),
         terminated=torch.cat([b.terminated[i] for b, i in zip(buckets, idx)]),
+        discount=_cat_optional([b.discount for b in buckets], idx),
+        return_to_go=_cat_optional([b.return_to_go for b in buckets], idx),
     )
+
+
+def _cat_optional(columns: Sequence[Tensor | None], idx: Sequence[Tensor]) -> Tensor | None:
+    """Rows `idx[k]` of column k, concatenated; None unless every bucket has the column."""
+    if any(c is None for c in columns):
+        return None
+    return torch.cat([c[i] for c, i in zip(columns, idx)])

@@ -20,6 +20,7 @@ from sgmorph.rl.graph_sac import Generalist
 from sgmorph.nn.checkpoint import load_meta
 from sgmorph.rl.models import find_model, load_generalist, model_folder, save_model
 from sgmorph.rl.replay import Bucket, GraphReplay
+from sgmorph.rl.returns import episode_ends, n_step_window, returns_to_go
 from sgmorph.rl.updates import to_floats
 from sgmorph.store import Store, Transitions
 from sgmorph.store.loading import NothingMatches
@@ -34,12 +35,26 @@ class NoDataError(SgmorphError):
     """The store holds no experience to learn from for the request."""
 
 
-def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions, device: torch.device = CPU) -> Bucket:
-    """The transitions `t` (on the host) of one design ξ [D] of a graph as its (G, ξ) bucket on
-    `device`, copied there once through pinned memory."""
+def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions, device: torch.device = CPU,
+                  config: GraphSACConfig | None = None) -> Bucket:
+    """The transitions `t` (on the host, in stored order) of one design ξ [D] of a graph as its
+    (G, ξ) bucket on `device`, copied there once through pinned memory; with n-step targets
+    (config.n_step > 1) each row sums the rewards of its window and ends at its last state,
+    with the design head (config.mc_head) each row has its return-to-go (sgmorph.rl.returns)."""
     def put(x: torch.Tensor) -> torch.Tensor:
         return to_device(x, device)
 
+    config = config or GraphSACConfig()
+    reward, next_global, next_nodes, terminated = t.reward, t.next_obs_global, t.next_obs_nodes, t.terminated
+    discount = return_to_go = None
+    if config.n_step > 1 or config.mc_head:
+        ends = episode_ends(t.terminated, t.truncated)
+    if config.n_step > 1:
+        reward, last, steps = n_step_window(t.reward, ends, config.gamma, config.n_step)
+        next_global, next_nodes, terminated = t.next_obs_global[last], t.next_obs_nodes[last], t.terminated[last]
+        discount = put(config.gamma ** steps.float())
+    if config.mc_head:
+        return_to_go = put(returns_to_go(t.reward, ends, config.gamma))
     return Bucket(
         key=f"{morphology.id}/{design_id(design.double().numpy())}",
         graph=morphology.graph,
@@ -47,17 +62,20 @@ def design_bucket(morphology: Morphology, design: torch.Tensor, t: Transitions, 
         obs_global=put(t.obs_global),
         obs_nodes=put(t.obs_nodes),
         action=put(t.action),
-        reward=put(t.reward),
-        next_obs_global=put(t.next_obs_global),
-        next_obs_nodes=put(t.next_obs_nodes),
-        terminated=put(t.terminated.float()),
+        reward=put(reward),
+        next_obs_global=put(next_global),
+        next_obs_nodes=put(next_nodes),
+        terminated=put(terminated.float()),
+        discount=discount,
+        return_to_go=return_to_go,
     )
 
 
 def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU,
-               purpose: str | None = DEFAULT_PURPOSE) -> list[Bucket]:
-    """All stored transitions of one graph as (G, ξ) buckets on `device`, one per design; only
-    those collected for training unless `purpose` says otherwise (None: every episode)."""
+               purpose: str | None = DEFAULT_PURPOSE, config: GraphSACConfig | None = None) -> list[Bucket]:
+    """All stored transitions of one graph as (G, ξ) buckets on `device`, one per design
+    (design_bucket, with `config`'s targets); only those collected for training unless
+    `purpose` says otherwise (None: every episode)."""
     try:
         t = store.load_transitions(morphology.family, morphology.id, purpose=purpose)
     except NothingMatches:  # a graph with evaluation episodes only
@@ -65,7 +83,7 @@ def buckets_of(store: Store, morphology: Morphology, device: torch.device = CPU,
     if len(t) == 0:
         return []
     designs, inverse = torch.unique(t.design, dim=0, return_inverse=True)
-    return [design_bucket(morphology, d, t.index((inverse == k).nonzero().squeeze(1)), device)
+    return [design_bucket(morphology, d, t.index((inverse == k).nonzero().squeeze(1)), device, config)
             for k, d in enumerate(designs)]
 
 
@@ -75,14 +93,16 @@ def resolve_family(family: str | Family, store: Store) -> Family:
 
 
 def family_replay(store: Store, family: str | Family, morphology_ids: Sequence[str] | None = None,
-                  device: torch.device = CPU, purpose: str | None = DEFAULT_PURPOSE) -> tuple[GraphReplay, list[str]]:
+                  device: torch.device = CPU, purpose: str | None = DEFAULT_PURPOSE,
+                  config: GraphSACConfig | None = None) -> tuple[GraphReplay, list[str]]:
     """The generalist's replay over every stored morphology of `family` (or only those listed), on
-    `device`: their training episodes, or those of `purpose` (None: every episode)."""
+    `device`: their training episodes, or those of `purpose` (None: every episode), with
+    `config`'s targets (design_bucket)."""
     fam = resolve_family(family, store)
     family = fam.name
     stored = [r["morphology"] for r in store.morphologies(family)]
     chosen = stored if not morphology_ids else [m for m in stored if m in set(morphology_ids)]
-    buckets = [b for m in chosen for b in buckets_of(store, fam.morphology(m), device, purpose)]
+    buckets = [b for m in chosen for b in buckets_of(store, fam.morphology(m), device, purpose, config)]
     if not buckets:
         raise NoDataError(
             f"the store {store.root} holds no transitions of family {family!r}"
@@ -153,7 +173,7 @@ def train_generalist(
         torch.manual_seed(seed)
     snapshot = store.snapshot()
     replay, morphologies = family_replay(store, fam, morphology_ids, device,
-                                         None if include_evaluation else DEFAULT_PURPOSE)
+                                         None if include_evaluation else DEFAULT_PURPOSE, config.graph_sac)
     params_per_node = fam.morphology(morphologies[0]).design_space.params_per_node
     parent, done_before = None, 0
     if resume:
