@@ -2,6 +2,7 @@
 
     python -m bench.labelled build --seed 10 --out out/advice-bench/b10 [--workers 2]
     python -m bench.labelled check --seed 10 --out out/advice-bench/b10   # rebuilt labels == committed ones
+    python -m bench.labelled subset --seed 10 --out out/advice-bench/b10 --designs 2 --episodes 16 --dest DIR
 
 A benchmark store (in the spirit of Design-Bench: fixed data, a fixed oracle) holds, for every
 HalfCheetah graph:
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import zlib
 from pathlib import Path
 from typing import Any
@@ -146,6 +148,49 @@ def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: i
     return labels
 
 
+def subset(out: Path, dest: Path, designs: int, episodes: int) -> dict[str, Any]:
+    """The lever "designs per graph at the same episodes per graph": a store at `dest` holding,
+    for every graph, `designs` of the benchmark's labelled designs (its stored designs first,
+    then its uniform ones) and `episodes` training episodes between them, `episodes // designs`
+    of each design's, evenly spaced over its training (so early and late experience alike).
+    Made from the benchmark's finished trainings: nothing is trained again."""
+    from sgmorph.store.edit import delete
+
+    if dest.exists():
+        raise SystemExit(f"{dest} exists; remove it first")
+    document = json.loads((out / "labels.json").read_text())
+    per = episodes // designs
+    if not 1 <= per <= document["budget"]["episodes"]:
+        raise SystemExit(f"{episodes} episodes over {designs} designs is {per} per design; "
+                         f"a training has {document['budget']['episodes']}")
+    family = load_family(FAMILY)
+    parts, scratch = [], dest.with_name(dest.name + ".parts")
+    for graph in dict.fromkeys(r["morphology"] for r in document["labels"]):
+        mine = [r for r in document["labels"] if r["morphology"] == graph]
+        chosen = ([r for r in mine if r["kind"] == "stored"] + [r for r in mine if r["kind"] == "uniform"])[:designs]
+        if len(chosen) < designs:
+            raise SystemExit(f"{graph} has {len(chosen)} stored and uniform designs, not {designs}")
+        for r in chosen:
+            job = TrainingJob(str(out / "jobs"), str(out / "store"), FAMILY, graph, body_hash(family.morphology(graph)),
+                              tuple(r["design"]), TRAINING_SEED, Budget())
+            copy = scratch / job.key
+            shutil.copytree(out / "jobs" / job.key, copy, ignore=shutil.ignore_patterns("result.json", "*.lock"))
+            store = Store(copy)
+            trained = [e["episode_id"] for e in store.query(
+                f"SELECT episode_id FROM episodes WHERE {PURPOSE_SQL} <> '{EVALUATION}' ORDER BY seed")]
+            keep = {trained[i] for i in np.linspace(0, len(trained) - 1, per).round().astype(int)}
+            drop = [e for e in store.query("SELECT episode_id FROM episodes") if e["episode_id"] not in keep]
+            if drop:
+                ids = ", ".join(f"'{e['episode_id']}'" for e in drop)
+                delete(store, f"episode_id IN ({ids})")
+            parts.append(Store(copy))
+    merge(parts, Store(dest))
+    shutil.rmtree(scratch)
+    kept = Store(dest).query("SELECT morphology, count(DISTINCT design_id) AS designs, count(*) AS episodes "
+                             "FROM episodes GROUP BY ALL ORDER BY ALL")
+    return {"dest": str(dest), "designs": designs, "episodes": episodes, "graphs": kept}
+
+
 def load_labels(seed: int) -> dict[str, Any]:
     """The committed labels of benchmark `seed` (bench/advice-labels/b<seed>.json)."""
     return json.loads((LABELS / f"b{seed}.json").read_text())
@@ -153,14 +198,22 @@ def load_labels(seed: int) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["build", "check"])
+    parser.add_argument("what", choices=["build", "check", "subset"])
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--stored", type=int, default=4, help="stored designs per graph")
     parser.add_argument("--uniform", type=int, default=4, help="uniform labelled designs per graph")
     parser.add_argument("--near", type=int, default=4, help="near-data labelled designs per graph")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--designs", type=int, default=4, help="subset: designs per graph")
+    parser.add_argument("--episodes", type=int, default=16, help="subset: training episodes per graph")
+    parser.add_argument("--dest", type=Path, help="subset: the new store")
     args = parser.parse_args()
+    if args.what == "subset":
+        if args.dest is None:
+            parser.error("subset needs --dest")
+        print(json.dumps(subset(args.out, args.dest, args.designs, args.episodes)))
+        return
     labels = build(args.out, args.seed, args.stored, args.uniform, args.near, args.workers)
     if args.what == "build":
         LABELS.mkdir(exist_ok=True)
