@@ -148,6 +148,16 @@ def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: i
     return labels
 
 
+def job_folder(out: Path, morphology: Morphology, design: list[float]) -> Path:
+    """The job store of one labelled design's training: named by its job key, or, in benchmarks
+    built before the key held the family and body identity (b10, b11, b12), by graph and design."""
+    key = TrainingJob("", "", FAMILY, morphology.id, body_hash(morphology), tuple(design), TRAINING_SEED, Budget()).key
+    for name in (key, f"{morphology.id}-{design_id(np.asarray(design))}-s{TRAINING_SEED}"):
+        if (out / "jobs" / name).is_dir():
+            return out / "jobs" / name
+    raise SystemExit(f"{out}: no training of {morphology.id} design {design_id(np.asarray(design))}")
+
+
 def subset(out: Path, dest: Path, designs: int, episodes: int) -> dict[str, Any]:
     """The lever "designs per graph at the same episodes per graph": a store at `dest` holding,
     for every graph, `designs` of the benchmark's labelled designs (its stored designs first,
@@ -171,10 +181,9 @@ def subset(out: Path, dest: Path, designs: int, episodes: int) -> dict[str, Any]
         if len(chosen) < designs:
             raise SystemExit(f"{graph} has {len(chosen)} stored and uniform designs, not {designs}")
         for r in chosen:
-            job = TrainingJob(str(out / "jobs"), str(out / "store"), FAMILY, graph, body_hash(family.morphology(graph)),
-                              tuple(r["design"]), TRAINING_SEED, Budget())
-            copy = scratch / job.key
-            shutil.copytree(out / "jobs" / job.key, copy, ignore=shutil.ignore_patterns("result.json", "*.lock"))
+            trained = job_folder(out, family.morphology(graph), r["design"])
+            copy = scratch / trained.name
+            shutil.copytree(trained, copy)
             store = Store(copy)
             trained = [e["episode_id"] for e in store.query(
                 f"SELECT episode_id FROM episodes WHERE {PURPOSE_SQL} <> '{EVALUATION}' ORDER BY seed")]
