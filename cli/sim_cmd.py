@@ -10,7 +10,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsed
 from rich.table import Table
 
 from sgmorph.morphology import Family, Morphology, family_names, find_family
-from sgmorph.store import Store
 from sgmorph_cli import errors
 from sgmorph_cli import options
 from sgmorph_cli import output
@@ -43,12 +42,19 @@ def envs_json(families: list[Family]) -> list[dict]:
     return out
 
 
-def listed_families(env: str | None, store: Store) -> list[Family]:
-    """--env's family, else every family: built-in, on $SGMORPH_FAMILY_PATH, then those the store holds."""
+def listed_families(env: str | None, root: Path) -> list[Family]:
+    """--env's family, else every family: built-in, on $SGMORPH_FAMILY_PATH, then those the store
+    at `root` holds (none when there is no store there: then DuckDB is not even imported)."""
+    store = None
+    if root.exists():
+        from sgmorph.store import Store
+
+        store = Store(root)
     if env:
         return [find_family(env, store)]
     names = family_names()
-    names += sorted({r["family"] for r in store.morphology_rows()} - set(names))
+    if store is not None:
+        names += sorted({r["family"] for r in store.morphology_rows()} - set(names))
     return [find_family(name, store) for name in names]
 
 
@@ -73,7 +79,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """List robot families (built-in, on $SGMORPH_FAMILY_PATH, and those the store holds), their
         morphologies (graphs) and design parameters."""
-        data = errors.run(lambda: envs_json(listed_families(env, Store(options.store_path(store)))))
+        data = errors.run(lambda: envs_json(listed_families(env, options.store_path(store))))
         if json_out:
             output.print_json(data)
             return
@@ -116,6 +122,7 @@ def register(app: typer.Typer) -> None:
 
         def picture() -> dict[str, Any]:
             from sgmorph.sim.render import render_design  # PyBullet: only when a robot is drawn
+            from sgmorph.store import Store
 
             m = find_family(env, Store(options.store_path(store))).morphology(morphology)
             chosen = resolve_design(m, design, seed)
@@ -124,6 +131,7 @@ def register(app: typer.Typer) -> None:
 
         def film() -> dict[str, Any]:
             from sgmorph.sim.render import film_episode, video_path
+            from sgmorph.store import Store
 
             path = video_path(out or Path("run.gif"))
             st = Store(options.store_path(store), must_exist=True)

@@ -16,13 +16,13 @@ from sgmorph_cli.app import COMMANDS, load_commands
 HEAVY = ("torch", "pybullet", "duckdb", "gymnasium", "numpy")
 
 
-def imported_by(*args: str) -> tuple[set[str], str]:
-    """(modules a fresh `sgmorph ARGS` process has imported when it exits, its stdout)."""
+def imported_by(*args: str, cwd: str | None = None) -> tuple[set[str], str]:
+    """(modules a fresh `sgmorph ARGS` process (in `cwd`) has imported when it exits, its stdout)."""
     code = ("import json, sys\nsys.argv = ['sgmorph', *sys.argv[1:]]\nfrom sgmorph_cli.app import main\n"
             "try:\n    main()\nexcept SystemExit:\n    pass\n"
             "print('\\nMODULES ' + json.dumps(sorted(sys.modules)))\n")
     done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=60,
-                          env={"COLUMNS": "200", "PATH": ""})
+                          env={"COLUMNS": "200", "PATH": ""}, cwd=cwd)
     text, _, modules = done.stdout.rpartition("\nMODULES ")
     return set(json.loads(modules)), text
 
@@ -39,6 +39,12 @@ def test_a_command_imports_its_own_module_only() -> None:
     modules, _ = imported_by("propose", "--no-such-flag")  # a usage error, answered by its module alone
     assert {m for m in modules if m.endswith("_cmd")} == {"sgmorph_cli.advisor_cmd"}
     assert "torch" not in modules and "pybullet" not in modules
+
+
+def test_envs_without_a_store_reads_neither_duckdb_nor_arrow_nor_the_schema_library(tmp_path) -> None:
+    modules, text = imported_by("envs", cwd=str(tmp_path))
+    assert "halfcheetah" in text and "crawler" in text
+    assert not {m for m in ("torch", "pybullet", "duckdb", "pyarrow", "jsonschema") if m in modules}
 
 
 @pytest.mark.parametrize("module", sorted({module for module, _ in COMMANDS.values()}))

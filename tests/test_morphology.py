@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sgmorph.errors import DesignError, SpecError, UnknownMorphologyError
+from sgmorph.morphology.spec import BUILTIN_FAMILIES
 from sgmorph.morphology import TORSO, MorphGraph, design_id, family_names, get_morphology, load_family
 
 PAPER_COUNTS = {"halfcheetah": (7, 2, 6), "crawler": (5, 3, 6), "multiped": (5, 4, 6), "multiped-stairs": (5, 4, 6)}
@@ -181,3 +182,16 @@ def test_to_dgl_is_optional() -> None:
     else:  # pragma: no cover - DGL is not installed by the set-up
         g = m.to_dgl()
         assert g.num_nodes() == 4 and g.num_edges() == len(m.graph.edges()[1])
+
+
+@pytest.mark.parametrize("name", BUILTIN_FAMILIES)
+def test_the_built_in_family_files_meet_the_schema(name: str) -> None:
+    """Loading skips the schema check for the package's own files (a command starts without
+    jsonschema); this is where they are checked."""
+    from sgmorph.morphology.spec import _check_schema, builtin_path
+
+    path = builtin_path(name)
+    spec = json.loads(path.read_text())
+    _check_schema(spec, str(path))
+    with pytest.raises(SpecError):
+        _check_schema({**spec, "schema_version": 1}, str(path))

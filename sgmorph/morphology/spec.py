@@ -16,8 +16,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import jsonschema
-
 from sgmorph.errors import SpecError, UnknownMorphologyError
 from sgmorph.userfiles import read_json
 from sgmorph.morphology.graph import TORSO, DesignSpace, MorphGraph, Morphology, NodeSpec, Param
@@ -67,11 +65,20 @@ def search_path(name: str) -> Path | None:
 
 def _read_spec(path: Path) -> dict[str, Any]:
     spec = read_json(path, "family file", SpecError)
-    _check_schema(spec, str(path))
+    if not _is_builtin(path):  # the package's own files are checked against the schema by the tests
+        _check_schema(spec, str(path))
     return spec
 
 
+def _is_builtin(path: Path) -> bool:
+    """Whether `path` is one of the built-in family files shipped with the package."""
+    own = builtin_path(path.stem) if path.stem in BUILTIN_FAMILIES else None
+    return own is not None and path.resolve() == own.resolve()
+
+
 def _check_schema(spec: Any, where: str) -> None:
+    import jsonschema  # only user files are checked: a command on the built-in families starts without it
+
     errors = sorted(jsonschema.Draft202012Validator(_schema()).iter_errors(spec), key=lambda e: list(e.path))
     if errors:
         err = errors[0]
