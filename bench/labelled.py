@@ -2,6 +2,7 @@
 
     python -m bench.labelled build --seed 10 --out out/advice-bench/b10 [--workers 2]
     python -m bench.labelled check --seed 10 --out out/advice-bench/b10   # rebuilt labels == committed ones
+    python -m bench.labelled store --seed 10 --out out/advice-bench/b10  # stored designs only, committed labels
     python -m bench.labelled subset --seed 10 --out out/advice-bench/b10 --designs 2 --episodes 16 --dest DIR
 
 A benchmark store (in the spirit of Design-Bench: fixed data, a fixed oracle) holds, for every
@@ -113,11 +114,10 @@ def episode_parts(job_store: Path) -> dict[str, float]:
             "discounted_return": float(np.mean(discounted)), "train_best_return": float(trained[0]["best"])}
 
 
-def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: int) -> list[dict[str, Any]]:
-    """Train every design of the benchmark (finished trainings are kept and skipped), merge the
-    stored designs' episodes into `<out>/store` and write `<out>/labels.json`; the labels."""
+def train_labels(out: Path, designs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
+    """Train `designs` (rows of `plan`) under `<out>/jobs` (finished trainings are kept and
+    skipped) and merge the stored ones' episodes into `<out>/store`; their labels, in order."""
     budget = Budget()
-    designs = plan(seed, stored, uniform, near)
     folder = out / "jobs"
     jobs = {}
     family = load_family(FAMILY)
@@ -142,10 +142,56 @@ def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: i
                        **episode_parts(folder / d["key"])})
     kept = [folder / d["key"] for d in designs if d["kind"] == "stored"]
     merge([Store(p) for p in kept], Store(out / "store"))
-    document = {"seed": seed, "budget": budget.__dict__, "stored": stored, "uniform": uniform, "near": near,
-                "labels": labels}
+    return labels
+
+
+def build(out: Path, seed: int, stored: int, uniform: int, near: int, workers: int) -> list[dict[str, Any]]:
+    """Train every design of the benchmark, make `<out>/store` and write `<out>/labels.json`;
+    the labels."""
+    labels = train_labels(out, plan(seed, stored, uniform, near), workers)
+    document = {"seed": seed, "budget": Budget().__dict__, "stored": stored, "uniform": uniform, "near": near,
+                "host": host(), "labels": labels}
     write_text_atomic(out / "labels.json", json.dumps(document, indent=1))
     return labels
+
+
+def store_only(out: Path, seed: int, workers: int, strict: bool = False) -> dict[str, Any]:
+    """Rebuild a benchmark from its committed labels, training only its stored designs (a third
+    of the trainings): `<out>/store` as `build` makes it, and `<out>/labels.json` the committed
+    file. Enough for `bench.advice`, `bench.rounds` and `subset` of stored designs.
+
+    On a CPU with the instruction sets of the one that built the labels (`host` in the file) the
+    retrained stored designs give their committed labels to the digit. On another, oneDNN and
+    MKL round differently, training is chaotic and they differ as two training seeds do: the
+    result says how much, `strict` makes that a failure, and the committed labels stay the
+    oracle (a label is one training's measurement of a design, on the host that made it)."""
+    document = load_labels(seed)
+    stored = [dict(r) for r in document["labels"] if r["kind"] == "stored"]
+    if (out / "store").exists():
+        raise SystemExit(f"{out / 'store'} exists; remove it first")
+    again = train_labels(out, stored, workers)
+    gaps = [abs(a["achieved"] - b["achieved"]) for a, b in zip(again, stored)]
+    same = sum(g == 0.0 for g in gaps)
+    if strict and same != len(stored):
+        raise SystemExit(f"{out}: {len(stored) - same} of {len(stored)} stored designs did not retrain to their labels "
+                         f"(built on: {document.get('host', 'an unrecorded host')}; here: {host()})")
+    write_text_atomic(out / "labels.json", json.dumps(document | {"rebuilt_on": host(), "rebuilt_stored": again},
+                                                      indent=1))
+    return {"out": str(out), "stored": len(stored), "identical": same,
+            "median_abs_difference": float(np.median(gaps)), "labels": len(document["labels"]),
+            "built_on": document.get("host"), "here": host()}
+
+
+def host() -> str:
+    """The CPU a training ran on, as far as its float rounding goes: model and vector extensions."""
+    import platform
+    import re
+
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    model = re.search(r"model name\s*:\s*(.*)", text)
+    flags = re.search(r"flags\s*:\s*(.*)", text)
+    vector = sorted({f for f in (flags.group(1).split() if flags else []) if f.startswith(("avx", "amx", "fma"))})
+    return f"{model.group(1).strip() if model else platform.processor() or platform.machine()}; {' '.join(vector)}"
 
 
 def job_folder(out: Path, morphology: Morphology, design: list[float]) -> Path:
@@ -207,13 +253,14 @@ def load_labels(seed: int) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["build", "check", "subset"])
+    parser.add_argument("what", choices=["build", "check", "store", "subset"])
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--stored", type=int, default=4, help="stored designs per graph")
     parser.add_argument("--uniform", type=int, default=4, help="uniform labelled designs per graph")
     parser.add_argument("--near", type=int, default=4, help="near-data labelled designs per graph")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--strict", action="store_true", help="store: fail unless the stored designs retrain to the digit")
     parser.add_argument("--designs", type=int, default=4, help="subset: designs per graph")
     parser.add_argument("--episodes", type=int, default=16, help="subset: training episodes per graph")
     parser.add_argument("--dest", type=Path, help="subset: the new store")
@@ -222,6 +269,9 @@ def main() -> None:
         if args.dest is None:
             parser.error("subset needs --dest")
         print(json.dumps(subset(args.out, args.dest, args.designs, args.episodes)))
+        return
+    if args.what == "store":
+        print(json.dumps(store_only(args.out, args.seed, args.workers, args.strict)))
         return
     labels = build(args.out, args.seed, args.stored, args.uniform, args.near, args.workers)
     if args.what == "build":
