@@ -19,7 +19,12 @@ Per method and round the result gives every proposal's evaluation return, the be
 graph, by proposal (sgmorph.design.stats.compare_by_proposal): the benchmark's uniform and
 near-data labelled designs (random designs near the stored ones: what a lab would otherwise
 build) and its best stored design, all trained as the proposals are.
-`--summary` recomputes the arms of a finished run's rounds.json and prints them.
+`--summary` recomputes the arms of a finished run's rounds.json and prints them; `--pool RUN
+...` pools finished runs on several stores (their `--out`): wins by proposal over all of them,
+each store's best against random search's, and the graphs where a method beat the best stored
+design:
+
+    python -m bench.rounds --pool out/rounds/b10 out/rounds/b11 out/rounds/b12
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from sgmorph.design.stats import compare_by_proposal
 from sgmorph.design.training import Budget, TrainingJob, body_hash, execute_training
@@ -67,25 +74,33 @@ def train(jobs_folder: Path, store: Path, designs: list[dict[str, Any]], workers
     return [json.loads(j.result_path.read_text()) | {"job": str(jobs_folder / j.key)} for j in jobs]
 
 
-def control_arms(results: list[dict[str, Any]], labels: list[dict[str, Any]]) -> dict[str, Any]:
+def control_arms(results: list[dict[str, Any]], labels: list[dict[str, Any]],
+                 keys: list[Any] | None = None) -> dict[str, Any]:
     """The proposals against each arm of controls of their graph, by proposal: the benchmark's
     uniform and near-data labelled designs, and its best stored design (all trained as the
-    proposals are)."""
+    proposals are). `labels` are each result's benchmark labels, one list for all or one per
+    result; `keys` name the proposals (default: their index)."""
+    per = labels if labels and isinstance(labels[0], list) else [labels] * len(results)
     arms: dict[str, Any] = {}
     for arm in ("uniform", "near-data", "best-stored"):
         proposal, proposed, control = [], [], []
-        for k, r in enumerate(results):
-            graph = [x for x in labels if x["morphology"] == r["morphology"]]
+        for k, (r, bench_labels) in enumerate(zip(results, per)):
+            graph = [x for x in bench_labels if x["morphology"] == r["morphology"]]
             if arm == "best-stored":
-                chosen = [max((x for x in graph if x["kind"] == "stored"), key=lambda x: x["achieved"])]
+                chosen = [best_stored(graph)]
             else:
                 chosen = [x for x in graph if x["kind"] == arm]
             for x in chosen:
-                proposal.append(k)
+                proposal.append(keys[k] if keys else k)
                 proposed.append(r["achieved"])
                 control.append(x["achieved"])
         arms[arm] = compare_by_proposal(proposal, proposed, control).to_json()
     return arms
+
+
+def best_stored(graph: list[dict[str, Any]]) -> dict[str, Any]:
+    """The label of a graph's best stored design."""
+    return max((x for x in graph if x["kind"] == "stored"), key=lambda x: x["achieved"])
 
 
 def run_method(method: str, bench: Path, out: Path, rounds: int, resume_updates: int, workers: int) -> list[dict]:
@@ -135,16 +150,58 @@ def summary(bench: Path, rounds_json: Path) -> list[dict[str, Any]]:
     return out
 
 
+def pooled(runs: list[Path]) -> list[dict[str, Any]]:
+    """Per method and round, over the finished runs (`<run>/rounds.json`, one per benchmark
+    store): the proposals' wins against each arm by proposal, pooled; each store's best so far
+    and its ratio to random search's best at the same trainings; and in how many (store, graph)
+    groups the best design the method has trained of the graph beats its best stored design."""
+    done = [json.loads((run / "rounds.json").read_text()) for run in runs]
+    labels = [json.loads((Path(d["bench"]) / "labels.json").read_text())["labels"] for d in done]
+    out = []
+    for method in done[0]["methods"]:
+        for r in range(1, done[0]["rounds"] + 1):
+            results, keys, per, ratios, ahead, groups = [], [], [], [], 0, 0
+            for s, (d, bench_labels) in enumerate(zip(done, labels)):
+                rows = d["methods"][method][:r]
+                row = rows[-1]
+                for k, (design, achieved) in enumerate(zip(row["designs"], row["achieved"])):
+                    results.append({"morphology": design["morphology"], "achieved": achieved})
+                    keys.append((s, k))
+                    per.append(bench_labels)
+                if "random" in d["methods"]:
+                    ratios.append(row["best"] / d["methods"]["random"][r - 1]["best"])
+                tried: dict[str, float] = {}
+                for earlier in rows:
+                    for design, achieved in zip(earlier["designs"], earlier["achieved"]):
+                        tried[design["morphology"]] = max(achieved, tried.get(design["morphology"], -np.inf))
+                for graph, best in tried.items():
+                    groups += 1
+                    ahead += best > best_stored([x for x in bench_labels if x["morphology"] == graph])["achieved"]
+            arms = control_arms(results, per, keys)
+            out.append({"method": method, "round": r, "stores": len(done), "trainings_per_store": row["trainings"],
+                        "best": [d["methods"][method][r - 1]["best"] for d in done],
+                        "best_over_random": ratios, "ahead_of_best_stored": [ahead, groups],
+                        **{arm: {k: a[k] for k in ("pairs", "wins", "win_rate", "win_rate_interval")}
+                           for arm, a in arms.items()}})
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bench", type=Path, required=True)
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--bench", type=Path)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--pool", type=Path, nargs="+", help="finished runs (their --out) to pool over stores")
     parser.add_argument("--summary", action="store_true", help="recompute the arms of <out>/rounds.json, print them")
     parser.add_argument("--methods", default="q,gp,auto,random")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--resume-updates", type=int, default=500)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    if args.pool:
+        print(json.dumps(pooled(args.pool), indent=1))
+        return
+    if args.bench is None or args.out is None:
+        parser.error("--bench and --out are required (or --pool RUN ...)")
     if args.summary:
         print(json.dumps(summary(args.bench, args.out / "rounds.json"), indent=1))
         return
