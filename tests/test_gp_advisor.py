@@ -203,5 +203,5 @@ def test_a_gp_without_labels_is_one_line_and_a_bad_advisor_a_usage_error(labelle
 
 def test_propose_quotes_the_benchmark_row_for_as_much_data_as_the_poorest_graph_has():
     assert measured("gp", 3)["per_graph"] == 2 and measured("gp", 100)["per_graph"] == 11
-    assert measured("hybrid", 4)["kendall_tau_b"] == pytest.approx(0.27)
+    assert measured("hybrid", 4)["kendall_tau_b"] == pytest.approx(0.17)
     assert measured("q", 2) is None and measured("gp", 1) is None  # nothing measured with that little

@@ -40,7 +40,9 @@ q). Measured on the labelled-design benchmark (docs/advisor.md, "The labelled-de
 benchmark"): with 2 labels per graph the GPs rank held-out designs at Kendall τ-b ≈ 0, worse
 than the generalist's score (+0.22); from 4 labels at +0.26 to +0.49, hybrid level with gp at 4
 and ahead from 8. gp was never measured ahead of hybrid (at most 11 held-out labels per
-graph), so it waits for 12. Two stores' figures, with overlapping intervals."""
+graph), so it waits for 12. Chosen on the tuning stores b10 and b11, with overlapping
+intervals; the held-out stores b20 and b21 put hybrid at 4 labels at +0.17 [−0.05, +0.38], level
+with the generalist's +0.22 [+0.00, +0.43] there, and ahead from 8 (+0.30)."""
 MIN_LABELS = 2
 """A GP needs at least this many labels of a graph."""
 QMC_SAMPLES = 256

@@ -37,17 +37,18 @@ CANDIDATES = 1024
 """Designs per graph among which the GP advisors' acquisition picks."""
 FEW_DESIGNS = 5
 """Below this many stored designs per graph the generalist's advice is starved of data: with 4
-designs per graph its score ranks the designs of a graph at Kendall τ-b +0.21 [+0.01, +0.41]
-on the labelled-design benchmark (docs/advisor.md)."""
+designs per graph its score ranks the designs of a graph at Kendall τ-b +0.22 [+0.00, +0.43]
+on the held-out stores of the labelled-design benchmark, and with 2 at −0.01 [−0.30, +0.32]
+on a tuning store (docs/advisor.md)."""
 
 
-BENCHMARK_TAU = {"q": {4: (0.22, -0.02, 0.44)},
-                 "gp": {2: (0.04, -0.12, 0.21), 4: (0.26, 0.09, 0.42), 8: (0.32, 0.15, 0.48), 11: (0.37, 0.19, 0.54)},
-                 "hybrid": {2: (-0.01, -0.17, 0.15), 4: (0.27, 0.08, 0.46), 8: (0.37, 0.20, 0.54),
-                            11: (0.49, 0.29, 0.66)}}
-"""What the labelled-design benchmark measured (docs/advisor.md, its rows on stores b10 and b11):
-per advisor and designs (q: stored designs) or labels per graph, the within-graph Kendall τ-b
-of its score against held-out evaluation returns and its 95 % interval."""
+BENCHMARK_TAU = {"q": {4: (0.22, 0.00, 0.43)},
+                 "gp": {2: (0.09, -0.09, 0.26), 4: (0.15, -0.03, 0.33), 8: (0.28, 0.10, 0.45), 11: (0.34, 0.14, 0.50)},
+                 "hybrid": {2: (0.13, -0.08, 0.33), 4: (0.17, -0.05, 0.38), 8: (0.30, 0.13, 0.46),
+                            11: (0.39, 0.19, 0.57)}}
+"""What the labelled-design benchmark measured on its held-out stores b20 and b21 (docs/advisor.md,
+the rows of the rebuild): per advisor and designs (q: stored designs) or labels per graph, the
+within-graph Kendall τ-b of its score against held-out evaluation returns and its 95 % interval."""
 
 
 def measured(advisor: str, per_graph: int) -> dict[str, Any] | None:
