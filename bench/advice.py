@@ -27,6 +27,12 @@ Wilcoxon p-value and the median difference's interval, all by proposal (sgmorph.
 the ratio; and Kendall's τ-b within each (store, graph) group, pooled, with its interval:
 
     python -m bench.advice table s0-default.json s1-default.json s2-default.json
+
+`versus` compares two advisors checked on the same stores with the same controls: per arm, the
+mean over (store, graph) groups of the first's win rate less the second's, with its interval
+from resampling groups:
+
+    python -m bench.advice versus --first b20-auto.json b21-auto.json --second b20-q.json b21-q.json
 """
 
 from __future__ import annotations
@@ -164,6 +170,41 @@ def learned(benches: Sequence[Path], models: Sequence[str | None], settings: Sea
             "label": label_field, "settings": settings.to_json(), **ranking_row(labels, scores)}
 
 
+def group_win_rates(result: dict[str, Any], arm: str, store: int) -> dict[tuple[int, str], float]:
+    """Per (store, graph) of a verify --json output: the share of the graph's `arm` controls and
+    seeds that its proposal beats (a tie half); a graph with several proposals averages them."""
+    rows = result["designs"]
+    achieved = {(r["pair"], r["seed"]): r["achieved"] for r in rows if r["arm"] == "proposed"}
+    wins: dict[tuple[int, str], list[float]] = {}
+    for r in rows:
+        if r["arm"] == "control" and r["source"] == arm:
+            mine = achieved[(r["pair"], r["seed"])]
+            wins.setdefault((store, r["morphology"]), []).append(1.0 if mine > r["achieved"] else
+                                                                 0.5 if mine == r["achieved"] else 0.0)
+    return {group: float(np.mean(w)) for group, w in wins.items()}
+
+
+def versus(first: Sequence[dict[str, Any]], second: Sequence[dict[str, Any]], seed: int = 0,
+           n_resamples: int = 10_000) -> dict[str, Any]:
+    """Two advisors' checks of the same stores (verify --json, one per store, in the same order,
+    with the same controls): per arm, the mean over (store, graph) groups of the first's win
+    rate less the second's, with a 95 % percentile interval from resampling the groups, and in
+    how many groups each is ahead."""
+    out: dict[str, Any] = {}
+    for arm in first[0]["controls_from"]:
+        a = {g: w for k, r in enumerate(first) for g, w in group_win_rates(r, arm, k).items()}
+        b = {g: w for k, r in enumerate(second) for g, w in group_win_rates(r, arm, k).items()}
+        if set(a) != set(b):
+            raise SystemExit(f"{arm}: the two checks have different (store, graph) groups")
+        difference = np.array([a[g] - b[g] for g in sorted(a)])
+        rng = np.random.default_rng(seed)
+        means = difference[rng.integers(len(difference), size=(n_resamples, len(difference)))].mean(axis=1)
+        out[arm] = {"groups": len(difference), "mean_difference": float(difference.mean()),
+                    "interval": [float(v) for v in np.percentile(means, [2.5, 97.5])],
+                    "first_ahead": int((difference > 0).sum()), "second_ahead": int((difference < 0).sum())}
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
@@ -194,6 +235,9 @@ def main() -> None:
     lr.add_argument("--out", type=Path, default=None)
     t = sub.add_parser("table")
     t.add_argument("results", type=Path, nargs="+", help="verify --json outputs of one setting, one per store")
+    v = sub.add_parser("versus")
+    v.add_argument("--first", type=Path, nargs="+", required=True, help="verify --json outputs, one per store")
+    v.add_argument("--second", type=Path, nargs="+", required=True, help="the other advisor's, stores in the same order")
     args = parser.parse_args()
     if args.what == "rank":
         torch.set_num_threads(1)
@@ -215,6 +259,11 @@ def main() -> None:
         if args.out is not None:
             write_text_atomic(args.out, text)
         print(text)
+    elif args.what == "versus":
+        if len(args.first) != len(args.second):
+            parser.error("give --first and --second one output per store each")
+        print(json.dumps(versus([json.loads(p.read_text()) for p in args.first],
+                                [json.loads(p.read_text()) for p in args.second]), indent=1))
     elif args.what == "table":
         print(json.dumps(pooled_row([json.loads(p.read_text()) for p in args.results]), indent=1))
     elif args.what == "store":

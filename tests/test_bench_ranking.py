@@ -1,6 +1,7 @@
 """The labelled-design benchmark's ranking row: known answers, and the labels' designs as planned."""
 
 import numpy as np
+import pytest
 from scipy.stats import kendalltau
 
 from bench.labelled import TRUST_RADIUS, plan
@@ -58,3 +59,29 @@ def test_the_benchmark_plans_distinct_designs_with_near_data_ones_inside_the_tru
         assert np.all(rms <= TRUST_RADIUS)
     assert plan(10, 4, 4, 4) == rows  # the same seed, the same benchmark
     assert plan(11, 4, 4, 4) != rows
+
+
+def check_of(proposals, controls):
+    """A verify --json output of one store: per graph its proposal's return and its near-data
+    controls' returns, one seed."""
+    designs = []
+    for pair, (graph, mine) in enumerate(proposals.items()):
+        designs.append({"arm": "proposed", "source": "proposal", "pair": pair, "seed": 0, "morphology": graph,
+                        "achieved": mine})
+        designs += [{"arm": "control", "source": "near-data", "pair": pair, "seed": 0, "morphology": graph,
+                     "achieved": c} for c in controls[graph]]
+    return {"controls_from": ["near-data"], "designs": designs}
+
+
+def test_versus_compares_two_advisors_group_by_group_on_the_same_controls():
+    from bench.advice import versus
+
+    controls = {"hc2": [1.0, 2.0], "hc3b": [1.0, 3.0]}
+    first = [check_of({"hc2": 2.5, "hc3b": 2.0}, controls)]   # beats 2 of 2, 1 of 2
+    second = [check_of({"hc2": 1.5, "hc3b": 2.0}, controls)]  # beats 1 of 2, 1 of 2
+    row = versus(first, second)["near-data"]
+    assert row["groups"] == 2 and row["mean_difference"] == pytest.approx(0.25)
+    assert row["first_ahead"] == 1 and row["second_ahead"] == 0
+    assert row["interval"][0] <= 0.25 <= row["interval"][1] and row["interval"] == pytest.approx([0.0, 0.5])
+    tie = versus([check_of({"hc2": 2.0}, {"hc2": [2.0]})], [check_of({"hc2": 0.0}, {"hc2": [2.0]})])
+    assert tie["near-data"]["mean_difference"] == pytest.approx(0.5)  # a tie counts half
