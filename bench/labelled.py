@@ -2,7 +2,7 @@
 
     python -m bench.labelled build --seed 10 --out out/advice-bench/b10 [--workers 2]
     python -m bench.labelled check --seed 10 --out out/advice-bench/b10   # rebuilt labels == committed ones
-    python -m bench.labelled store --seed 10 --out out/advice-bench/b10  # stored designs only, committed labels
+    python -m bench.labelled store --seed 10 --out out/advice-bench/b10 [--generalist 1500]  # stored designs only, committed labels
     python -m bench.labelled subset --seed 10 --out out/advice-bench/b10 --designs 2 --episodes 16 --dest DIR
 
 A benchmark store (in the spirit of Design-Bench: fixed data, a fixed oracle) holds, for every
@@ -182,6 +182,17 @@ def store_only(out: Path, seed: int, workers: int, strict: bool = False) -> dict
             "built_on": document.get("host"), "here": host()}
 
 
+def train_generalist(store: Path, seed: int, updates: int) -> None:
+    """The benchmark store's generalist, by the sgmorph command a lab runs (one torch thread, so
+    that it is repeatable)."""
+    import subprocess
+    import sys
+
+    subprocess.run([str(Path(sys.executable).with_name("sgmorph")), "train-generalist", "--env", FAMILY,
+                    "--iterations", str(updates), "--seed", str(seed), "--store", str(store), "--threads", "1"],
+                   check=True)
+
+
 def host() -> str:
     """The CPU a training ran on, as far as its float rounding goes: model and vector extensions."""
     import platform
@@ -261,6 +272,8 @@ def main() -> None:
     parser.add_argument("--near", type=int, default=4, help="near-data labelled designs per graph")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--strict", action="store_true", help="store: fail unless the stored designs retrain to the digit")
+    parser.add_argument("--generalist", type=int, default=0,
+                        help="store: then train the store's generalist with this many updates (seeded by --seed)")
     parser.add_argument("--designs", type=int, default=4, help="subset: designs per graph")
     parser.add_argument("--episodes", type=int, default=16, help="subset: training episodes per graph")
     parser.add_argument("--dest", type=Path, help="subset: the new store")
@@ -272,6 +285,8 @@ def main() -> None:
         return
     if args.what == "store":
         print(json.dumps(store_only(args.out, args.seed, args.workers, args.strict)))
+        if args.generalist:
+            train_generalist(args.out / "store", args.seed, args.generalist)
         return
     labels = build(args.out, args.seed, args.stored, args.uniform, args.near, args.workers)
     if args.what == "build":
