@@ -147,8 +147,13 @@ def advice_line(advice: dict[str, Any]) -> str:
         low, high = bench["kendall_tau_b_interval"]
         data = "stored designs" if advice["used"] == "q" else "labels"
         line += (f"\nmeasured with {bench['per_graph']} {data} per graph on the labelled-design benchmark: it ranked "
-                 f"held-out designs of a graph at Kendall τ-b {bench['kendall_tau_b']:+.2f} [{low:+.2f}, {high:+.2f}] "
-                 f"({bench['where']})")
+                 f"held-out designs of a graph at Kendall τ-b {bench['kendall_tau_b']:+.2f} [{low:+.2f}, {high:+.2f}]")
+        won = bench.get("rounds")
+        if won is not None:
+            lo, hi = won["near_data_win_rate_interval"]
+            line += (f"; in its rounds, proposals from {won['per_graph']} per graph beat near-data designs in "
+                     f"{won['near_data_win_rate']:.0%} [{lo:.0%}, {hi:.0%}] of {won['pairs']} pairs")
+        line += f" ({bench['where']})"
     return line if advice["note"] is None else f"{line}\n{advice['note']}"
 
 

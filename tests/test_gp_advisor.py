@@ -205,3 +205,5 @@ def test_propose_quotes_the_benchmark_row_for_as_much_data_as_the_poorest_graph_
     assert measured("gp", 3)["per_graph"] == 2 and measured("gp", 100)["per_graph"] == 11
     assert measured("hybrid", 4)["kendall_tau_b"] == pytest.approx(0.17)
     assert measured("q", 2) is None and measured("gp", 1) is None  # nothing measured with that little
+    assert measured("hybrid", 4)["rounds"]["near_data_win_rate"] == pytest.approx(0.82)  # the rounds' first round
+    assert measured("hybrid", 100)["rounds"]["per_graph"] == 6 and measured("gp", 2)["rounds"] is None

@@ -51,15 +51,32 @@ the rows of the rebuild): per advisor and designs (q: stored designs) or labels 
 within-graph Kendall τ-b of its score against held-out evaluation returns and its 95 % interval."""
 
 
+ROUNDS_NEAR_DATA = {"q": {4: (0.70, 0.54, 0.83, 84), 5: (0.60, 0.43, 0.74, 84), 6: (0.71, 0.52, 0.85, 84)},
+                    "gp": {4: (0.79, 0.64, 0.87, 84), 5: (0.82, 0.67, 0.92, 84), 6: (0.85, 0.69, 0.93, 84)},
+                    "hybrid": {4: (0.82, 0.67, 0.90, 84), 5: (0.85, 0.68, 0.93, 84), 6: (0.77, 0.60, 0.89, 84)}}
+"""What the rounds on the benchmark's tuning stores b10–b12 measured (docs/advisor.md, "Rounds"):
+per advisor and stored designs (q) or labels (gp, hybrid; auto was hybrid there) per graph when
+it proposed, the win rate of its proposals against near-data controls, its 95 % interval by
+proposal, and the pairs."""
+
+
 def measured(advisor: str, per_graph: int) -> dict[str, Any] | None:
     """The benchmark's row nearest below `per_graph` designs (q) or labels (gp, hybrid) per graph
-    for `advisor` (BENCHMARK_TAU), or None when it measured none that small."""
+    for `advisor` (BENCHMARK_TAU), with the rounds' win rate for that much data where they had it
+    (ROUNDS_NEAR_DATA, else null), or None when the benchmark measured none that small."""
     rows = {n: v for n, v in BENCHMARK_TAU.get(advisor, {}).items() if n <= per_graph}
     if not rows:
         return None
     n = max(rows)
     tau, low, high = rows[n]
-    return {"per_graph": n, "kendall_tau_b": tau, "kendall_tau_b_interval": [low, high], "where": "docs/advisor.md"}
+    rounds = {k: v for k, v in ROUNDS_NEAR_DATA.get(advisor, {}).items() if k <= per_graph}
+    won = None
+    if rounds:
+        k = max(rounds)
+        rate, lo, hi, pairs = rounds[k]
+        won = {"per_graph": k, "near_data_win_rate": rate, "near_data_win_rate_interval": [lo, hi], "pairs": pairs}
+    return {"per_graph": n, "kendall_tau_b": tau, "kendall_tau_b_interval": [low, high], "rounds": won,
+            "where": "docs/advisor.md"}
 
 
 @dataclass(frozen=True)
