@@ -20,10 +20,11 @@ HalfCheetah graph:
   store's experience.
 
 Every training is a verify job (sgmorph.design.training.train_and_evaluate), repeatable to the
-digit. The labels, with the early (first 40 steps) and late (after step 100) parts of the
-evaluation episodes and the discounted return from rest, are written to
-`<out>/labels.json` and committed as `bench/advice-labels/b<seed>.json`; `check` retrains and
-compares. A generalist is trained on the store by the sgmorph command itself:
+digit on one CPU (not across CPUs: see `store_only`). The labels, with the early (first 40
+steps) and late (after step 100) parts of the evaluation episodes and the discounted return
+from rest, are written to `<out>/labels.json` and committed as
+`bench/advice-labels/b<seed>.json`; `check` retrains and compares (on the CPU that built
+them); `store` rebuilds the store from them on any CPU. A generalist is trained on the store by the sgmorph command itself:
 
     sgmorph train-generalist --env halfcheetah --iterations 1500 --seed <seed> --store <out>/store
 """
