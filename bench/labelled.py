@@ -186,12 +186,10 @@ def store_only(out: Path, seed: int, workers: int, strict: bool = False) -> dict
 def train_generalist(store: Path, seed: int, updates: int) -> None:
     """The benchmark store's generalist, by the sgmorph command a lab runs (one torch thread, so
     that it is repeatable)."""
-    import subprocess
-    import sys
+    from bench.rounds import sgmorph
 
-    subprocess.run([str(Path(sys.executable).with_name("sgmorph")), "train-generalist", "--env", FAMILY,
-                    "--iterations", str(updates), "--seed", str(seed), "--store", str(store), "--threads", "1"],
-                   check=True)
+    sgmorph("train-generalist", "--env", FAMILY, "--iterations", str(updates), "--seed", str(seed),
+            "--store", str(store), "--threads", "1")
 
 
 def host() -> str:

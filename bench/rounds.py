@@ -74,17 +74,16 @@ def train(jobs_folder: Path, store: Path, designs: list[dict[str, Any]], workers
     return [json.loads(j.result_path.read_text()) | {"job": str(jobs_folder / j.key)} for j in jobs]
 
 
-def control_arms(results: list[dict[str, Any]], labels: list[dict[str, Any]],
+def control_arms(results: list[dict[str, Any]], labels: list[list[dict[str, Any]]],
                  keys: list[Any] | None = None) -> dict[str, Any]:
     """The proposals against each arm of controls of their graph, by proposal: the benchmark's
     uniform and near-data labelled designs, and its best stored design (all trained as the
-    proposals are). `labels` are each result's benchmark labels, one list for all or one per
-    result; `keys` name the proposals (default: their index)."""
-    per = labels if labels and isinstance(labels[0], list) else [labels] * len(results)
+    proposals are). `labels[k]` are the labels of result k's benchmark store; `keys` name the
+    proposals (default: their index)."""
     arms: dict[str, Any] = {}
     for arm in ("uniform", "near-data", "best-stored"):
         proposal, proposed, control = [], [], []
-        for k, (r, bench_labels) in enumerate(zip(results, per)):
+        for k, (r, bench_labels) in enumerate(zip(results, labels, strict=True)):
             graph = [x for x in bench_labels if x["morphology"] == r["morphology"]]
             if arm == "best-stored":
                 chosen = [best_stored(graph)]
@@ -131,7 +130,7 @@ def run_method(method: str, bench: Path, out: Path, rounds: int, resume_updates:
                      "achieved": [float(x["achieved"]) for x in results],
                      "designs": [{"morphology": x["morphology"], "design": x["design"]} for x in results],
                      "best": float(max(x["achieved"] for x in tried)),
-                     "arms": control_arms(results, labels)})
+                     "arms": control_arms(results, [labels] * len(results))})
         print(json.dumps({k: rows[-1][k] for k in ("method", "round", "best")}), flush=True)
     return rows
 
@@ -144,23 +143,32 @@ def summary(bench: Path, rounds_json: Path) -> list[dict[str, Any]]:
     for method, rows in json.loads(rounds_json.read_text())["methods"].items():
         for row in rows:
             results = [{"morphology": d["morphology"], "achieved": a} for d, a in zip(row["designs"], row["achieved"])]
-            arms = control_arms(results, labels)
+            arms = control_arms(results, [labels] * len(results))
             out.append({"method": method, "round": row["round"], "trainings": row["trainings"], "best": row["best"],
                         **{arm: [a["win_rate"], a["win_rate_interval"], a["pairs"]] for arm, a in arms.items()}})
     return out
+
+
+def share_interval(flags: list[bool], seed: int = 0, n_resamples: int = 10_000) -> list[float]:
+    """95 % percentile interval of the share of True among `flags`, one per (store, graph)
+    group, from resampling the groups."""
+    x = np.asarray(flags, dtype=np.float64)
+    means = x[np.random.default_rng(seed).integers(len(x), size=(n_resamples, len(x)))].mean(axis=1)
+    return [float(v) for v in np.percentile(means, [2.5, 97.5])]
 
 
 def pooled(runs: list[Path]) -> list[dict[str, Any]]:
     """Per method and round, over the finished runs (`<run>/rounds.json`, one per benchmark
     store): the proposals' wins against each arm by proposal, pooled; each store's best so far
     and its ratio to random search's best at the same trainings; and in how many (store, graph)
-    groups the best design the method has trained of the graph beats its best stored design."""
+    groups the best design the method has trained of the graph beats its best stored design,
+    with an interval from resampling the groups."""
     done = [json.loads((run / "rounds.json").read_text()) for run in runs]
     labels = [json.loads((Path(d["bench"]) / "labels.json").read_text())["labels"] for d in done]
     out = []
     for method in done[0]["methods"]:
         for r in range(1, done[0]["rounds"] + 1):
-            results, keys, per, ratios, ahead, groups = [], [], [], [], 0, 0
+            results, keys, per, ratios, ahead = [], [], [], [], []
             for s, (d, bench_labels) in enumerate(zip(done, labels)):
                 rows = d["methods"][method][:r]
                 row = rows[-1]
@@ -174,13 +182,13 @@ def pooled(runs: list[Path]) -> list[dict[str, Any]]:
                 for earlier in rows:
                     for design, achieved in zip(earlier["designs"], earlier["achieved"]):
                         tried[design["morphology"]] = max(achieved, tried.get(design["morphology"], -np.inf))
-                for graph, best in tried.items():
-                    groups += 1
-                    ahead += best > best_stored([x for x in bench_labels if x["morphology"] == graph])["achieved"]
+                ahead += [best > best_stored([x for x in bench_labels if x["morphology"] == graph])["achieved"]
+                          for graph, best in tried.items()]
             arms = control_arms(results, per, keys)
             out.append({"method": method, "round": r, "stores": len(done), "trainings_per_store": row["trainings"],
                         "best": [d["methods"][method][r - 1]["best"] for d in done],
-                        "best_over_random": ratios, "ahead_of_best_stored": [ahead, groups],
+                        "best_over_random": ratios, "ahead_of_best_stored": [int(sum(ahead)), len(ahead)],
+                        "ahead_of_best_stored_interval": share_interval(ahead),
                         **{arm: {k: a[k] for k in ("pairs", "wins", "win_rate", "win_rate_interval")}
                            for arm, a in arms.items()}})
     return out

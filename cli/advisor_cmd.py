@@ -151,7 +151,8 @@ def advice_line(advice: dict[str, Any]) -> str:
         won = bench.get("rounds")
         if won is not None:
             lo, hi = won["near_data_win_rate_interval"]
-            line += (f"; in its rounds, proposals from {won['per_graph']} per graph beat near-data designs in "
+            line += (f"; in its rounds on the {won['stores']} stores, proposals from {won['per_graph']} per graph "
+                     "beat near-data designs in "
                      f"{won['near_data_win_rate']:.0%} [{lo:.0%}, {hi:.0%}] of {won['pairs']} pairs")
         line += f" ({bench['where']})"
     return line if advice["note"] is None else f"{line}\n{advice['note']}"

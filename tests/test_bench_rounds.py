@@ -42,7 +42,7 @@ def test_pooled_rounds_count_wins_by_proposal_over_stores_and_compare_with_rando
     assert first["near-data"]["pairs"] == 4 and first["near-data"]["wins"] == pytest.approx(2.5)
     assert first["best-stored"]["wins"] == pytest.approx(1.0)  # 2.5 < 3.0; 5.0 > 4.0
     assert first["best_over_random"] == pytest.approx([2.5 / 1.0, 5.0 / 2.0])
-    assert first["ahead_of_best_stored"] == [1, 2]
+    assert first["ahead_of_best_stored"] == [1, 2] and first["ahead_of_best_stored_interval"] == [0.0, 1.0]
     assert first["uniform"]["win_rate"] == 1.0
     # round 2: the best so far counts all rounds' designs of a graph, the wins this round's
     assert second["best"] == [3.5, 5.0] and second["best_over_random"] == pytest.approx([3.5 / 4.0, 5.0 / 2.0])

@@ -74,7 +74,8 @@ def measured(advisor: str, per_graph: int) -> dict[str, Any] | None:
     if rounds:
         k = max(rounds)
         rate, lo, hi, pairs = rounds[k]
-        won = {"per_graph": k, "near_data_win_rate": rate, "near_data_win_rate_interval": [lo, hi], "pairs": pairs}
+        won = {"per_graph": k, "near_data_win_rate": rate, "near_data_win_rate_interval": [lo, hi], "pairs": pairs,
+               "stores": "tuning (b10, b11, b12)"}
     return {"per_graph": n, "kendall_tau_b": tau, "kendall_tau_b_interval": [low, high], "rounds": won,
             "where": "docs/advisor.md"}
 
