@@ -258,7 +258,11 @@ def subset(out: Path, dest: Path, designs: int, episodes: int) -> dict[str, Any]
 
 def load_labels(seed: int) -> dict[str, Any]:
     """The committed labels of benchmark `seed` (bench/advice-labels/b<seed>.json)."""
-    return json.loads((LABELS / f"b{seed}.json").read_text())
+    path = LABELS / f"b{seed}.json"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem[1:] for p in LABELS.glob("b*.json")))
+        raise SystemExit(f"no committed labels of benchmark {seed} ({path}); committed: {known}")
+    return json.loads(path.read_text())
 
 
 def main() -> None:

@@ -163,6 +163,9 @@ def pooled(runs: list[Path]) -> list[dict[str, Any]]:
     and its ratio to random search's best at the same trainings; and in how many (store, graph)
     groups the best design the method has trained of the graph beats its best stored design,
     with an interval from resampling the groups."""
+    missing = [str(run) for run in runs if not (run / "rounds.json").exists()]
+    if missing:
+        raise SystemExit(f"no finished rounds (rounds.json) in {', '.join(missing)}")
     done = [json.loads((run / "rounds.json").read_text()) for run in runs]
     labels = [json.loads((Path(d["bench"]) / "labels.json").read_text())["labels"] for d in done]
     out = []
