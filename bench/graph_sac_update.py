@@ -42,7 +42,9 @@ from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaus
 from sgmorph.config import GraphSACConfig, LearningConfig
 from sgmorph.design.trust import updates_to_converge
 from sgmorph.morphology import load_family
+from sgmorph.nn.gnn import MessagePassing
 from sgmorph.nn.graph_batch import design_features
+from sgmorph.nn.mlp import MLP
 from sgmorph.nn.precision import resolve_precision
 from sgmorph.rl.graph_sac import Generalist
 from sgmorph.rl.replay import Bucket, GraphReplay, GraphTransitions
@@ -70,6 +72,29 @@ class PlainGNN(nn.Module):
             aggregated = x.new_zeros(x.shape[0], self.hidden).index_add_(0, dst, m)
             h = torch.tanh(self.process(torch.cat([x, aggregated, h], -1)))
         return self.output(h)
+
+
+def plain_copy(gnn: MessagePassing, output: MLP, k: int | None = None) -> PlainGNN:
+    """A PlainGNN computing what sgmorph's message passing and output net compute (twin k of
+    stacked ones): the same weights, laid out as nn.Linear layers on concatenated inputs."""
+    def weight(layer: nn.Module) -> torch.Tensor:
+        return layer.weight if k is None else layer.weight[k]
+
+    def bias(layer: nn.Module) -> torch.Tensor:
+        return layer.bias if k is None else layer.bias[k]
+
+    p, m = gnn.processing, gnn.message
+    plain = PlainGNN(p.input.in_features, m.edge.in_features, output.layers[-1].out_features,
+                     gnn.hidden_state, gnn.rounds)
+    with torch.no_grad():
+        plain.process.weight.copy_(torch.cat([weight(p.input), weight(p.message), weight(p.state)], dim=1))
+        plain.process.bias.copy_(bias(p.input))
+        plain.message.weight.copy_(torch.cat([weight(m.state), weight(m.edge)], dim=1))
+        plain.message.bias.copy_(bias(m.edge))
+        for layer, ours in zip(plain.output[::2], output.layers):
+            layer.weight.copy_(weight(ours))
+            layer.bias.copy_(bias(ours))
+    return plain
 
 
 class PlainTwinGraphQ(nn.Module):

@@ -3,8 +3,9 @@ states on a 6-node graph (halfcheetah hc6), against a plain reference measured i
 
 Reference: what a careful engineer writes without tricks: under torch.no_grad, all 80 x 256
 design x start-state pairs in one forward pass of the generalist's policy and of each twin
-critic as its own network (the generalist's weights, one twin at a time), the node mean, the
-min over the twins and the mean over the start states. Ours: Objective.evaluate
+critic as its own plain network (bench.graph_sac_update.PlainGNN with the generalist's
+weights: nn.Linear on concatenated inputs, torch.tanh, every round's products), the node
+mean, the min over the twins and the mean over the start states. Ours: Objective.evaluate
 (chunked forward passes, inference mode) in float32 for several chunk sizes, whose values must
 agree with the reference's (< 1e-4), and with bfloat16 hidden products at the default chunk
 size (its largest deviation from the reference is reported beside the spread of the scores
@@ -23,37 +24,31 @@ import time
 
 import torch
 
+from bench.graph_sac_update import PlainGNN, plain_copy
 from sgmorph.design.objective import DEFAULT_CHUNK, Objective
-from sgmorph.morphology import BODY_FEATURES, Morphology, load_family
-from sgmorph.nn.gnn import GNNShape
+from sgmorph.morphology import Morphology, load_family
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
 
 
-def separate_twins(gen: Generalist) -> list[torch.nn.Module]:
-    """Each twin of the generalist's critic as its own network (message passing, output net),
-    with its slice of the stacked weights: node inputs ++ action -> Q per node."""
-    c, critic = gen.config, gen.critic
-    shape = GNNShape(c.hidden_state, c.message_size, c.rounds, tuple(c.output_hidden))
-    in_features = critic.gnn.processing.input.in_features - len(BODY_FEATURES)
-    twins = []
-    for k in range(critic.k):
-        gnn, out = shape.message_passing(in_features), shape.output(1)
-        gnn.load_state_dict({n: t[k] for n, t in critic.gnn.state_dict().items()})
-        out.load_state_dict({n: t[k] for n, t in critic.output.state_dict().items()})
-        twins.append(torch.nn.ModuleDict({"gnn": gnn, "output": out}))
-    return twins
+def plain_networks(gen: Generalist) -> tuple[PlainGNN, list[PlainGNN]]:
+    """The generalist's policy and each twin of its critic as plain networks with its weights
+    (bench.graph_sac_update.PlainGNN: nn.Linear on concatenated inputs, torch.tanh)."""
+    critic = gen.critic
+    return plain_copy(gen.actor.gnn, gen.actor.output), [plain_copy(critic.gnn, critic.output, k) for k in range(critic.k)]
 
 
 @torch.no_grad()
-def reference(gen: Generalist, twins: list[torch.nn.Module], morphology: Morphology, designs: torch.Tensor,
+def reference(policy: PlainGNN, twins: list[PlainGNN], morphology: Morphology, designs: torch.Tensor,
               s0_global: torch.Tensor, s0_nodes: torch.Tensor) -> torch.Tensor:
     """Scores [P]: all P x S pairs in one pass; Q at the mean action, node mean, min over twins, mean over states."""
     p, s, n = designs.shape[0], s0_global.shape[0], morphology.dof
     batch = GraphBatch.from_design_grid(morphology.graph, design_features(morphology.design_space, designs), s0_global, s0_nodes)
-    mean, _ = gen.policy(batch)
-    x = torch.cat([batch.x, torch.tanh(mean).unsqueeze(-1)], dim=-1)
-    q = torch.stack([t["output"](t["gnn"](x, batch)).squeeze(-1) for t in twins])  # [twins, P * S * N]
+    st = batch.structure
+    graph = (st.src, st.dst, st.edge_attr)
+    mean = policy(torch.cat([batch.x, st.node_attr], -1), *graph)[:, 0]
+    x = torch.cat([batch.x, torch.tanh(mean).unsqueeze(-1), st.node_attr], dim=-1)
+    q = torch.stack([twin(x, *graph).squeeze(-1) for twin in twins])  # [twins, P * S * N]
     return q.reshape(-1, p, s, n).mean(-1).min(0).values.mean(-1)
 
 
@@ -78,7 +73,7 @@ def main() -> None:
     torch.manual_seed(0)
     m = load_family("halfcheetah").morphology(args.morphology)
     gen = Generalist(m.design_space.params_per_node)
-    twins = separate_twins(gen)
+    policy, twins = plain_networks(gen)
     designs = torch.as_tensor(m.design_space.sample(args.designs, seed=0))
     g = torch.Generator().manual_seed(0)
     s0_global, s0_nodes = torch.randn(args.states, 5, generator=g), torch.randn(args.states, m.dof, 2, generator=g)
@@ -91,7 +86,7 @@ def main() -> None:
         obj.evaluate(designs[:2])  # warm-up (thread pool, allocator, oneDNN kernels)
     bf16_error = 0.0
     for _ in range(args.repeats):  # interleaved, so that load from other processes hits all alike
-        t, ref = timed(lambda: reference(gen, twins, m, designs, s0_global, s0_nodes))
+        t, ref = timed(lambda: reference(policy, twins, m, designs, s0_global, s0_nodes))
         times["reference"].append(t)
         for name, obj in objectives.items():
             t, ours = timed(lambda: obj.evaluate(designs))

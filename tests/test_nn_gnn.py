@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 import numpy as np
 
+from bench.graph_sac_update import plain_copy
 from sgmorph.config import GraphSACConfig
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import TORSO, MorphGraph, load_family
@@ -166,3 +167,29 @@ def test_torso_sibling_edges_say_which_way_they_point() -> None:
     # bthigh (back, mount -1) -> fthigh (front, mount 1) points forwards; the reverse edge backwards
     assert by_edge == {(0, 1): (0.0, 1.0), (1, 0): (0.0, -1.0)}
     assert graph.body_features()[:, 0].tolist() == [-1.0, 1.0]
+
+
+def test_message_passing_computes_the_plain_rounds_of_the_paper() -> None:
+    """Oracle: the plain form (nn.Linear on [h_src, e] and on [x, f, m̂, h], torch.tanh, every
+    round's products from h_0 = 0, the whole batch) with the same weights, on a batch of two
+    graphs; for the stacked twin critic and for the policy's single network."""
+    family = load_family("halfcheetah")
+    groups = []
+    for k, mid in enumerate(("hc3b", "hc6")):
+        m = family.morphology(mid)
+        g = torch.Generator().manual_seed(k)
+        feats = design_features(m.design_space, m.design_space.sample(4, seed=k))
+        groups.append(GraphGroup(m.graph, torch.randn(4, 5, generator=g), torch.randn(4, m.dof, 2, generator=g), feats))
+    batch = GraphBatch.from_groups(groups)
+    torch.manual_seed(0)
+    gen = Generalist(family.morphologies[0].design_space.params_per_node, GraphSACConfig(precision="float32"))
+    s = batch.structure
+    graph = (s.src, s.dst, s.edge_attr)
+    action = torch.rand(s.num_nodes) * 2 - 1
+    with torch.no_grad():
+        x = torch.cat([batch.x, action.unsqueeze(-1), s.node_attr], -1)
+        oracle = torch.stack([plain_copy(gen.critic.gnn, gen.critic.output, k)(x, *graph).squeeze(-1) for k in range(2)])
+        torch.testing.assert_close(gen.critic(batch, action), oracle, atol=2e-5, rtol=1e-5)
+        mean, _ = gen.policy(batch)
+        plain_mean = plain_copy(gen.actor.gnn, gen.actor.output)(torch.cat([batch.x, s.node_attr], -1), *graph)[:, 0]
+        torch.testing.assert_close(mean, plain_mean, atol=2e-5, rtol=1e-5)

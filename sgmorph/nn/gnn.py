@@ -12,7 +12,9 @@ body layout of node i and e_{j->i} the edge features (sgmorph.morphology.BODY_FE
 EDGE_FEATURES). The processing and message nets are one tanh layer each (size 64). The
 terms that do not change between rounds, W_x [x, f] + b and W_e e + b_m, are computed once
 per forward pass; W_h h is computed per node before it is gathered onto the edges. In the
-first round h_0 = 0, so its products W_h h_0 and W_s h_0 are skipped (they are zero). tanh
+first round h_0 = 0, so its products W_h h_0 and W_s h_0 are skipped (they are zero), and
+its messages depend on the edge features alone: m̂_0 and W_m m̂_0 are computed once per
+graph of the batch, not once per transition (MessagePassing.first_message_term). tanh
 is sgmorph.nn.activations.tanh (2 σ(2x) - 1, four times torch.tanh's speed on the CPU).
 
 The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
@@ -73,11 +75,16 @@ class ProcessingNet(nn.Module):
         """W_x [x, f] + b [(K,) nodes, H], the same in every round (x [nodes, F] is shared by the K nets)."""
         return self.input(torch.cat([x, body.to(x.dtype)], dim=-1))
 
-    def forward(self, input_term: Tensor, m_hat: Tensor, h: Tensor | None) -> Tensor:
-        """h_{t+1} [(K,) nodes, H] (h None: h_0 = 0, whose product W_s h_0 is skipped)."""
+    def message_term(self, m_hat: Tensor) -> Tensor:
+        """W_m m̂ [(K,) nodes, H]."""
+        return self.message(m_hat)
+
+    def forward(self, input_term: Tensor, message_term: Tensor, h: Tensor | None) -> Tensor:
+        """h_{t+1} [(K,) nodes, H] from W_x [x, f] + b, W_m m̂ and h (h None: h_0 = 0, whose
+        product W_s h_0 is skipped)."""
         if h is None:
-            return tanh(input_term + self.message(m_hat))
-        return tanh(input_term + self.message(m_hat) + self.state(h))
+            return tanh(input_term + message_term)
+        return tanh(input_term + message_term + self.state(h))
 
 
 class MessagePassing(nn.Module):
@@ -97,12 +104,22 @@ class MessagePassing(nn.Module):
         """h_T of every node; x [nodes, in_features], the body layout and edges from the batch."""
         s = batch.structure
         input_term = self.processing.input_term(x, s.node_attr)
+        h = self.processing(input_term, self.first_message_term(batch, x.dtype), None)  # h_0 = 0
         edge_term = self.message.edge_term(s.edge_attr.to(x.dtype))
-        h = None  # h_0 = 0
-        for _ in range(self.rounds):
+        for _ in range(self.rounds - 1):
             m_hat = aggregate(self.message(h, edge_term, s.src), s.dst, x.shape[0])
-            h = self.processing(input_term, m_hat, h)
+            h = self.processing(input_term, self.processing.message_term(m_hat), h)
         return h
+
+    def first_message_term(self, batch: GraphBatch, dtype: torch.dtype) -> Tensor:
+        """W_m m̂_0 [(K,) nodes, H] of round 0. With h_0 = 0 a message is tanh(W_e e + b_m), a
+        function of its edge's features alone, so m̂_0 and its product are the same for every
+        transition of a graph: computed once per group, on the batch's prototype (one
+        transition of each), and copied to every transition's nodes."""
+        s = batch.structure
+        edge_term = self.message.edge_term(s.prototype_edge_attr.to(dtype))
+        m_hat = aggregate(self.message(None, edge_term, s.prototype_src), s.prototype_dst, s.num_prototype_nodes)
+        return self.processing.message_term(m_hat).index_select(-2, s.node_prototype)
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,14 @@ class GraphStructure:
     """[num_nodes] int64 index of the transition a node belongs to."""
     layout: tuple[tuple[MorphGraph, int], ...]
     """(graph, transitions) of each group, in order."""
+    prototype_src: Tensor
+    """[E_p] int64 source node of each edge of the *prototype*: one transition of each group."""
+    prototype_dst: Tensor
+    """[E_p] int64 target node of each prototype edge."""
+    prototype_edge_attr: Tensor
+    """[E_p, len(EDGE_FEATURES)] float32 features of the prototype edges."""
+    node_prototype: Tensor
+    """[num_nodes] int64 the prototype node each node is a copy of (same group, same graph node)."""
 
     @property
     def groups(self) -> tuple[tuple[int, int], ...]:
@@ -56,6 +64,10 @@ class GraphStructure:
     def num_nodes(self) -> int:
         return int(self.graph_of_node.shape[0])
 
+    @property
+    def num_prototype_nodes(self) -> int:
+        return sum(g.num_nodes for g, _ in self.layout)
+
 
 @lru_cache(maxsize=512)
 def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device = torch.device("cpu")) -> GraphStructure:
@@ -69,19 +81,25 @@ def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.de
 
 def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device) -> GraphStructure:
     src, dst, attr, body, owner = [], [], [], [], []
-    node_offset = graph_offset = 0
+    p_src, p_dst, p_attr, prototype = [], [], [], []
+    node_offset = graph_offset = prototype_offset = 0
     for graph, m in layout:
         n = graph.num_nodes
         edge_index, features = graph.edges()
-        ei = torch.from_numpy(edge_index)
+        ei, edge_features = torch.from_numpy(edge_index), torch.from_numpy(features)
         offsets = torch.arange(m, dtype=torch.int64).mul_(n).add_(node_offset).unsqueeze(1)  # [m, 1]
         src.append((ei[0].unsqueeze(0) + offsets).reshape(-1))
         dst.append((ei[1].unsqueeze(0) + offsets).reshape(-1))
-        attr.append(torch.from_numpy(features).repeat(m, 1))
+        attr.append(edge_features.repeat(m, 1))
         body.append(torch.from_numpy(graph.body_features()).repeat(m, 1))
         owner.append(torch.arange(graph_offset, graph_offset + m).repeat_interleave(n))
+        p_src.append(ei[0] + prototype_offset)
+        p_dst.append(ei[1] + prototype_offset)
+        p_attr.append(edge_features)
+        prototype.append(torch.arange(prototype_offset, prototype_offset + n).repeat(m))
         node_offset += m * n
         graph_offset += m
+        prototype_offset += n
     return GraphStructure(
         src=to_device(torch.cat(src), device),
         dst=to_device(torch.cat(dst), device),
@@ -89,6 +107,10 @@ def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.d
         node_attr=to_device(torch.cat(body), device),
         graph_of_node=to_device(torch.cat(owner), device),
         layout=layout,
+        prototype_src=to_device(torch.cat(p_src), device),
+        prototype_dst=to_device(torch.cat(p_dst), device),
+        prototype_edge_attr=to_device(torch.cat(p_attr), device),
+        node_prototype=to_device(torch.cat(prototype), device),
     )
 
 
