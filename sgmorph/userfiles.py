@@ -7,8 +7,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sgmorph.errors import SgmorphError
 
 
@@ -16,6 +14,8 @@ def read_yaml(path: Path, what: str, error: type[SgmorphError]) -> Any:
     """The parsed content of a YAML file (JSON is YAML too); `error` with the file and, for a
     syntax error, its line and column, when it cannot be read or parsed. `what` names the file
     in the message ("config file")."""
+    import yaml  # here, not at the top: `sgmorph envs` reads JSON family files only
+
     text = _read_text(path, what, error)
     try:
         return yaml.safe_load(text)

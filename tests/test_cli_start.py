@@ -41,10 +41,10 @@ def test_a_command_imports_its_own_module_only() -> None:
     assert "torch" not in modules and "pybullet" not in modules
 
 
-def test_envs_without_a_store_reads_neither_duckdb_nor_arrow_nor_the_schema_library(tmp_path) -> None:
+def test_envs_without_a_store_reads_neither_duckdb_nor_arrow_nor_numpy_nor_yaml(tmp_path) -> None:
     modules, text = imported_by("envs", cwd=str(tmp_path))
     assert "halfcheetah" in text and "crawler" in text
-    assert not {m for m in ("torch", "pybullet", "duckdb", "pyarrow", "jsonschema") if m in modules}
+    assert not {m for m in ("torch", "pybullet", "duckdb", "pyarrow", "jsonschema", "numpy", "yaml") if m in modules}
 
 
 @pytest.mark.parametrize("module", sorted({module for module, _ in COMMANDS.values()}))

@@ -191,14 +191,14 @@ def test_the_simulator_constants_are_part_of_the_identity(tmp_path: Path, monkey
                                                           constant: str, value: float, field: str) -> None:
     """A sgmorph whose simulator differs (another frame skip, gravity or ground friction) does not
     mix its episodes with the store's: the write is refused, naming the constant."""
-    from sgmorph.morphology import task
+    from sgmorph.morphology import physics
 
     store = Store(tmp_path / "store")
     m = load_family_file(family_copy(tmp_path / "a", "lab")).morphology("hc4")
     design = np.full(m.design_space.dim, 0.4)
     store.write_episodes(m, design, [episode(m.dof)])
     before = tree(store.root)
-    monkeypatch.setattr(task, constant, value)
+    monkeypatch.setattr(physics, constant, value)
     with pytest.raises(StoreError) as err:
         store.write_episodes(m, design, [episode(m.dof)])
     assert f"lab/hc4: {field} is" in str(err.value) and "new id" in str(err.value)
@@ -225,7 +225,7 @@ def test_a_store_written_before_the_simulator_constants_is_read_as_it_is(tmp_pat
                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     """Its bodies were simulated with the constants sgmorph always had: the same body is
     accepted (its morphologies file stays as it is), a body simulated otherwise is refused."""
-    from sgmorph.morphology import task
+    from sgmorph.morphology import physics
 
     store = Store(tmp_path / "store")
     m = load_family_file(family_copy(tmp_path / "a", "lab")).morphology("hc4")
@@ -236,7 +236,7 @@ def test_a_store_written_before_the_simulator_constants_is_read_as_it_is(tmp_pat
     assert sorted((store.root / "morphologies").rglob("*.parquet")) == files
     assert len(store.load_transitions("lab", "hc4")) == 6
     assert validate(store, env=str(tmp_path / "a" / "lab.json")).ok
-    monkeypatch.setattr(task, "GRAVITY", -1.62)
+    monkeypatch.setattr(physics, "GRAVITY", -1.62)
     with pytest.raises(StoreError, match="simulator.gravity is -1.62 here but -9.81 in the store"):
         store.write_episodes(m, np.full(m.design_space.dim, 0.5), [episode(m.dof)])
 

@@ -3,6 +3,9 @@
 A *morphology* is a graph G with one node per actuated joint (with its limb). A *design*
 ξ is a vector of continuous parameters per node. The simulator builds a robot from
 (G, ξ) alone.
+
+numpy is imported inside the methods that use it, so that `sgmorph envs`, which lists
+families, does not pay for importing it.
 """
 
 from __future__ import annotations
@@ -10,12 +13,13 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from sgmorph.errors import DesignError
-from sgmorph.morphology import task
+from sgmorph.morphology.physics import simulator_constants
+
+if TYPE_CHECKING:
+    import numpy as np
 
 TORSO = -1
 """Parent index of a node mounted directly on the torso (the torso is not a node)."""
@@ -91,6 +95,7 @@ class MorphGraph:
 
     def edges(self) -> tuple[np.ndarray, np.ndarray]:
         """Return (edge_index [2, E] of (source, target) int64, features [E, len(EDGE_FEATURES)] float32)."""
+        import numpy as np
         src: list[int] = []
         dst: list[int] = []
         features: list[tuple[float, float]] = []
@@ -113,6 +118,7 @@ class MorphGraph:
 
     def body_features(self) -> np.ndarray:
         """The fixed node features f^i [N, len(BODY_FEATURES)] float32 (see BODY_FEATURES)."""
+        import numpy as np
         return np.array(
             [[self.leg_mount(i), self.lateral[i], self.rest_angle[i], self.depth(i)] for i in range(self.num_nodes)],
             dtype=np.float32,
@@ -171,14 +177,17 @@ class DesignSpace:
 
     @property
     def low(self) -> np.ndarray:
+        import numpy as np
         return np.tile(np.array([p.low for p in self.params], dtype=np.float64), len(self.node_names))
 
     @property
     def high(self) -> np.ndarray:
+        import numpy as np
         return np.tile(np.array([p.high for p in self.params], dtype=np.float64), len(self.node_names))
 
     def validate(self, design: Any) -> np.ndarray:
         """Return the design as a float64 array, or raise DesignError naming the problem."""
+        import numpy as np
         try:
             x = np.asarray(design, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError) as exc:
@@ -198,31 +207,37 @@ class DesignSpace:
 
     def normalise(self, design: np.ndarray) -> np.ndarray:
         """Map designs (..., dim) from their bounds to [-1, 1]."""
+        import numpy as np
         low, high = self.low, self.high
         return 2.0 * (np.asarray(design) - low) / (high - low) - 1.0
 
     def denormalise(self, unit: np.ndarray) -> np.ndarray:
         """Inverse of normalise: map (..., dim) from [-1, 1] to the bounds."""
+        import numpy as np
         low, high = self.low, self.high
         return low + (np.asarray(unit) + 1.0) * 0.5 * (high - low)
 
     def sample(self, n: int | None = None, seed: int | np.random.Generator | None = None) -> np.ndarray:
         """Uniform random designs: shape (dim,) if n is None, else (n, dim)."""
+        import numpy as np
         rng = np.random.default_rng(seed)
         shape = (self.dim,) if n is None else (n, self.dim)
         return rng.uniform(self.low, self.high, size=shape)
 
     def node_features(self, design: np.ndarray) -> np.ndarray:
         """Per-node design features ξ^i: normalised design reshaped to (..., N, d)."""
+        import numpy as np
         x = self.normalise(design)
         return x.reshape(*x.shape[:-1], len(self.node_names), len(self.params)).astype(np.float32)
 
     def as_dict(self, design: np.ndarray) -> dict[str, float]:
+        import numpy as np
         return {name: float(v) for name, v in zip(self.names, np.asarray(design).reshape(-1))}
 
 
 def design_id(design: np.ndarray) -> str:
     """A stable short id of a design vector (rounded to 1e-6 so float noise does not split it)."""
+    import numpy as np
     rounded = np.round(np.asarray(design, dtype=np.float64).reshape(-1), 6) + 0.0
     return "d" + hashlib.sha1(rounded.tobytes()).hexdigest()[:10]
 
@@ -329,7 +344,7 @@ class Morphology:
         order, with the simulator's defaults filled in: the graph (nodes, parents), each node's
         mount, lateral offset and rest angle, the design parameters with their bounds, and the
         torso, limb, motor, terrain and termination settings of IDENTITY_SETTINGS, and the
-        simulator's own constants (task.simulator_constants). Two bodies with equal identities
+        simulator's own constants (physics.simulator_constants). Two bodies with equal identities
         give the same episodes for the same design and actions."""
         out: dict[str, Any] = {"nodes": list(self.graph.nodes), "parents": list(self.graph.parents)}
         for k, name in enumerate(self.graph.nodes):
@@ -352,7 +367,7 @@ class Morphology:
                 if key in given:
                     value = given[key]
                     out[f"{group}.{key}"] = value if isinstance(value, str) else float(value)
-        return {**out, **task.simulator_constants()}
+        return {**out, **simulator_constants()}
 
     def to_json(self) -> dict[str, Any]:
         """Graph and design space as plain JSON (used by `envs --json` and the store), with the
@@ -364,9 +379,9 @@ class Morphology:
             "dof": self.dof,
             "nodes": list(self.graph.nodes),
             "parents": list(self.graph.parents),
-            "params": [
-                {"name": name, "low": float(lo), "high": float(hi)}
-                for name, lo, hi in zip(self.design_space.names, self.design_space.low, self.design_space.high)
+            "params": [  # the order of DesignSpace.names, low and high, without numpy (envs lists these)
+                {"name": f"{node}.{p.name}", "low": float(p.low), "high": float(p.high)}
+                for node in self.design_space.node_names for p in self.design_space.params
             ],
             "params_per_node": [
                 {"name": p.name, "low": p.low, "high": p.high, "unit": p.unit} for p in self.design_space.params
