@@ -2,10 +2,11 @@
 
 On the CPU torch.tanh is about eight times slower than torch.sigmoid on the same tensor
 (ATen's tanh goes through a high-accuracy vector math routine, sigmoid through a fast
-vectorised one), and the GNN's tanh layers are a seventh of a Graph-SAC update; computed as
-2 σ(2x) - 1 it is a quarter of torch.tanh's time (bench/activations.py). Its values differ
-from torch.tanh's by at most 2.4e-7 in float32 (the last bits of σ near 1/2), checked in
-tests/test_activations.py with torch.tanh as the oracle. The backward is tanh's own,
+vectorised one), and the GNN's tanh layers were a seventh of a Graph-SAC update; computed
+as 2 σ(2x) - 1 it runs ×3.1-3.8 torch.tanh's speed forward and ×2.2-2.5 forward and
+backward (bench/tanh.py). Its values differ from torch.tanh's by at most 1.8e-7 in float32
+over [-40, 40] (the last bits of σ near 1/2), checked in tests/test_activations.py with
+torch.tanh as the oracle. The backward is tanh's own,
 1 - y², from the output. On other devices (CUDA) it is torch.tanh, one kernel.
 """
 
@@ -31,7 +32,7 @@ class _SigmoidTanh(torch.autograd.Function):
 
 
 def tanh(x: Tensor) -> Tensor:
-    """tanh(x), as 2 σ(2x) - 1 on the CPU (where it is four times faster than torch.tanh)."""
+    """tanh(x), as 2 σ(2x) - 1 on the CPU (where it is about three times faster than torch.tanh)."""
     if x.device.type != "cpu":
         return torch.tanh(x)
     return _SigmoidTanh.apply(x)

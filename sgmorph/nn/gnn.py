@@ -15,7 +15,7 @@ per forward pass; W_h h is computed per node before it is gathered onto the edge
 first round h_0 = 0, so its products W_h h_0 and W_s h_0 are skipped (they are zero), and
 its messages depend on the edge features alone: m̂_0 and W_m m̂_0 are computed once per
 graph of the batch, not once per transition (MessagePassing.first_message_term). tanh
-is sgmorph.nn.activations.tanh (2 σ(2x) - 1, four times torch.tanh's speed on the CPU).
+is sgmorph.nn.activations.tanh (2 σ(2x) - 1, about three times torch.tanh's speed on the CPU).
 
 The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
 every tensor of a pass has a leading twin dimension [K, nodes, ...], each product is one

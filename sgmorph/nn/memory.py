@@ -6,8 +6,10 @@ blocks are freed, to 32 MiB at most) to the kernel as a fresh mapping, and gives
 at the top of its heap back once more than the trim threshold is free. A network pass on a
 batch of a few thousand nodes allocates and frees tensors of 1-100 MiB by the dozen, so each
 of them would be new pages: the kernel zeroes and maps every 4 KiB page at first touch.
-Measured on a 2-core VM (bench/memory.py), that fault time is up to ten times an
-element-wise op's own and a quarter of a Graph-SAC update. Raising both thresholds to
+On a 2-core VM an element-wise op on a fresh 100 MiB tensor took ten times as long as on a
+reused one, and an evaluation of the design objective (80 designs x 256 states) faulted
+1.1 million pages and ran half as fast as with the memory kept (bench/memory.py; a
+Graph-SAC update alone, whose tensors are smaller, was level). Raising both thresholds to
 RETAINED_BYTES keeps freed blocks in the heap for the next pass; the process then holds
 its peak footprint until it exits, which a CLI job does. A process that must give memory
 back (sgmorph inside a long-lived service) sets SGMORPH_KEEP_FREED_MEMORY=0 before importing it.
