@@ -36,13 +36,14 @@ SCORE_WEIGHT_PRIOR = (1.0, 1.0)
 mean (1: the critic is believed to rank as the labels do until they say otherwise)."""
 AUTO_LABELS = {"hybrid": 4, "gp": 12}
 """auto: the fewest labels per graph from which each learned advisor is used (below them all:
-q). Measured on the labelled-design benchmark (docs/advisor.md, "The labelled-design
-benchmark"): with 2 labels per graph the GPs rank held-out designs at Kendall τ-b ≈ 0, worse
-than the generalist's score (+0.22); from 4 labels at +0.26 to +0.49, hybrid level with gp at 4
-and ahead from 8. gp was never measured ahead of hybrid (at most 11 held-out labels per
-graph), so it waits for 12. Chosen on the tuning stores b10 and b11, with overlapping
-intervals; the held-out stores b20 and b21 put hybrid at 4 labels at +0.17 [−0.05, +0.38], level
-with the generalist's +0.22 [+0.00, +0.43] there, and ahead from 8 (+0.30)."""
+q). Chosen on the tuning stores b10 and b11 of the labelled-design benchmark (docs/advisor.md,
+"The labelled-design benchmark"): with 2 labels per graph the GPs rank designs they were not
+fitted on at Kendall τ-b +0.04 [−0.12, +0.21] (gp) and −0.01 [−0.17, +0.15] (hybrid), below
+the generalist's score there, +0.22 [−0.02, +0.44]; from 4 labels at +0.26 [+0.09, +0.42] to
++0.49 [+0.29, +0.66], hybrid level with gp at 4 and ahead from 8, intervals overlapping. gp was
+never measured ahead of hybrid (at most 11 held-out labels per graph), so it waits for 12. The
+held-out stores b20 and b21 put hybrid at 4 labels at +0.17 [−0.05, +0.38], level with the
+generalist's +0.22 [+0.00, +0.43] there, and ahead from 8 (+0.30 [+0.13, +0.46])."""
 MIN_LABELS = 2
 """A GP needs at least this many labels of a graph."""
 QMC_SAMPLES = 256
