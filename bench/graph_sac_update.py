@@ -39,7 +39,7 @@ from torch import nn
 from bench.args import arguments
 from bench.store_common import episodes
 from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian
-from sgmorph.config import GraphSACConfig, LearningConfig
+from sgmorph.config import PRECISIONS, GraphSACConfig, LearningConfig
 from sgmorph.design.trust import updates_to_converge
 from sgmorph.morphology import load_family
 from sgmorph.nn.gnn import MessagePassing
@@ -211,6 +211,9 @@ def profile(updates: int) -> str:
 def main() -> None:
     args = arguments(__doc__, runs=5, updates=20, threads=2, precisions="float32,bfloat16", converge=False,
                      converge_updates=30, profile=False)
+    unknown = [p for p in args.precisions.split(",") if p not in PRECISIONS]
+    if unknown:
+        raise SystemExit(f"error: --precisions: {', '.join(unknown)} is not one of {', '.join(PRECISIONS)}")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     if args.converge:

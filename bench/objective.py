@@ -11,7 +11,7 @@ agree with the reference's (< 1e-4), and with bfloat16 hidden products at the de
 size (its largest deviation from the reference is reported beside the spread of the scores
 over the designs).
 
-    python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,4096,8192,16384] [--no-bfloat16]
+    python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,8192,16384] [--no-bfloat16]
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ import time
 
 import torch
 
+from bench.args import count, counts
 from bench.graph_sac_update import PlainGNN, plain_copy
 from sgmorph.design.objective import DEFAULT_CHUNK, Objective
+from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.nn.graph_batch import GraphBatch, design_features
 from sgmorph.rl.graph_sac import Generalist
@@ -60,25 +62,27 @@ def timed(fn) -> tuple[float, object]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--designs", type=int, default=80)
-    ap.add_argument("--states", type=int, default=256)
+    ap.add_argument("--designs", type=count, default=80)
+    ap.add_argument("--states", type=count, default=256)
     ap.add_argument("--morphology", default="hc6")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--chunks", default=f"1024,2048,{DEFAULT_CHUNK},8192,16384")
+    ap.add_argument("--repeats", type=count, default=3)
+    ap.add_argument("--chunks", type=counts, default=sorted({1024, 2048, DEFAULT_CHUNK, 8192, 16384}))
     ap.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     ap.add_argument("--no-bfloat16", action="store_true", help="leave out the bfloat16 variant (emulated on AVX2 hosts)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    m = load_family("halfcheetah").morphology(args.morphology)
+    try:
+        m = load_family("halfcheetah").morphology(args.morphology)
+    except SgmorphError as exc:
+        ap.error(str(exc))
     gen = Generalist(m.design_space.params_per_node)
     policy, twins = plain_networks(gen)
     designs = torch.as_tensor(m.design_space.sample(args.designs, seed=0))
     g = torch.Generator().manual_seed(0)
     s0_global, s0_nodes = torch.randn(args.states, 5, generator=g), torch.randn(args.states, m.dof, 2, generator=g)
-    chunks = [int(c) for c in args.chunks.split(",")]
-    objectives = {f"float32 chunk {c}": Objective(gen, m, s0_global, s0_nodes, c) for c in chunks}
+    objectives = {f"float32 chunk {c}": Objective(gen, m, s0_global, s0_nodes, c) for c in args.chunks}
     if not args.no_bfloat16:
         objectives[f"bfloat16 chunk {DEFAULT_CHUNK}"] = Objective(gen, m, s0_global, s0_nodes, DEFAULT_CHUNK, "bfloat16")
     times: dict[str, list[float]] = {"reference": []} | {name: [] for name in objectives}

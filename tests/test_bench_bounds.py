@@ -56,3 +56,18 @@ def test_plain_polyak_moves_targets_tau_of_the_way() -> None:
     sources, targets = [torch.ones(3), torch.full((2, 2), 3.0)], [torch.zeros(3), torch.ones(2, 2)]
     plain_polyak(targets, sources, 0.25)
     torch.testing.assert_close(targets, [torch.full((3,), 0.25), torch.full((2, 2), 1.5)])
+
+
+def test_a_benchmark_count_is_a_whole_number_of_at_least_one() -> None:
+    import argparse
+
+    import pytest
+
+    from bench.args import count, counts
+
+    assert count("3") == 3 and counts("1024,2048") == [1024, 2048]
+    for bad in ("0", "-1", "x", "2.5"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            count(bad)
+    with pytest.raises(argparse.ArgumentTypeError):
+        counts("1024,0")
