@@ -46,10 +46,10 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from bench.ranking import ranking_row
+from bench.ranking import group_mean_interval, ranking_row
 from sgmorph.collect import collect
 from sgmorph.design.advisor import SearchSettings, score_designs
-from sgmorph.design.stats import compare_by_proposal, within_graph_agreement
+from sgmorph.design.stats import compare_by_proposal, tie_half, within_graph_agreement
 from sgmorph.config import LearningConfig
 from sgmorph.morphology import load_family
 from sgmorph.rl.specialist_policy import specialist_policy
@@ -178,9 +178,8 @@ def group_win_rates(result: dict[str, Any], arm: str, store: int) -> dict[tuple[
     wins: dict[tuple[int, str], list[float]] = {}
     for r in rows:
         if r["arm"] == "control" and r["source"] == arm:
-            mine = achieved[(r["pair"], r["seed"])]
-            wins.setdefault((store, r["morphology"]), []).append(1.0 if mine > r["achieved"] else
-                                                                 0.5 if mine == r["achieved"] else 0.0)
+            share = tie_half([achieved[(r["pair"], r["seed"])]], [r["achieved"]])[0]
+            wins.setdefault((store, r["morphology"]), []).append(float(share))
     return {group: float(np.mean(w)) for group, w in wins.items()}
 
 
@@ -197,10 +196,8 @@ def versus(first: Sequence[dict[str, Any]], second: Sequence[dict[str, Any]], se
         if set(a) != set(b):
             raise SystemExit(f"{arm}: the two checks have different (store, graph) groups")
         difference = np.array([a[g] - b[g] for g in sorted(a)])
-        rng = np.random.default_rng(seed)
-        means = difference[rng.integers(len(difference), size=(n_resamples, len(difference)))].mean(axis=1)
         out[arm] = {"groups": len(difference), "mean_difference": float(difference.mean()),
-                    "interval": [float(v) for v in np.percentile(means, [2.5, 97.5])],
+                    "interval": group_mean_interval(difference, seed, n_resamples),
                     "first_ahead": int((difference > 0).sum()), "second_ahead": int((difference < 0).sum())}
     return out
 

@@ -49,3 +49,11 @@ def ranking_row(labels: Sequence[dict[str, Any]], score: Sequence[float], seed: 
     row["regret"], row["regret_interval"] = value, interval.to_json()
     row["resamples"] = BOOTSTRAP
     return row
+
+
+def group_mean_interval(values: Sequence[float], seed: int = 0, n_resamples: int = 10_000) -> list[float]:
+    """95 % percentile interval of the mean of `values`, one per (store, graph) group, from
+    resampling the groups (a share when the values are 0/1)."""
+    x = np.asarray(values, dtype=np.float64)
+    means = x[np.random.default_rng(seed).integers(len(x), size=(n_resamples, len(x)))].mean(axis=1)
+    return [float(v) for v in np.percentile(means, [2.5, 97.5])]

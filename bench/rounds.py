@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.ranking import group_mean_interval
 from sgmorph.design.stats import compare_by_proposal
 from sgmorph.design.training import Budget, TrainingJob, body_hash, execute_training
 from sgmorph.jobs import run_jobs
@@ -149,14 +150,6 @@ def summary(bench: Path, rounds_json: Path) -> list[dict[str, Any]]:
     return out
 
 
-def share_interval(flags: list[bool], seed: int = 0, n_resamples: int = 10_000) -> list[float]:
-    """95 % percentile interval of the share of True among `flags`, one per (store, graph)
-    group, from resampling the groups."""
-    x = np.asarray(flags, dtype=np.float64)
-    means = x[np.random.default_rng(seed).integers(len(x), size=(n_resamples, len(x)))].mean(axis=1)
-    return [float(v) for v in np.percentile(means, [2.5, 97.5])]
-
-
 def pooled(runs: list[Path]) -> list[dict[str, Any]]:
     """Per method and round, over the finished runs (`<run>/rounds.json`, one per benchmark
     store): the proposals' wins against each arm by proposal, pooled; each store's best so far
@@ -191,7 +184,7 @@ def pooled(runs: list[Path]) -> list[dict[str, Any]]:
             out.append({"method": method, "round": r, "stores": len(done), "trainings_per_store": row["trainings"],
                         "best": [d["methods"][method][r - 1]["best"] for d in done],
                         "best_over_random": ratios, "ahead_of_best_stored": [int(sum(ahead)), len(ahead)],
-                        "ahead_of_best_stored_interval": share_interval(ahead),
+                        "ahead_of_best_stored_interval": group_mean_interval(ahead),
                         **{arm: {k: a[k] for k in ("pairs", "wins", "win_rate", "win_rate_interval")}
                            for arm, a in arms.items()}})
     return out
