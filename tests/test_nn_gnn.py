@@ -15,7 +15,7 @@ from bench.graph_sac_update import plain_copy
 from sgmorph.config import GraphSACConfig
 from sgmorph.design.objective import Objective
 from sgmorph.morphology import TORSO, MorphGraph, load_family
-from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ
+from sgmorph.nn.gnn import GNNShape, GraphPolicy, GraphQ, aggregate, gather
 from sgmorph.nn.graph_batch import GraphBatch, GraphGroup, design_features
 from sgmorph.nn.heads import gaussian_kl, sample_tanh_gaussian
 from sgmorph.rl.graph_sac import Generalist
@@ -193,3 +193,20 @@ def test_message_passing_computes_the_plain_rounds_of_the_paper() -> None:
         mean, _ = gen.policy(batch)
         plain_mean = plain_copy(gen.actor.gnn, gen.actor.output)(torch.cat([batch.x, s.node_attr], -1), *graph)[:, 0]
         torch.testing.assert_close(mean, plain_mean, atol=2e-5, rtol=1e-5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(k=st.integers(1, 3), nodes=st.integers(1, 9), edges=st.integers(0, 20), seed=st.integers(0, 2**31 - 1))
+def test_stacked_gather_and_aggregate_are_each_twins_own(k: int, nodes: int, edges: int, seed: int) -> None:
+    """The K twins' gather and sum aggregation (one node axis of K copies) give, for every twin,
+    its own rows and its own sums: values[k][index] and Σ over the edges into each node."""
+    g = torch.Generator().manual_seed(seed)
+    index = torch.randint(0, nodes, (edges,), generator=g)
+    values = torch.randn(k, nodes, 3, generator=g, dtype=torch.float64)
+    messages = torch.randn(k, edges, 3, generator=g, dtype=torch.float64)
+    gathered, summed = gather(values, index), aggregate(messages, index, nodes)
+    for twin in range(k):
+        assert torch.equal(gathered[twin], values[twin][index])
+        expected = torch.stack([messages[twin][index == i].sum(0) for i in range(nodes)])
+        torch.testing.assert_close(summed[twin], expected)
+        torch.testing.assert_close(aggregate(messages[twin], index, nodes), expected)

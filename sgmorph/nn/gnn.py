@@ -37,9 +37,35 @@ from sgmorph.nn.mlp import MLP
 from sgmorph.nn.stacked import linear, stack_members
 
 
+def copies_index(index: Tensor, k: int, num_nodes: int) -> Tensor:
+    """`index` [I] into the nodes of a batch, for K stacked copies of its nodes read as one node
+    axis of K * num_nodes rows (copy j's nodes after copy j-1's): [K * I]."""
+    return (index.unsqueeze(0) + torch.arange(0, k * num_nodes, num_nodes, device=index.device).unsqueeze(1)).reshape(-1)
+
+
+def gather(values: Tensor, index: Tensor) -> Tensor:
+    """The rows `index` [I] of per-node values [(K,) nodes, H] -> [(K,) I, H] (h^j onto the edges j -> i).
+
+    The K twins' values are read as one node axis of K disjoint copies of the batch, so the
+    gather is one index_select along the first dimension, the CPU's fast path (see aggregate)."""
+    if values.dim() == 2:
+        return values.index_select(0, index)
+    k, n, h = values.shape
+    return values.reshape(k * n, h).index_select(0, copies_index(index, k, n)).view(k, -1, h)
+
+
 def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
-    """Sum aggregation m̂^i = Σ of the messages on edges into node i: [..., edges, M] -> [..., nodes, M]."""
-    return messages.new_zeros(*messages.shape[:-2], num_nodes, messages.shape[-1]).index_add_(-2, dst, messages)
+    """Sum aggregation m̂^i = Σ of the messages on edges into node i: [(K,) edges, M] -> [(K,) nodes, M].
+
+    The K twins' messages are summed as one graph of K disjoint copies of the batch: one
+    index_add_ along the first dimension, the CPU's fast path: a round's gather and aggregation
+    run ×2.0 forward and ×2.25 forward and backward the index_select and index_add_ along the
+    node dimension of [K, nodes, M] (bench/aggregate.py, 2,560 nodes, 2 threads)."""
+    if messages.dim() == 2:
+        return messages.new_zeros(num_nodes, messages.shape[-1]).index_add_(0, dst, messages)
+    k, e, m = messages.shape
+    flat = messages.new_zeros(k * num_nodes, m).index_add_(0, copies_index(dst, k, num_nodes), messages.reshape(k * e, m))
+    return flat.view(k, num_nodes, m)
 
 
 class MessageNet(nn.Module):
@@ -59,7 +85,7 @@ class MessageNet(nn.Module):
         (h None: h_0 = 0, whose product W_h h_0 is zero and is skipped)."""
         if h is None:
             return tanh(edge_term)
-        return tanh(self.state(h).index_select(-2, src) + edge_term)
+        return tanh(gather(self.state(h), src) + edge_term)
 
 
 class ProcessingNet(nn.Module):
@@ -119,7 +145,7 @@ class MessagePassing(nn.Module):
         s = batch.structure
         edge_term = self.message.edge_term(s.prototype_edge_attr.to(dtype))
         m_hat = aggregate(self.message(None, edge_term, s.prototype_src), s.prototype_dst, s.num_prototype_nodes)
-        return self.processing.message_term(m_hat).index_select(-2, s.node_prototype)
+        return gather(self.processing.message_term(m_hat), s.node_prototype)
 
 
 @dataclass(frozen=True)
