@@ -21,7 +21,7 @@ class _SigmoidTanh(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: torch.autograd.function.FunctionCtx, x: Tensor) -> Tensor:
-        y = torch.sigmoid(x * 2).mul_(2).sub_(1)
+        y = x.mul(2).sigmoid_().mul_(2).sub_(1)  # one new tensor, computed in place
         ctx.save_for_backward(y)
         return y
 

@@ -24,6 +24,7 @@ batched product for all twins, and the gathers and scatters over the graph run o
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
@@ -37,10 +38,31 @@ from sgmorph.nn.mlp import MLP
 from sgmorph.nn.stacked import linear, stack_members
 
 
+_COPIES: OrderedDict[tuple[int, int, int], tuple[Tensor, Tensor]] = OrderedDict()
+COPIES_CACHED = 64
+"""How many of the latest index tensors copies_index keeps its result for."""
+
+
 def copies_index(index: Tensor, k: int, num_nodes: int) -> Tensor:
     """`index` [I] into the nodes of a batch, for K stacked copies of its nodes read as one node
-    axis of K * num_nodes rows (copy j's nodes after copy j-1's): [K * I]."""
-    return (index.unsqueeze(0) + torch.arange(0, k * num_nodes, num_nodes, device=index.device).unsqueeze(1)).reshape(-1)
+    axis of K * num_nodes rows (copy j's nodes after copy j-1's): [K * I].
+
+    Kept for the COPIES_CACHED latest index tensors, by identity: a batch's index tensors are
+    those of its cached GraphStructure, the same objects at every update (a tenth of a small
+    batch's update went into rebuilding them). The cache holds the index itself, so its id
+    cannot be reused while it is there. Never an inference tensor (see graph_structure)."""
+    key = (id(index), k, num_nodes)
+    hit = _COPIES.get(key)
+    if hit is not None:
+        _COPIES.move_to_end(key)
+        return hit[1]
+    with torch.inference_mode(False):
+        offsets = torch.arange(0, k * num_nodes, num_nodes, device=index.device).unsqueeze(1)
+        flat = (index.unsqueeze(0) + offsets).reshape(-1)
+    _COPIES[key] = (index, flat)
+    if len(_COPIES) > COPIES_CACHED:
+        _COPIES.popitem(last=False)
+    return flat
 
 
 def gather(values: Tensor, index: Tensor) -> Tensor:

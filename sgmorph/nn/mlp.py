@@ -31,7 +31,7 @@ class MLP(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Evaluate the network on rows x [B, in]."""
         for layer in self.layers[:-1]:
-            x = torch.relu(layer(x))
+            x = layer(x).relu_()  # in place: a layer's backward does not need its output
         last = self.layers[-1]
         with full_precision(x.device.type):
             return last(x.to(last.weight.dtype))
