@@ -1,6 +1,7 @@
 """Graph-SAC update speed: 640 transitions (128 from each of 5 graphs of 2-6 nodes, HalfCheetah
 hc2, hc3b, hc4, hc5f, hc6) with the paper's sizes, sgmorph's Generalist (float32 and bfloat16)
-against a plain reference measured in the same run, in turn, batch sampling included.
+against a plain reference measured in the same run, interleaved update by update
+(bench.update_rates.interleaved_rates), batch sampling included.
 
 The reference is what PyTorch Geometric-style code does, written with care: all graphs of the
 batch as one flat node tensor (the batch's own src/dst/edge-feature tensors), sum aggregation

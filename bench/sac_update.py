@@ -1,6 +1,7 @@
 """MLP SAC update speed (batch 256, hidden (200, 200, 200)): sgmorph's Specialist in float32 and
 in bfloat16 (the JSON says which precision `auto` picks on this CPU) against a plain PyTorch SAC
-written with care, measured in the same run, in turn, batch sampling included.
+written with care, measured in the same run, interleaved update by update
+(bench.update_rates.interleaved_rates), batch sampling included.
 
 The reference is CleanRL's `sac_continuous_action.py` update written the way a careful engineer
 would: one Adam per network (actor, twin critic; torch's fused kernel), a critic step, then an

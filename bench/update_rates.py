@@ -1,4 +1,4 @@
-"""Shared timing of learning updates: variants against a plain reference, alternately in one
+"""Shared timing of learning updates: variants against a plain reference, interleaved update by update in one
 process; the plain references' optimiser, target update and policy sample; and two bounds on
 the float32 update rate (FLOP over the host's product rate, the update's products replayed alone)."""
 
@@ -152,17 +152,35 @@ def rate(update: Callable[[], object], n: int) -> tuple[float, float]:
     return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
+def interleaved_rates(variants: dict[str, Callable[[], object]], updates: int) -> dict[str, tuple[float, float]]:
+    """(updates per wall-clock second, per CPU second) of every variant over `updates` rounds in
+    which each makes one update, in turn (the order reversed every other round). On a shared
+    host whose speed changes from second to second, a slow spell then falls on every variant
+    alike instead of on whichever ran `updates` updates in a row through it."""
+    wall = dict.fromkeys(variants, 0.0)
+    cpu = dict.fromkeys(variants, 0.0)
+    names = list(variants)
+    for r in range(updates):
+        for name in names if r % 2 == 0 else names[::-1]:
+            start, cpu_start = time.perf_counter(), time.process_time()
+            variants[name]()
+            wall[name] += time.perf_counter() - start
+            cpu[name] += time.process_time() - cpu_start
+    return {name: (updates / wall[name], updates / cpu[name]) for name in names}
+
+
 def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, threads: int, warmup: int,
             float32: list[str]) -> None:
-    """Time every variant `runs` times (in turn, after a warm-up) and print medians, ratios to
-    the variant named "plain" and the float32 ceiling of "plain" and the `float32` variants as JSON."""
+    """Time every variant `runs` times, each run `updates` interleaved rounds (interleaved_rates,
+    after a warm-up), and print medians over the runs, ratios of the medians to the variant
+    named "plain", the median of each run's own ratio, and the float32 ceiling of "plain" and
+    the `float32` variants as JSON."""
     for fn in variants.values():
         rate(fn, warmup)
     wall: dict[str, list[float]] = {name: [] for name in variants}
     cpu: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(runs):
-        for name, fn in variants.items():
-            w, c = rate(fn, updates)
+        for name, (w, c) in interleaved_rates(variants, updates).items():
             wall[name].append(w)
             cpu[name].append(c)
     report: dict[str, object] = {
@@ -176,6 +194,8 @@ def compare(variants: dict[str, Callable[[], object]], runs: int, updates: int, 
             "runs": {k: [round(x, 2) for x in v] for k, v in res.items()},
             "median": {k: round(v, 2) for k, v in med.items()},
             "ratio_to_plain": {k: round(v / med["plain"], 2) for k, v in med.items() if k != "plain"},
+            "median_run_ratio": {k: round(statistics.median(a / b for a, b in zip(v, res["plain"])), 2)
+                                 for k, v in res.items() if k != "plain"},
         }
     report["float32_ceiling"] = float32_ceiling(variants, ["plain", *float32])
     print(json.dumps(report))
