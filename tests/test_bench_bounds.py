@@ -4,6 +4,7 @@ sample and target update compute what their docstrings say."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay
@@ -71,3 +72,25 @@ def test_a_benchmark_count_is_a_whole_number_of_at_least_one() -> None:
             count(bad)
     with pytest.raises(argparse.ArgumentTypeError):
         counts("1024,0")
+
+
+def test_interleaved_rates_alternate_the_order_and_time_each_variant_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every variant makes `updates` updates, one per round, the order reversed every other round,
+    and its rate counts only the time of its own updates (a clock that each update advances)."""
+    from bench import update_rates
+
+    clock = [0.0]
+    monkeypatch.setattr(update_rates.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(update_rates.time, "process_time", lambda: clock[0] / 2)
+    calls: list[str] = []
+
+    def variant(name: str, seconds: float):
+        def update() -> None:
+            calls.append(name)
+            clock[0] += seconds
+        return update
+
+    rates = update_rates.interleaved_rates({"plain": variant("plain", 0.1), "fast": variant("fast", 0.025)}, 4)
+    assert calls == ["plain", "fast", "fast", "plain"] * 2
+    assert rates["plain"] == pytest.approx((10.0, 20.0))
+    assert rates["fast"] == pytest.approx((40.0, 80.0))
