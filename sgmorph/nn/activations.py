@@ -3,7 +3,7 @@
 On the CPU torch.tanh is about eight times slower than torch.sigmoid on the same tensor
 (ATen's tanh goes through a high-accuracy vector math routine, sigmoid through a fast
 vectorised one), and the GNN's tanh layers were a seventh of a Graph-SAC update; computed
-as 2 σ(2x) - 1 it runs ×3.1-3.8 torch.tanh's speed forward and ×2.2-2.5 forward and
+as 2 σ(2x) - 1 it runs ×3.1-4.4 torch.tanh's speed forward and ×2.2-3.1 forward and
 backward (bench/tanh.py). Its values differ from torch.tanh's by at most 1.8e-7 in float32
 over [-40, 40] (the last bits of σ near 1/2), checked in tests/test_activations.py with
 torch.tanh as the oracle. The backward is tanh's own,

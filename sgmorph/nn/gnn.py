@@ -19,7 +19,8 @@ is sgmorph.nn.activations.tanh (2 σ(2x) - 1, about three times torch.tanh's spe
 
 The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
 every tensor of a pass has a leading twin dimension [K, nodes, ...], each product is one
-batched product for all twins, and the gathers and scatters over the graph run once.
+batched product for all twins, and the gathers and scatters over the graph run once, on the
+[K, nodes, ...] tensor read as K disjoint copies of the batch's graph (gather, aggregate).
 """
 
 from __future__ import annotations
@@ -81,8 +82,9 @@ def aggregate(messages: Tensor, dst: Tensor, num_nodes: int) -> Tensor:
 
     The K twins' messages are summed as one graph of K disjoint copies of the batch: one
     index_add_ along the first dimension, the CPU's fast path: a round's gather and aggregation
-    run ×2.0 forward and ×2.25 forward and backward the index_select and index_add_ along the
-    node dimension of [K, nodes, M] (bench/aggregate.py, 2,560 nodes, 2 threads)."""
+    run ×2.0-3.1 forward and ×2.3-2.9 forward and backward the index_select and index_add_
+    along the node dimension of [K, nodes, M] (bench/aggregate.py, 2,560 nodes, 2 threads),
+    with the same sums in the same order."""
     if messages.dim() == 2:
         return messages.new_zeros(num_nodes, messages.shape[-1]).index_add_(0, dst, messages)
     k, e, m = messages.shape
