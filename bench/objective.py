@@ -9,7 +9,9 @@ mean, the min over the twins and the mean over the start states. Ours: Objective
 (chunked forward passes, inference mode) in float32 for several chunk sizes, whose values must
 agree with the reference's (< 1e-4), and with bfloat16 hidden products at the default chunk
 size (its largest deviation from the reference is reported beside the spread of the scores
-over the designs).
+over the designs). It also prints the float32 ceiling: the GFLOP of the reference's and
+sgmorph's products (FlopCounterMode) and the most any float32 evaluation with sgmorph's
+products could gain on the reference here (their GFLOP over the host's best product rate).
 
     python -m bench.objective [--repeats 3] [--threads 0] [--chunks 1024,2048,8192,16384] [--no-bfloat16]
 """
@@ -26,6 +28,7 @@ import torch
 
 from bench.args import count, counts
 from bench.graph_sac_update import PlainGNN, plain_copy
+from bench.update_rates import gflop_per_call, peak_matmul_gflops
 from sgmorph.design.objective import DEFAULT_CHUNK, Objective
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, load_family
@@ -101,6 +104,9 @@ def main() -> None:
             else:
                 bf16_error = max(bf16_error, error)
     med = {k: statistics.median(v) for k, v in times.items()}
+    peak = peak_matmul_gflops()
+    gflop = {"reference": gflop_per_call(lambda: reference(policy, twins, m, designs, s0_global, s0_nodes)),
+             "float32": gflop_per_call(lambda: objectives[f"float32 chunk {args.chunks[0]}"].evaluate(designs))}
     result = {
         "designs": args.designs,
         "start_states": args.states,
@@ -111,6 +117,11 @@ def main() -> None:
         "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
         "bfloat16_max_abs_error": bf16_error,
         "score_std_over_designs": float(ref.std()),
+        # Any float32 evaluation with these products takes at least its GFLOP over the host's
+        # best product rate: the most it can gain on the reference's median time.
+        "float32_ceiling": {"peak_gflops": round(peak, 1), "gflop": {k: round(v, 2) for k, v in gflop.items()},
+                            "min_s": round(gflop["float32"] / peak, 3),
+                            "max_speedup_vs_reference": round(med["reference"] * peak / gflop["float32"], 2)},
         "all_s": times,
     }
     print(json.dumps(result, indent=2))
