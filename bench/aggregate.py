@@ -3,23 +3,20 @@ copies of the nodes read as one node axis) against the same operations along the
 dimension of [K, nodes, H] (index_select and index_add_ on dim -2), forward and backward,
 on the Graph-SAC update's batch (640 transitions: 128 of each of hc2, hc3b, hc4, hc5f, hc6,
 so 2,560 nodes and 3,840 edges, K = 2, 64 features), in turn in one process; both give the
-same values (asserted).
+same values, to the bit (asserted).
 
     python -m bench.aggregate [--runs 7] [--calls 200] [--threads 2]
 """
 
 from __future__ import annotations
 
-import json
-import os
-import statistics
-import time
 from typing import Callable
 
 import torch
 from torch import Tensor
 
 from bench.args import arguments
+from bench.op_rates import Parts, part_rates, report
 from sgmorph.morphology import load_family
 from sgmorph.nn.gnn import aggregate, gather
 from sgmorph.nn.graph_batch import graph_structure
@@ -50,26 +47,17 @@ def main() -> None:
     h = torch.randn(K, s.num_nodes, FEATURES, generator=torch.Generator().manual_seed(0)).requires_grad_()
     variants = {"node dimension": (node_dim_gather, node_dim_aggregate), "sgmorph": (gather, aggregate)}
     outputs = [message_round(*fns, h.detach(), s.src, s.dst) for fns in variants.values()]
-    assert torch.allclose(outputs[0], outputs[1], atol=1e-5), "sgmorph's gather and aggregate differ"
+    assert torch.equal(outputs[0], outputs[1]), "sgmorph's gather and aggregate differ"
     grad = torch.randn_like(outputs[0])
-    rates: dict[str, dict[str, list[float]]] = {name: {"forward": [], "forward_backward": []} for name in variants}
-    for _ in range(args.runs):
-        for name, fns in variants.items():
-            for part, call in (("forward", lambda: message_round(*fns, h.detach(), s.src, s.dst)),
-                               ("forward_backward", lambda: torch.autograd.grad(
-                                   message_round(*fns, h, s.src, s.dst), h, grad))):
-                call()  # warm-up
-                start = time.perf_counter()
-                for _ in range(args.calls):
-                    call()
-                rates[name][part].append(args.calls / (time.perf_counter() - start))
-    median = {name: {part: statistics.median(v) for part, v in parts.items()} for name, parts in rates.items()}
-    print(json.dumps({
-        "threads": args.threads, "load_average": os.getloadavg()[0], "nodes": s.num_nodes, "edges": int(s.src.shape[0]),
-        "calls_per_s": {name: {part: round(v, 1) for part, v in parts.items()} for name, parts in median.items()},
-        "ratio_to_node_dimension": {part: round(median["sgmorph"][part] / median["node dimension"][part], 2)
-                                    for part in ("forward", "forward_backward")},
-    }, indent=2))
+
+    def parts(gather_fn: Callable[[Tensor, Tensor], Tensor], aggregate_fn: Callable[[Tensor, Tensor, int], Tensor]) -> Parts:
+        return {"forward": lambda: message_round(gather_fn, aggregate_fn, h.detach(), s.src, s.dst),
+                "forward_backward": lambda: torch.autograd.grad(
+                    message_round(gather_fn, aggregate_fn, h, s.src, s.dst), h, grad)}
+
+    rates = part_rates({name: parts(*fns) for name, fns in variants.items()}, args.runs, args.calls)
+    print(report(rates, "node dimension", "sgmorph", "ratio_to_node_dimension", args.threads,
+                 nodes=s.num_nodes, edges=int(s.src.shape[0])))
 
 
 if __name__ == "__main__":

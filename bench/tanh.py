@@ -8,15 +8,12 @@ one process; the values agree to 3e-7 (asserted).
 
 from __future__ import annotations
 
-import json
-import os
-import statistics
-import time
 from typing import Callable
 
 import torch
 
 from bench.args import arguments
+from bench.op_rates import Parts, part_rates, report
 from sgmorph.nn.activations import tanh
 
 SHAPES = ((2, 3840, 64), (2, 2560, 64), (2560, 64))
@@ -35,26 +32,20 @@ def main() -> None:
     for x in inputs:
         error = float((tanh(x.detach()) - torch.tanh(x.detach())).abs().max())
         assert error < 3e-7, f"sgmorph tanh differs from torch.tanh by {error}"
-    variants = {"torch.tanh": torch.tanh, "sgmorph tanh": tanh}
-    rates: dict[str, dict[str, list[float]]] = {name: {"forward": [], "forward_backward": []} for name in variants}
-    for _ in range(args.runs):
-        for name, fn in variants.items():
-            for part, call in (("forward", lambda x, _g: fn(x.detach())),
-                               ("forward_backward", lambda x, gr: forward_backward(fn, x, gr))):
-                for x, gr in zip(inputs, grads):
-                    call(x, gr)  # warm-up
-                start = time.perf_counter()
-                for _ in range(args.calls):
-                    for x, gr in zip(inputs, grads):
-                        call(x, gr)
-                rates[name][part].append(args.calls / (time.perf_counter() - start))
-    median = {name: {part: statistics.median(v) for part, v in parts.items()} for name, parts in rates.items()}
-    print(json.dumps({
-        "threads": args.threads, "load_average": os.getloadavg()[0],
-        "calls_per_s": {name: {part: round(v, 1) for part, v in parts.items()} for name, parts in median.items()},
-        "ratio_to_torch": {part: round(median["sgmorph tanh"][part] / median["torch.tanh"][part], 2)
-                           for part in ("forward", "forward_backward")},
-    }, indent=2))
+
+    def parts(fn: Callable[[torch.Tensor], torch.Tensor]) -> Parts:
+        def forward() -> None:
+            for x in inputs:
+                fn(x.detach())
+
+        def backward() -> None:
+            for x, gr in zip(inputs, grads):
+                forward_backward(fn, x, gr)
+
+        return {"forward": forward, "forward_backward": backward}
+
+    rates = part_rates({"torch.tanh": parts(torch.tanh), "sgmorph tanh": parts(tanh)}, args.runs, args.calls)
+    print(report(rates, "torch.tanh", "sgmorph tanh", "ratio_to_torch", args.threads))
 
 
 if __name__ == "__main__":
