@@ -3,18 +3,17 @@ error (a bad option or argument), 1 for other errors (docs/cli.md, "Exit statuse
 
 from __future__ import annotations
 
-import typing
+import re
 from pathlib import Path
-from typing import Any
 
 import pytest
-import typer
 from typer.testing import CliRunner
 
 from sgmorph.config import ConfigError, load_config
 from sgmorph.errors import UnknownMorphologyError
 from sgmorph.outputs import OutputError, write_atomic
 from sgmorph_cli.app import app
+from tests.cli_params import float_options
 from tests.test_cli_sim import one_line_error
 
 RENDER = ["render", "--env", "halfcheetah", "--morphology", "hc2"]
@@ -40,24 +39,9 @@ def test_usage_errors_are_one_line_and_exit_2(runner: CliRunner, args: list[str]
     assert line.startswith("error: sgmorph") and expected in line
 
 
-def float_options() -> list[tuple[str, ...]]:
-    """(command path..., flag) of every float option of every command."""
-    found = []
-
-    def walk(command: Any, path: tuple[str, ...]) -> None:
-        for name, sub in getattr(command, "commands", {}).items():
-            walk(sub, (*path, name))
-        for param in command.params:
-            descriptor = getattr(param, "type_descriptor", None)
-            if descriptor is not None and float in (descriptor.annotation, *typing.get_args(descriptor.annotation)):
-                found.append((*path, param.opts[0]))
-
-    walk(typer.main.get_command(app), ())
-    return found
-
-
 def test_the_float_options_are_found() -> None:
-    assert {("coadapt", "--gnn-prior"), ("sweep", "--num-cpus"), ("store", "query", "--timeout")} <= set(float_options())
+    assert {("coadapt", "--gnn-prior"), ("coadapt", "--gnn-start-fraction"), ("sweep", "--num-cpus"),
+            ("store", "query", "--timeout")} <= set(float_options())
 
 
 @pytest.mark.parametrize("option", float_options(), ids=" ".join)
@@ -78,7 +62,8 @@ def test_every_float_option_refuses_nan_and_inf(runner: CliRunner, tmp_path: Pat
 ])
 def test_a_negative_seed_is_refused(runner: CliRunner, tmp_path: Path, command: list[str]) -> None:
     line = one_line_error(runner.invoke(app, command + ["--seed", "-1"], env={"SGMORPH_STORE": str(tmp_path / "s")}), status=2)
-    assert "'--seed'" in line and "greater than or equal to 0" in line
+    # the range check's wording is typer's: "not in the range x>=0" (0.28), "greater than or equal to 0" (0.29)
+    assert "'--seed'" in line and re.search(r"(>=|greater than or equal to )0\b", line)
     assert list(tmp_path.iterdir()) == []  # no store was started
 
 

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import typer.main
 from gymnasium.utils.env_checker import check_env
 from typer.testing import CliRunner
 
@@ -169,26 +168,6 @@ def test_a_checkpoint_description_that_is_not_text_is_one_line(runner: CliRunner
 
 # -- NaN and infinity in float options -------------------------------------------------
 
-def float_options() -> list[tuple[str, str]]:
-    """(command path, option) of every float option of the app."""
-    found = []
-
-    def walk(command: Any, path: list[str]) -> None:
-        for name, sub in getattr(command, "commands", {}).items():
-            walk(sub, [*path, name])
-        for param in command.params:
-            annotation = getattr(getattr(param, "type_descriptor", None), "annotation", None)
-            if annotation is float or float in getattr(annotation, "__args__", ()):
-                found.append((" ".join(path), param.opts[0]))
-
-    walk(typer.main.get_command(app), [])
-    return found
-
-
-def test_the_app_has_float_options() -> None:
-    assert ("coadapt", "--gnn-prior") in float_options() and ("coadapt", "--gnn-start-fraction") in float_options()
-
-
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "NaN", "infinity"])
 def test_gnn_prior_nan_is_a_usage_error_and_makes_no_run(runner: CliRunner, tmp_path: Path, value: str) -> None:
     runs = tmp_path / "runs"
@@ -196,17 +175,6 @@ def test_gnn_prior_nan_is_a_usage_error_and_makes_no_run(runner: CliRunner, tmp_
                                               "--gnn-prior", value, "--runs", str(runs)]), status=2)
     assert line == f"error: sgmorph coadapt: Invalid value for '--gnn-prior': must be a finite number, not {float(value)}"
     assert not runs.exists()
-
-
-@pytest.mark.parametrize("command, option", float_options())
-def test_every_float_option_refuses_nan(runner: CliRunner, tmp_path: Path, command: str, option: str) -> None:
-    line = one_line_error(runner.invoke(app, [*command.split(), option, "nan"],
-                                        env={"SGMORPH_STORE": str(tmp_path / "s"), "SGMORPH_RUNS": str(tmp_path / "r")}),
-                          status=2)
-    # an option with a bound (--num-cpus, min 0) refuses nan at its range check, which runs first
-    assert (f"Invalid value for '{option}': must be a finite number, not nan" in line
-            or f"Invalid value for '{option}': Input should be greater than or equal to" in line)
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_finite_float_passes_and_the_bad_one_is_named(runner: CliRunner, tmp_path: Path) -> None:
