@@ -1,9 +1,10 @@
 """CLI start-up: seconds from process start to exit of `sgmorph --help`, `sgmorph envs`, `sgmorph
-store info`, `sgmorph store query`, a usage error (`sgmorph propose --no-such-flag`) and
-`sgmorph train-generalist --help`, against `python -c pass` in the same run (the floor of
-any Python command here, and a gauge of the host's load). Each is started `--runs` times in
-turn, in an empty folder (so `envs` lists the built-in families; the store commands get a
-store of one imported recording). Target: ≤ 0.4 s for --help and envs.
+store info`, `sgmorph store query`, `sgmorph train-generalist --help` and a usage error of every
+command (`sgmorph CMD --no-such-flag`; `usage errors, slowest` is the largest of their
+medians), against `python -c pass` in the same run (the floor of any Python command here, and
+a gauge of the host's load). Each is started `--runs` times in turn, in an empty folder (so
+`envs` lists the built-in families; the store commands get a store of one imported
+recording). Target: ≤ 0.4 s for --help, envs, store info, store query and every usage error.
 
     python -m bench.cli_start [--runs 10]
 """
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 from bench.args import arguments
+from sgmorph_cli.app import COMMANDS
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -32,9 +34,8 @@ def commands(store: Path) -> dict[str, list[str]]:
         "sgmorph envs": [sgmorph, "envs"],
         "sgmorph store info": [sgmorph, "store", "info", "--store", str(store)],
         "sgmorph store query": [sgmorph, "store", "query", "SELECT count(*) FROM steps", "--store", str(store)],
-        "sgmorph propose --no-such-flag": [sgmorph, "propose", "--no-such-flag"],
         "sgmorph train-generalist --help": [sgmorph, "train-generalist", "--help"],
-    }
+    } | {f"sgmorph {name} --no-such-flag": [sgmorph, name, "--no-such-flag"] for name in COMMANDS}
 
 
 def seconds(argv: list[str], cwd: Path) -> float:
@@ -58,6 +59,7 @@ def main() -> None:
                 times[name].append(seconds(argv, cwd))
         load.append(os.getloadavg()[0])
     med = {k: round(statistics.median(v), 3) for k, v in times.items()}
+    med["usage errors, slowest"] = max(v for k, v in med.items() if k.endswith("--no-such-flag"))
     print(json.dumps({"runs": args.runs, "load_average": load, "median_s": med,
                       "over_python_pass_s": {k: round(v - med["python -c pass"], 3) for k, v in med.items()},
                       "all_s": {k: [round(x, 3) for x in v] for k, v in times.items()}}, indent=2))

@@ -5,14 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from sgmorph.config import LearningConfig, load_config
-from sgmorph.morphology.task import EPISODE_STEPS
-from sgmorph.store import Store
+from sgmorph.morphology.physics import EPISODE_STEPS
 from sgmorph_cli import errors, options, output
 from sgmorph_cli.store_cmd import fmt_value
 
@@ -108,7 +106,10 @@ def register(app: typer.Typer) -> None:
         settings = PolicyOptions(model, deterministic, train_iters, from_generalist)
 
         def work() -> dict[str, Any]:
+            import numpy as np
+
             from sgmorph.rl.specialist_policy import save_collected
+            from sgmorph.store import Store
             from sgmorph.sim.render import film_episode, video_path
 
             root = options.store_path(store, write=not no_store)  # before any episode is simulated

@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.markup import escape
 from rich.table import Table
 
-from sgmorph.ingest import FORMATS, ImportReport, import_recording
-from sgmorph.store import Store
+from sgmorph.ingest.formats import FORMATS
 from sgmorph_cli import errors
 from sgmorph_cli import options
 from sgmorph_cli import output
+
+if TYPE_CHECKING:
+    from sgmorph.ingest import ImportReport
 
 
 def _print(report: ImportReport) -> None:
@@ -49,6 +52,9 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Import a lab recording into the store (checked completely before anything is written)."""
+        from sgmorph.ingest import import_recording
+        from sgmorph.store import Store
+
         options.check_choice(fmt, ("auto", *FORMATS), "--format")
         parsed = options.parse_design(design) if design is not None else None
         report = errors.run(lambda: import_recording(

@@ -7,12 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from sgmorph.config import DistillConfig, GraphSACConfig, LearningConfig, load_config
-from sgmorph.store import Store
 from sgmorph_cli import errors
 from sgmorph_cli import options
 from sgmorph_cli import output
@@ -75,6 +73,8 @@ def register(app: typer.Typer) -> None:
         chosen_device = options.use_device(common.device)
 
         def work() -> list[dict[str, Any]]:
+            from sgmorph.store import Store
+
             _config(common)  # checked before the store is touched
             st = Store(options.store_path(common.store, write=True), must_exist=True)
             with _progress(common.json_out) as bar:
@@ -116,6 +116,10 @@ def register(app: typer.Typer) -> None:
         chosen_device = options.use_device(common.device)
 
         def work() -> dict[str, Any]:
+            import numpy as np
+
+            from sgmorph.store import Store
+
             extra = [f"distill.iterations={iterations}"] if iterations else []
             extra += [f"distill.dataset_size={dataset_size}"] if dataset_size else []
             config = _config(common, extra)

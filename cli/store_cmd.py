@@ -7,13 +7,23 @@ import datetime as dt
 import decimal
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.markup import escape
 
-from sgmorph.store import Store, compact, validate
 from sgmorph_cli import errors, options, output
+
+if TYPE_CHECKING:
+    from sgmorph.store import Store
+
+
+def open_store(root: Path, must_exist: bool = False) -> Store:
+    """sgmorph.store.Store(root, must_exist), imported only when a command opens a store (DuckDB,
+    pyarrow and numpy cost a fifth of a second, which `--help` and usage errors do not pay)."""
+    from sgmorph.store import Store
+
+    return Store(root, must_exist=must_exist)
 
 
 def jsonable(value: Any) -> Any:
@@ -56,7 +66,7 @@ def _when(value: Any) -> str:
 def _print_listing(store: Path | None, json_out: bool, what: str, read: Any, shown: Any) -> None:
     """`store models` and `store proposals`: the rows `read(store)` gives, as JSON or as a table of
     `shown(row)` (or one line when there are none)."""
-    rows = errors.run(lambda: read(Store(options.store_path(store), must_exist=True)))
+    rows = errors.run(lambda: read(open_store(options.store_path(store), must_exist=True)))
     if json_out:
         output.print_json(jsonable(rows))
     elif not rows:
@@ -103,7 +113,7 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store.store import SUMMARY_GROUPS
 
         options.check_choice(by, SUMMARY_GROUPS, "--by")
-        rows = errors.run(lambda: Store(options.store_path(store), must_exist=True).summary(by))
+        rows = errors.run(lambda: open_store(options.store_path(store), must_exist=True).summary(by))
         if json_out:
             output.print_json(jsonable(rows))
             return
@@ -131,7 +141,7 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(f"must be a positive number of seconds, not {timeout}", param_hint="--timeout")
 
         def opened() -> Store:
-            return Store(options.store_path(store), must_exist=True)
+            return open_store(options.store_path(store), must_exist=True)
 
         if csv is not None:
             n = errors.run(lambda: opened().query_csv(sql, csv, timeout=timeout))
@@ -154,14 +164,18 @@ def register(app: typer.Typer) -> None:
         json_out: bool = options.JsonOption,
     ) -> None:
         """Check every file (schema, page checksums, episodes metadata), every registered checkpoint and every stored body against its family spec; exit 1 on problems."""
-        report = errors.run(lambda: validate(Store(options.store_path(store), must_exist=True), fix=fix, strict=strict,
+        from sgmorph.store import validate
+
+        report = errors.run(lambda: validate(open_store(options.store_path(store), must_exist=True), fix=fix, strict=strict,
                                              env=env))
         _print_report(report, json_out, "validate")
 
     @store_app.command("compact")
     def compact_cmd(store: Path = options.StoreOption, json_out: bool = options.JsonOption) -> None:
         """Merge small batch files of each morphology atomically and remove leftovers."""
-        report = errors.run(lambda: compact(Store(options.store_path(store), must_exist=True)))
+        from sgmorph.store import compact
+
+        report = errors.run(lambda: compact(open_store(options.store_path(store), must_exist=True)))
         _print_report(report, json_out, "compact")
 
     @store_app.command("merge")
@@ -175,8 +189,8 @@ def register(app: typer.Typer) -> None:
         from sgmorph.store.merge import merge
 
         roots = [options.store_path(src) for src in sources]
-        report = errors.run(lambda: merge([Store(r, must_exist=True) for r in roots],
-                                          Store(options.store_path(store, write=True)), include_deleted))
+        report = errors.run(lambda: merge([open_store(r, must_exist=True) for r in roots],
+                                          open_store(options.store_path(store, write=True)), include_deleted))
         if json_out:
             output.print_json(report.as_dict())
             return
@@ -199,7 +213,7 @@ def register(app: typer.Typer) -> None:
         """Remove the episodes --where chooses: their batch files go to <store>/trash/ (see store empty-trash)."""
         from sgmorph.store.edit import delete
 
-        report = errors.run(lambda: delete(Store(options.store_path(store), must_exist=True), where, dry_run))
+        report = errors.run(lambda: delete(open_store(options.store_path(store), must_exist=True), where, dry_run))
         if json_out:
             output.print_json(jsonable(report.as_dict()))
             return
@@ -217,7 +231,7 @@ def register(app: typer.Typer) -> None:
         """Delete for good what store delete moved to <store>/trash/."""
         from sgmorph.store.edit import empty_trash
 
-        files = errors.run(lambda: empty_trash(Store(options.store_path(store), must_exist=True)))
+        files = errors.run(lambda: empty_trash(open_store(options.store_path(store), must_exist=True)))
         if json_out:
             output.print_json({"ok": True, "deleted": files})
         else:
@@ -234,7 +248,7 @@ def register(app: typer.Typer) -> None:
 
         options.check_choice(provenance, PROVENANCE_LEVELS, "--provenance")
         root = options.store_path(store, write=provenance is not None)
-        settings = errors.run(lambda: change_settings(Store(root, must_exist=provenance is None).root, provenance))
+        settings = errors.run(lambda: change_settings(open_store(root, must_exist=provenance is None).root, provenance))
         if json_out:
             output.print_json(settings)
         else:

@@ -12,8 +12,7 @@ from rich import box
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgmorph.design.controls import CONTROL_ARMS
-from sgmorph.design.verify import Budget, VerifyRequest
+from sgmorph.design.request import CONTROL_ARMS, Budget, VerifyRequest
 from sgmorph_cli import errors, options, output
 from sgmorph_cli.sweep_cmd import parse_seeds
 

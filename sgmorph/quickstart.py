@@ -11,12 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
-import numpy as np
-
 from sgmorph.config import LearningConfig, setting
 from sgmorph.morphology import design_id, load_family
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from sgmorph.design.records import Proposal
     from sgmorph.store import Store
 
@@ -42,6 +42,8 @@ Step = Callable[[str, dict[str, Any]], None]
 
 def initial_designs(plan: QuickstartPlan) -> list[tuple[Any, np.ndarray]]:
     """The (morphology, design) pairs of the initial pool: seeded random designs per graph."""
+    import numpy as np  # here, not at the top: the CLI reads QuickstartPlan for its options
+
     rng = np.random.default_rng(plan.seed)
     return [
         (m, m.design_space.sample(seed=rng))

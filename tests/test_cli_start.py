@@ -1,6 +1,7 @@
 """The command line starts without what its commands need: `sgmorph --help` imports neither
 torch, PyBullet, DuckDB, gymnasium nor any command's module, and still lists every command
-with its own help; a command imports only its own module."""
+with its own help; a command imports only its own module; no usage error and no command's
+`--help` imports torch, PyBullet, DuckDB, pyarrow, gymnasium or numpy."""
 
 from __future__ import annotations
 
@@ -54,3 +55,16 @@ def test_the_listed_help_is_each_commands_own(module: str) -> None:
     for name, command in commands.items():
         own = " ".join(inspect.cleandoc(command.help or "").split("\n\n")[0].split())
         assert COMMANDS[name][1] == own, name
+
+
+STORE_COMMANDS = ("info", "query", "validate", "compact", "merge", "delete", "empty-trash", "settings", "models",
+                  "proposals")
+
+
+@pytest.mark.parametrize("args", [(*command, flag) for command in [(name,) for name in COMMANDS]
+                                  + [("store", name) for name in STORE_COMMANDS]
+                                  for flag in ("--no-such-flag", "--help")], ids=" ".join)
+def test_a_usage_error_or_a_commands_help_imports_no_heavy_library(args: tuple[str, ...]) -> None:
+    modules, text = imported_by(*args)
+    assert not {m for m in (*HEAVY, "pyarrow") if m in modules}
+    assert args[-1] != "--help" or "Usage: sgmorph" in text

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from sgmorph.config import DEFAULT_PARTICLES, DEFAULT_PSO_ITERS, ConfigError, LearningConfig, setting, with_overrides
 from sgmorph.errors import SgmorphError
-from sgmorph.morphology.task import EPISODE_STEPS
+from sgmorph.morphology.physics import EPISODE_STEPS
 
 
 class ScaleError(SgmorphError):

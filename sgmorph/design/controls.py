@@ -20,14 +20,10 @@ from typing import Any
 import numpy as np
 
 from sgmorph.design.region import near_data_designs
+from sgmorph.design.request import CONTROL_ARMS
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology
 
-CONTROL_ARMS = ("uniform", "near-data", "best-stored")
-"""The kinds of control a check can train next to its proposals."""
-DEFAULT_CONTROL_ARMS = CONTROL_ARMS
-"""All three: each answers another question (docs/advisor.md, "verify"), and the controls of a
-graph are trained once per store and budget, whatever the number of checks."""
 PROPOSAL = "proposal"
 """The source of a proposed design (where a control's source is its arm)."""
 

@@ -20,7 +20,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from sgmorph.config import SACConfig
-from sgmorph.errors import VerifyError
+from sgmorph.design.request import Budget
 from sgmorph.jobs import Event, one_line
 from sgmorph.measures import evaluation_return
 from sgmorph.morphology import Morphology, design_id, find_family
@@ -34,25 +34,6 @@ EVAL_SEED_BASE = 1_000_000
 TRAINING_CODE_VERSION = 2
 """Bump when train_and_evaluate (or what it calls) trains or evaluates otherwise: the cached
 trainings of the old code are then not reused."""
-
-
-@dataclass(frozen=True)
-class Budget:
-    """What every design of a check is trained with, from scratch."""
-
-    episodes: int = 8
-    """Training episodes (the specialist acts with exploration noise and learns after each)."""
-    updates: int = 32
-    """SAC updates after each training episode."""
-    max_steps: int = 150
-    """Steps per episode, training and evaluation alike (the stated episode length)."""
-    eval_episodes: int = 3
-    """Deterministic evaluation episodes whose mean return is the design's evaluation return."""
-
-    def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if value < 1:
-                raise VerifyError(f"--{name.replace('_', '-')} must be at least 1, got {value}")
 
 
 def training_digest(budget: Budget, sac: SACConfig) -> str:

@@ -38,11 +38,11 @@ import numpy as np
 
 from sgmorph.config import DEFAULT_TRUST_RADIUS, SACConfig
 from sgmorph.design.checks import VERIFY_DIR
-from sgmorph.design.controls import (CONTROL_ARMS, DEFAULT_CONTROL_ARMS, PROPOSAL, BestStored, best_stored,
-                                     near_data_controls, uniform_designs)
+from sgmorph.design.controls import PROPOSAL, BestStored, best_stored, near_data_controls, uniform_designs
+from sgmorph.design.request import CONTROL_ARMS, DEFAULT_CONTROL_ARMS, Budget, VerifyRequest
 from sgmorph.design.settings import SearchSettings
 from sgmorph.design.stats import compare_by_proposal, overall_rank_correlation, within_graph_agreement
-from sgmorph.design.training import (Budget, TrainingJob, body_hash, execute_training, job_key, training_digest,
+from sgmorph.design.training import (TrainingJob, body_hash, execute_training, job_key, training_digest,
                                      training_record)
 from sgmorph.errors import VerifyError
 from sgmorph.jobs import Event, run_jobs
@@ -264,27 +264,6 @@ def verify_results(plan: VerifyPlan, done: dict[str, dict[str, Any]]) -> dict[st
         "spearman_within_graph": rank.spearman, "spearman_within_graph_interval": rank.spearman_interval.to_json(),
         "designs": rows,
     }
-
-
-@dataclass
-class VerifyRequest:
-    """What `sgmorph verify` was asked: a proposal set or designs, controls, seeds, a budget and the
-    SAC settings of the trainings."""
-
-    family: str | None = None
-    proposal_set: str | None = None
-    morphology: str | None = None
-    designs: list[list[float]] = field(default_factory=list)
-    controls: int = 2
-    """Random designs of the proposal's graph per proposal, per random arm (uniform, near-data)."""
-    seeds: list[int] = field(default_factory=lambda: [0, 1])
-    """Training seeds: every design is trained once per seed."""
-    control_seed: int = 0
-    budget: Budget = field(default_factory=Budget)
-    controls_from: tuple[str, ...] = DEFAULT_CONTROL_ARMS
-    """The control arms (sgmorph.design.controls.CONTROL_ARMS)."""
-    sac: SACConfig = field(default_factory=SACConfig)
-    """The SAC settings every design is trained with (`--set sac.NAME=VALUE`; sac_settings)."""
 
 
 def sac_settings(overrides: Sequence[str]) -> SACConfig:

@@ -2,9 +2,15 @@
 
     from sgmorph.ingest import import_recording
     report = import_recording("run.mcap", "mapping.yaml", Store(root), dry_run=True)
+
+Its names are imported when first asked for (sgmorph.lazy), so that the CLI reads FORMATS
+(sgmorph.ingest.formats) without h5py, pyarrow and the store.
 """
 
-from sgmorph.ingest.importer import FORMATS, ImportReport, import_recording, read_episodes
-from sgmorph.ingest.mapping import Mapping, load_mapping
+from sgmorph.lazy import lazy_exports
 
 __all__ = ["FORMATS", "ImportReport", "Mapping", "import_recording", "load_mapping", "read_episodes"]
+
+__getattr__ = lazy_exports(__name__, {"FORMATS": "formats", "ImportReport": "importer",
+                                      "import_recording": "importer", "read_episodes": "importer",
+                                      "Mapping": "mapping", "load_mapping": "mapping"})

@@ -23,12 +23,12 @@ from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_csv, read_parquet
 from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, find_family
+from sgmorph.ingest.formats import FORMATS
 from sgmorph.morphology.spec import is_family_path
 from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store
 from sgmorph.store.files import file_sha256
 
-FORMATS = ("rosbag2", "mcap", "csv", "parquet", "hdf5")
 READERS: dict[str, Callable[..., list[Segment]]] = {
     "rosbag2": read_rosbag, "mcap": read_rosbag, "csv": read_csv, "parquet": read_parquet, "hdf5": read_hdf5,
 }  # fmt: skip

@@ -1,5 +1,6 @@
-"""The simulator's own constants that change the physics (no numpy: the CLI lists families
-without importing it). sgmorph.morphology.task re-exports them."""
+"""The simulator's own constants that change the physics, and the episode length (no numpy:
+the CLI lists families and builds its options without importing it). sgmorph.morphology.task
+re-exports them."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ GRAVITY = -9.81
 """Gravity along z (m/s²)."""
 GROUND_FRICTION = 0.9
 """Sliding friction of the ground and of every terrain block (PyBullet multiplies it with a limb's)."""
+EPISODE_STEPS = 600
+"""Steps of an episode before it is truncated (the default max_steps of the env and of collect)."""
 
 
 def simulator_constants() -> dict[str, float]:

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sgmorph.morphology.physics import CONTROL_DT, FRAME_SKIP, GRAVITY, GROUND_FRICTION, simulator_constants
+from sgmorph.morphology.physics import (CONTROL_DT, EPISODE_STEPS, FRAME_SKIP, GRAVITY, GROUND_FRICTION,
+                                       simulator_constants)
 
-EPISODE_STEPS = 600
-"""Steps of an episode before it is truncated (the default max_steps of the env and of collect)."""
 GLOBAL_DIM = 5
 """Length of the global state s^g (global_state), given to every node."""
 NODE_DIM = 2
