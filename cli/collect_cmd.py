@@ -109,8 +109,8 @@ def register(app: typer.Typer) -> None:
             import numpy as np
 
             from sgmorph.rl.specialist_policy import save_collected
-            from sgmorph.store import Store
             from sgmorph.sim.render import film_episode, video_path
+            from sgmorph.store import Store
 
             root = options.store_path(store, write=not no_store)  # before any episode is simulated
             morph = find_family(env, Store(root)).morphology(morphology)
