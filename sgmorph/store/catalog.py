@@ -82,10 +82,12 @@ def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     return con
 
 
-def check_read_only(sql: str) -> None:
-    """Refuse anything but one SELECT/EXPLAIN statement, naming what was refused."""
+def check_read_only(sql: str, con: duckdb.DuckDBPyConnection | None = None) -> None:
+    """Refuse anything but one SELECT/EXPLAIN statement, naming what was refused. The SQL is
+    parsed by `con` where it is given (duckdb's module-level parser starts a database of its
+    own, 20 ms of every `store query`)."""
     try:
-        statements = duckdb.extract_statements(sql)
+        statements = (duckdb if con is None else con).extract_statements(sql)
     except duckdb.Error as exc:
         raise StoreError(f"store query: cannot parse SQL: {first_line(exc)}") from None
     if len(statements) != 1:
@@ -124,7 +126,7 @@ def run_query(con: duckdb.DuckDBPyConnection, listing: Listing, sql: str,
     """consume(the result's record batches) of a read-only query over the views of `listing`,
     interrupted after `timeout` seconds; our errors for refused, failing or timed-out SQL
     and for damaged files."""
-    check_read_only(sql)
+    check_read_only(sql, con)
     verify_views(listing, sql)
     timer = threading.Timer(timeout, con.interrupt) if timeout is not None else None
     try:

@@ -23,7 +23,7 @@ from sgmorph.errors import StoreError
 from sgmorph.morphology import Morphology, design_id
 from sgmorph.morphology.graph import body_conflict, identity_hash
 from sgmorph.morphology.resolve import body_difference
-from sgmorph.store.catalog import check_read_only, open_catalog, query_error, run_query, sql_str, write_csv
+from sgmorph.store.catalog import open_catalog, query_error, run_query, sql_str, write_csv
 from sgmorph.store.checkpoints import HASH_KEY, checkpoint_sha256
 from sgmorph.store.episode import Episode, batch_tables, morphology_table
 from sgmorph.store.files import (
@@ -236,8 +236,7 @@ class Store:
         return self._run(sql, lambda reader: write_csv(reader, Path(path)), timeout)
 
     def _run(self, sql: str, consume: Callable[[pa.RecordBatchReader], T], timeout: float | None) -> T:
-        check_read_only(sql)
-        for attempt in range(3):
+        for attempt in range(3):  # run_query refuses what is not read-only, with the catalog's parser
             try:
                 if self._con is None:
                     self._con = open_catalog(self.listing)
