@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test venv bench clean
+.PHONY: demo test venv bytecode bench clean
 
 venv: $(STAMP)
 
@@ -16,10 +16,15 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# An editable install leaves the sources uncompiled, and where PYTHONDONTWRITEBYTECODE is set
+# every command would compile them again (30-50 ms of each start): compile what changed.
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q sgmorph cli schemas datasets
+
+demo: bytecode
 	$(BIN)/sgmorph quickstart
 
-test: $(STAMP)
+test: bytecode
 	$(BIN)/python -m pytest -q
 
 clean:
