@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Iterator, MutableMapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import click
 import typer
 from typer.core import TyperCommand
 
 from sgmorph_cli import errors, output
+
+if TYPE_CHECKING:  # typer carries its own copy of click; the installed one costs 30 ms to import
+    import click
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "envs": ("sim_cmd", "List robot families (built-in, on $SGMORPH_FAMILY_PATH, and those the store holds), their "
@@ -65,7 +67,7 @@ def load_commands(module_name: str, debug: click.Parameter | None) -> dict[str, 
     return dict(group.commands)
 
 
-class LazyCommands(MutableMapping[str, click.Command]):
+class LazyCommands(MutableMapping[str, "click.Command"]):
     """The group's commands by name: all of COMMANDS are listed, a command is built (its
     module imported) when it is first looked up."""
 
