@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 # An editable install leaves the sources uncompiled, and where PYTHONDONTWRITEBYTECODE is set
-# every command would compile them again (30-50 ms of each start): compile what changed.
+# every command would compile them again (about 30 ms of each start): compile what changed.
 bytecode: $(STAMP)
 	$(BIN)/python -m compileall -q sgmorph cli schemas datasets
 

@@ -1,12 +1,17 @@
 """The benchmarks' own pieces: the products-only replay runs exactly the matrix products of the
 call it recorded, the FLOP count matches the products' sizes, and the plain references' policy
-sample and target update compute what their docstrings say."""
+sample and target update compute what their docstrings say, a benchmark's counts refuse what
+is not a whole number of at least 1, and interleaved timing alternates the variants."""
 
 from __future__ import annotations
+
+import argparse
 
 import pytest
 import torch
 
+from bench import update_rates
+from bench.args import count, counts
 from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay
 
 
@@ -60,12 +65,6 @@ def test_plain_polyak_moves_targets_tau_of_the_way() -> None:
 
 
 def test_a_benchmark_count_is_a_whole_number_of_at_least_one() -> None:
-    import argparse
-
-    import pytest
-
-    from bench.args import count, counts
-
     assert count("3") == 3 and counts("1024,2048") == [1024, 2048]
     for bad in ("0", "-1", "x", "2.5"):
         with pytest.raises(argparse.ArgumentTypeError):
@@ -77,8 +76,6 @@ def test_a_benchmark_count_is_a_whole_number_of_at_least_one() -> None:
 def test_interleaved_rates_alternate_the_order_and_time_each_variant_alone(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every variant makes `updates` updates, one per round, the order reversed every other round,
     and its rate counts only the time of its own updates (a clock that each update advances)."""
-    from bench import update_rates
-
     clock = [0.0]
     monkeypatch.setattr(update_rates.time, "perf_counter", lambda: clock[0])
     monkeypatch.setattr(update_rates.time, "process_time", lambda: clock[0] / 2)
