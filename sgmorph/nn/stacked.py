@@ -4,6 +4,13 @@ from it (sgmorph.nn.gnn.GraphQ), so both twins share one pass of gathers and sca
 
 A stacked weight [K, out, in] is the stack of the K nn.Linear weights [out, in] it replaces
 (bias [K, out]), so a checkpoint of K separate networks loads by stacking (`stack_members`).
+
+A layer of one output (the critics' Q heads) has its backward written out (`_OneOutput`):
+autograd's gradient of the transposed weight is the product xᵀ g [K, in, rows] x [K, rows, 1],
+which the CPU computes at about 2 GFLOP/s (1.1 ms of every Graph-SAC update for 0.003 GFLOP);
+the same gradient as gᵀ x [K, 1, rows] x [K, rows, in], in the weight's own layout as
+nn.Linear's backward computes it, takes 0.05 ms. Values are the same to the bit, gradients to
+float32 rounding (the same sums in another order).
 """
 
 from __future__ import annotations
@@ -36,8 +43,28 @@ class StackedLinear(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         if x.dim() == 2:  # shared input: the same rows for every k (a view, no copy)
             x = x.expand(self.k, *x.shape)
+        if self.out_features == 1 and self.bias is not None and not torch.is_autocast_enabled(x.device.type):
+            return _OneOutput.apply(x, self.weight, self.bias)  # the last layers, always in float32
         w = self.weight.transpose(1, 2)
         return torch.bmm(x, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), x, w)
+
+
+class _OneOutput(torch.autograd.Function):
+    """y = x Wᵀ + b for K layers of one output: x [K, rows, in], W [K, 1, in], b [K, 1] -> [K, rows, 1].
+    The backward is autograd's, each gradient computed in its tensor's own layout (module docstring)."""
+
+    @staticmethod
+    def forward(ctx: torch.autograd.function.FunctionCtx, x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+
+    @staticmethod
+    def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, weight = ctx.saved_tensors
+        needs_x, needs_weight, needs_bias = ctx.needs_input_grad
+        return (torch.bmm(grad, weight) if needs_x else None,  # dL/dx = g W
+                torch.bmm(grad.transpose(1, 2), x) if needs_weight else None,  # dL/dW = gᵀ x
+                grad.sum(1) if needs_bias else None)
 
 
 def linear(in_features: int, out_features: int, bias: bool = True, k: int | None = None) -> nn.Module:
