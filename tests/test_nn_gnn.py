@@ -210,3 +210,27 @@ def test_stacked_gather_and_aggregate_are_each_twins_own(k: int, nodes: int, edg
         expected = torch.stack([messages[twin][index == i].sum(0) for i in range(nodes)])
         torch.testing.assert_close(summed[twin], expected)
         torch.testing.assert_close(aggregate(messages[twin], index, nodes), expected)
+
+
+@settings(max_examples=30, deadline=None)
+@given(sizes=st.lists(st.tuples(st.integers(1, 4), st.integers(2, 7)), min_size=1, max_size=4),
+       lead=st.sampled_from([(), (1,), (2,)]), seed=st.integers(0, 2**31 - 1))
+def test_node_mean_is_each_transitions_own_mean_with_its_gradient(sizes: list[tuple[int, int]], lead: tuple[int, ...],
+                                                                  seed: int) -> None:
+    """node_mean of a batch of one or several graphs averages exactly each transition's own
+    nodes (any leading dimensions, e.g. the twins), and its gradient is 1/N on each node."""
+    g = torch.Generator().manual_seed(seed)
+    groups = []
+    for m, n in sizes:
+        graph = MorphGraph(tuple(f"j{i}" for i in range(n)), (TORSO, *range(n - 1)))
+        groups.append(GraphGroup(graph, torch.randn(m, 5, generator=g), torch.randn(m, n, 2, generator=g),
+                                 torch.zeros(n, D)))
+    batch = GraphBatch.from_groups(groups)
+    values = torch.randn(*lead, batch.x.shape[0], generator=g, dtype=torch.float64, requires_grad=True)
+    mean = batch.node_mean(values)
+    owner = batch.structure.graph_of_node
+    expected = torch.stack([values[..., owner == t].mean(-1) for t in range(batch.num_graphs)], dim=-1)
+    torch.testing.assert_close(mean, expected)
+    mean.sum().backward()
+    sizes_of_nodes = torch.cat([torch.full((m * n,), 1.0 / n, dtype=torch.float64) for m, n in sizes])
+    torch.testing.assert_close(values.grad, sizes_of_nodes.expand_as(values))

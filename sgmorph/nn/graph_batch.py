@@ -40,6 +40,8 @@ class GraphStructure:
     """[num_nodes, len(BODY_FEATURES)] float32 fixed node features f^i, the body layout (MorphGraph.body_features)."""
     graph_of_node: Tensor
     """[num_nodes] int64 index of the transition a node belongs to."""
+    nodes_of_graph: Tensor
+    """[num_graphs] float32 number of nodes of each transition (the divisor of node_mean)."""
     layout: tuple[tuple[MorphGraph, int], ...]
     """(graph, transitions) of each group, in order."""
     prototype_src: Tensor
@@ -80,7 +82,7 @@ def graph_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.de
 
 
 def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.device) -> GraphStructure:
-    src, dst, attr, body, owner = [], [], [], [], []
+    src, dst, attr, body, owner, sizes = [], [], [], [], [], []
     p_src, p_dst, p_attr, prototype = [], [], [], []
     node_offset = graph_offset = prototype_offset = 0
     for graph, m in layout:
@@ -93,6 +95,7 @@ def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.d
         attr.append(edge_features.repeat(m, 1))
         body.append(torch.from_numpy(graph.body_features()).repeat(m, 1))
         owner.append(torch.arange(graph_offset, graph_offset + m).repeat_interleave(n))
+        sizes.append(torch.full((m,), float(n)))
         p_src.append(ei[0] + prototype_offset)
         p_dst.append(ei[1] + prototype_offset)
         p_attr.append(edge_features)
@@ -106,6 +109,7 @@ def _build_structure(layout: tuple[tuple[MorphGraph, int], ...], device: torch.d
         edge_attr=to_device(torch.cat(attr), device),
         node_attr=to_device(torch.cat(body), device),
         graph_of_node=to_device(torch.cat(owner), device),
+        nodes_of_graph=to_device(torch.cat(sizes), device),
         layout=layout,
         prototype_src=to_device(torch.cat(p_src), device),
         prototype_dst=to_device(torch.cat(p_dst), device),
@@ -189,14 +193,17 @@ class GraphBatch:
         return self.structure.num_graphs
 
     def node_mean(self, values: Tensor) -> Tensor:
-        """Average per-node values [..., num_nodes] over the nodes of each transition -> [..., num_graphs]."""
-        groups = self.structure.groups
-        if len(groups) == 1:  # one graph: a plain reshape
-            m, n = groups[0]
+        """Average per-node values [..., num_nodes] over the nodes of each transition -> [..., num_graphs].
+
+        Graphs of several sizes: the sum over each transition's nodes (index_add_ by owner) over
+        their number, two operations where a mean per group took a dozen each way."""
+        s = self.structure
+        if len(s.layout) == 1:  # one graph: a plain reshape
+            (m, n), = s.groups
             return values.reshape(*values.shape[:-1], m, n).mean(dim=-1)
-        parts = values.split([m * n for m, n in groups], dim=-1)
-        lead = values.shape[:-1]
-        return torch.cat([v.reshape(*lead, m, n).mean(dim=-1) for v, (m, n) in zip(parts, groups)], dim=-1)
+        rows = values.reshape(-1, values.shape[-1])
+        sums = rows.new_zeros(rows.shape[0], s.num_graphs).index_add_(1, s.graph_of_node, rows)
+        return (sums / s.nodes_of_graph.to(values.dtype)).reshape(*values.shape[:-1], s.num_graphs)
 
     def split_nodes(self, values: Tensor) -> list[Tensor]:
         """Per-node values [num_nodes] back to one [M, N] tensor per group."""
