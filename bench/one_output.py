@@ -8,6 +8,8 @@ graphs) -> [2, 2560, 1], in turn in one process; gradients agree to 1e-5 (assert
 
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
 
 from bench.args import arguments
@@ -35,7 +37,7 @@ def main() -> None:
     for a, b in zip(ours, want):
         assert torch.allclose(a, b, rtol=1e-5, atol=1e-5), f"gradients differ by {float((a - b).abs().max())}"
 
-    def parts(fn) -> Parts:
+    def parts(fn: Callable[[torch.Tensor], torch.Tensor]) -> Parts:
         return {"forward": lambda: fn(x.detach()),
                 "forward_backward": lambda: torch.autograd.grad(fn(x), params, grad)}
 

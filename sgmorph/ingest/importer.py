@@ -16,6 +16,7 @@ import numpy as np
 import sgmorph
 from sgmorph.errors import ImportDataError
 from sgmorph.ingest.assemble import EpisodeBuilder
+from sgmorph.ingest.formats import FORMATS
 from sgmorph.ingest.hdf5 import read_hdf5
 from sgmorph.ingest.mapping import GLOBAL_FIELDS, Mapping, load_mapping
 from sgmorph.ingest.recording import Segment, needs
@@ -23,7 +24,6 @@ from sgmorph.ingest.rosbag import read_rosbag
 from sgmorph.ingest.tabular import read_csv, read_parquet
 from sgmorph.ingest.validate import check_nodes, check_segment
 from sgmorph.morphology import Morphology, find_family
-from sgmorph.ingest.formats import FORMATS
 from sgmorph.morphology.spec import is_family_path
 from sgmorph.morphology.task import CONTROL_DT
 from sgmorph.store import Episode, Store

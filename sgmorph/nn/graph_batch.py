@@ -196,7 +196,7 @@ class GraphBatch:
         """Average per-node values [..., num_nodes] over the nodes of each transition -> [..., num_graphs].
 
         Graphs of several sizes: the sum over each transition's nodes (index_add_ by owner) over
-        their number, two operations where a mean per group took a dozen each way."""
+        their number, three operations where a mean per group took a dozen each way."""
         s = self.structure
         if len(s.layout) == 1:  # one graph: a plain reshape
             (m, n), = s.groups
