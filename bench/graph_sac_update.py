@@ -21,6 +21,10 @@ paper's τ = 0.01 and at τ = 0.05, γ = 0.975. `--converge-updates 11832` is th
 
 `--profile`: the top 10 operators (self CPU time) of `--updates` float32 sgmorph updates
 under torch.profiler, after 3 untimed ones.
+
+`--products`: the matrix products of one float32 update of sgmorph and of the reference, by
+kind (operation, operand shapes and strides), each kind timed alone on warm operands
+(bench.update_rates.product_times): milliseconds per update and GFLOP/s, the slowest 15 of each.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from torch import nn
 
 from bench.args import arguments
 from bench.store_common import episodes
-from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian
+from bench.update_rates import compare, plain_adam, plain_steps, plain_tanh_gaussian, product_times
 from sgmorph.config import PRECISIONS, GraphSACConfig, LearningConfig
 from sgmorph.design.trust import updates_to_converge
 from sgmorph.morphology import load_family
@@ -194,6 +198,20 @@ def converge(updates: int) -> dict[str, object]:
             "minutes_to_95_percent": {k: round(n * per_update / 60, 1) for k, n in targets.items()}}
 
 
+def products(variants: dict[str, Callable[[], object]], rows: int = 15) -> dict[str, object]:
+    """Per variant, after 3 untimed updates: its products' milliseconds per update, each kind at
+    its own best rate (their sum), and the slowest `rows` kinds."""
+    load = os.getloadavg()[0]
+    result: dict[str, object] = {"threads": torch.get_num_threads(), "load_average": round(load, 2)}
+    for name, update in variants.items():
+        for _ in range(3):
+            update()
+        kinds = product_times(update)
+        result[name] = {"ms_per_update": round(sum(k["ms"] for k in kinds), 1), "kinds": len(kinds),
+                        "slowest": kinds[:rows]}
+    return result
+
+
 def profile(updates: int) -> str:
     """torch.profiler's table of the top 10 operators of `updates` float32 Generalist updates."""
     from torch.profiler import ProfilerActivity
@@ -211,7 +229,7 @@ def profile(updates: int) -> str:
 
 def main() -> None:
     args = arguments(__doc__, runs=5, updates=20, threads=2, precisions="float32,bfloat16", converge=False,
-                     converge_updates=30, profile=False)
+                     converge_updates=30, profile=False, products=False)
     unknown = [p for p in args.precisions.split(",") if p not in PRECISIONS]
     if unknown:
         raise SystemExit(f"error: --precisions: {', '.join(unknown)} is not one of {', '.join(PRECISIONS)}")
@@ -227,6 +245,11 @@ def main() -> None:
     data, rng = replay(), random.Random(0)
     plain = plain_graph_sac(data.sample(128, 5, rng=rng))
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
+    if args.products:
+        generalist = Generalist(1, GraphSACConfig(precision="float32"))
+        variants["sgmorph float32"] = lambda: generalist.update(data.sample(128, 5, rng=rng))
+        print(json.dumps(products(variants), indent=1))
+        return
     for precision in args.precisions.split(","):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
         variants[f"sgmorph {resolve_precision(precision)}"] = partial(

@@ -1,6 +1,7 @@
 """Shared timing of learning updates: variants against a plain reference, interleaved update by update in one
-process; the plain references' optimiser, target update and policy sample; and two bounds on
-the float32 update rate (FLOP over the host's product rate, the update's products replayed alone)."""
+process; the plain references' optimiser, target update and policy sample; and three bounds on
+the float32 update rate (FLOP over the host's product rate, the update's products replayed alone
+in order, and each kind of its products timed alone on warm operands)."""
 
 from __future__ import annotations
 
@@ -108,20 +109,53 @@ def _like(x: object) -> object:
     return torch.randn(storage, dtype=x.dtype).as_strided(x.shape, x.stride())
 
 
+def _recorded_products(fn: Callable[[], object]) -> list[tuple]:
+    """fn's matrix products, in order, as (op, its out= overload, operands, keyword arguments
+    with a preallocated out): random operands of the recorded shapes and layouts."""
+    with OpRecorder() as recorder:
+        fn()
+    return [(op, op.out, [_like(a) for a in args], {**{k: _like(v) for k, v in kwargs.items()}, "out": _like(out)})
+            for op, args, kwargs, out in recorder.calls]
+
+
 def product_replay(fn: Callable[[], object]) -> Callable[[], None]:
     """Run fn once and return a function that runs exactly its matrix products again (same
     shapes, layouts and order, into preallocated outputs) and nothing else: one replay takes
     the time fn's products take one after the other, with no other work between them."""
-    with OpRecorder() as recorder:
-        fn()
-    calls = [(op.out, [_like(a) for a in args], {**{k: _like(v) for k, v in kwargs.items()}, "out": _like(out)})
-             for op, args, kwargs, out in recorder.calls]
+    calls = [(out_op, args, kwargs) for _, out_op, args, kwargs in _recorded_products(fn)]
 
     def replay() -> None:
         for op, args, kwargs in calls:
             op(*args, **kwargs)
 
     return replay
+
+
+def product_times(fn: Callable[[], object], repeats: int = 7, calls: int = 5) -> list[dict[str, object]]:
+    """fn's matrix products by kind (operation, operand shapes and strides), each kind timed
+    alone on warm operands (median of `repeats` timings of `calls` calls in a row): how many
+    of it one call of fn makes, the milliseconds they take and their GFLOP/s, slowest first.
+    Their sum is the least time fn's products can take here, each at its own best rate."""
+    kinds: dict[tuple, list] = {}
+    for op, out_op, args, kwargs in _recorded_products(fn):
+        layout = tuple((tuple(a.shape), a.stride()) if isinstance(a, torch.Tensor) else a for a in args)
+        kinds.setdefault((op.__name__, layout), [op, out_op, args, kwargs, 0])[4] += 1
+    rows = []
+    for (name, layout), (op, out_op, args, kwargs, count) in kinds.items():
+        for _ in range(2):  # warm-up
+            out_op(*args, **kwargs)
+        timings = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            for _ in range(calls):
+                out_op(*args, **kwargs)
+            timings.append((time.perf_counter() - start) / calls)
+        seconds = statistics.median(timings)
+        gflop = gflop_per_call(lambda: op(*args, **{k: v for k, v in kwargs.items() if k != "out"}))
+        rows.append({"op": name, "operands": [list(shape) for shape, _ in (x for x in layout if isinstance(x, tuple))],
+                     "strides": [list(stride) for _, stride in (x for x in layout if isinstance(x, tuple))],
+                     "calls": count, "ms": round(count * seconds * 1e3, 3), "gflops": round(gflop / seconds)})
+    return sorted(rows, key=lambda row: -row["ms"])
 
 
 def products_only_rate(fn: Callable[[], object], runs: int = 5, seconds: float = 0.5) -> float:
@@ -132,16 +166,19 @@ def products_only_rate(fn: Callable[[], object], runs: int = 5, seconds: float =
 
 
 def float32_ceiling(variants: dict[str, Callable[[], object]], names: list[str]) -> dict[str, object]:
-    """Two bounds on the float32 update rate here, for the named variants: GFLOP per update over
-    the host's best product rate (any implementation with these products' FLOP), and the rate
-    of the update's own products replayed alone (this implementation with zero other work)."""
+    """Three bounds on the float32 update rate here, for the named variants: GFLOP per update over
+    the host's best product rate (any implementation with these products' FLOP), the rate of
+    the update's own products replayed alone (this implementation with zero other work), and
+    the milliseconds of its products with each kind at its own best rate (product_times)."""
     peak = peak_matmul_gflops()
     gflop = {name: gflop_per_call(variants[name]) for name in names}
     replayed = {name: products_only_rate(variants[name]) for name in names}
+    alone = {name: sum(row["ms"] for row in product_times(variants[name])) for name in names}
     return {"peak_gflops": round(peak, 1), "gflop_per_update": {k: round(v, 3) for k, v in gflop.items()},
             "max_updates_per_s": {k: round(peak / v, 1) for k, v in gflop.items()},
             "products_only_updates_per_s": {k: round(v, 1) for k, v in replayed.items()},
-            "products_only_gflops": {k: round(v * gflop[k], 1) for k, v in replayed.items()}}
+            "products_only_gflops": {k: round(v * gflop[k], 1) for k, v in replayed.items()},
+            "products_alone_ms_per_update": {k: round(v, 1) for k, v in alone.items()}}
 
 
 def rate(update: Callable[[], object], n: int) -> tuple[float, float]:

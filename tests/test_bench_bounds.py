@@ -1,5 +1,6 @@
 """The benchmarks' own pieces: the products-only replay runs exactly the matrix products of the
-call it recorded, the FLOP count matches the products' sizes, and the plain references' policy
+call it recorded, the products' table groups them by kind with their counts and rates, the FLOP
+count matches the products' sizes, and the plain references' policy
 sample and target update compute what their docstrings say, a benchmark's counts refuse what
 is not a whole number of at least 1, and interleaved timing alternates the variants."""
 
@@ -12,7 +13,7 @@ import torch
 
 from bench import update_rates
 from bench.args import count, counts
-from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay
+from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay, product_times
 
 
 def _layers() -> None:
@@ -39,6 +40,36 @@ def test_replay_runs_the_same_products_and_nothing_else() -> None:
     with OpRecorder(ops=None) as everything:
         replay()
     assert {op.__name__ for op, *_ in everything.calls} <= {"mm", "addmm"}  # no ReLU, sum or copy in the replay
+
+
+def test_product_times_groups_products_by_kind_and_rates_them_by_their_flop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Three products of one kind and one of another make two rows, with their counts, the
+    milliseconds of all calls of a kind and its GFLOP/s (a clock each product advances by 1 µs)."""
+    a, b, c = torch.randn(64, 32), torch.randn(32, 16), torch.randn(16, 8)
+
+    def products() -> None:
+        for _ in range(3):
+            a @ b
+        (a @ b) @ c  # one more of the first kind, one of another
+
+    clock = [0.0]
+    monkeypatch.setattr(update_rates.time, "perf_counter", lambda: clock[0])
+
+    def ticking(out_op):
+        def call(*args, **kwargs):
+            clock[0] += 1e-6
+            return out_op(*args, **kwargs)
+        return call
+
+    monkeypatch.setattr(update_rates, "_recorded_products", lambda fn: [
+        (op, ticking(out_op), args, kwargs) for op, out_op, args, kwargs in _real_recorded(fn)])
+    rows = product_times(products)
+    assert [(row["operands"], row["calls"]) for row in rows] == [([[64, 32], [32, 16]], 4), ([[64, 16], [16, 8]], 1)]
+    assert [row["ms"] for row in rows] == pytest.approx([0.004, 0.001])
+    assert [row["gflops"] for row in rows] == [66, 16]  # 2 * 64 * 32 * 16 and 2 * 64 * 16 * 8 FLOP in 1 µs
+
+
+_real_recorded = update_rates._recorded_products
 
 
 def test_flop_count_is_that_of_the_products() -> None:
