@@ -138,7 +138,7 @@ def product_times(fn: Callable[[], object], repeats: int = 7, calls: int = 5) ->
     Their sum is the least time fn's products can take here, each at its own best rate."""
     kinds: dict[tuple, list] = {}
     for op, out_op, args, kwargs in _recorded_products(fn):
-        layout = tuple((tuple(a.shape), a.stride()) if isinstance(a, torch.Tensor) else a for a in args)
+        layout = tuple((tuple(a.shape), a.stride()) for a in args if isinstance(a, torch.Tensor))
         kinds.setdefault((op.__name__, layout), [op, out_op, args, kwargs, 0])[4] += 1
     rows = []
     for (name, layout), (op, out_op, args, kwargs, count) in kinds.items():
@@ -152,8 +152,8 @@ def product_times(fn: Callable[[], object], repeats: int = 7, calls: int = 5) ->
             timings.append((time.perf_counter() - start) / calls)
         seconds = statistics.median(timings)
         gflop = gflop_per_call(lambda: op(*args, **{k: v for k, v in kwargs.items() if k != "out"}))
-        rows.append({"op": name, "operands": [list(shape) for shape, _ in (x for x in layout if isinstance(x, tuple))],
-                     "strides": [list(stride) for _, stride in (x for x in layout if isinstance(x, tuple))],
+        rows.append({"op": name, "operands": [list(shape) for shape, _ in layout],
+                     "strides": [list(stride) for _, stride in layout],
                      "calls": count, "ms": round(count * seconds * 1e3, 3), "gflops": round(gflop / seconds)})
     return sorted(rows, key=lambda row: -row["ms"])
 
