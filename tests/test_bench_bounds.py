@@ -42,6 +42,9 @@ def test_replay_runs_the_same_products_and_nothing_else() -> None:
     assert {op.__name__ for op, *_ in everything.calls} <= {"mm", "addmm"}  # no ReLU, sum or copy in the replay
 
 
+_real_recorded = update_rates._recorded_products  # before a test replaces it
+
+
 def test_product_times_groups_products_by_kind_and_rates_them_by_their_flop(monkeypatch: pytest.MonkeyPatch) -> None:
     """Three products of one kind and one of another make two rows, with their counts, the
     milliseconds of all calls of a kind and its GFLOP/s (a clock each product advances by 1 µs)."""
@@ -68,8 +71,6 @@ def test_product_times_groups_products_by_kind_and_rates_them_by_their_flop(monk
     assert [row["ms"] for row in rows] == pytest.approx([0.004, 0.001])
     assert [row["gflops"] for row in rows] == [66, 16]  # 2 * 64 * 32 * 16 and 2 * 64 * 16 * 8 FLOP in 1 µs
 
-
-_real_recorded = update_rates._recorded_products
 
 
 def test_flop_count_is_that_of_the_products() -> None:
