@@ -72,7 +72,6 @@ def test_product_times_groups_products_by_kind_and_rates_them_by_their_flop(monk
     assert [row["gflops"] for row in rows] == [66, 16]  # 2 * 64 * 32 * 16 and 2 * 64 * 16 * 8 FLOP in 1 µs
 
 
-
 def test_flop_count_is_that_of_the_products() -> None:
     a, b = torch.randn(64, 32), torch.randn(32, 16)
     assert gflop_per_call(lambda: a @ b) * 1e9 == 2 * 64 * 32 * 16
