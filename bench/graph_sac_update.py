@@ -201,8 +201,7 @@ def converge(updates: int) -> dict[str, object]:
 def products(variants: dict[str, Callable[[], object]], rows: int = 15) -> dict[str, object]:
     """Per variant, after 3 untimed updates: its products' milliseconds per update, each kind at
     its own best rate (their sum), and the slowest `rows` kinds."""
-    load = os.getloadavg()[0]
-    result: dict[str, object] = {"threads": torch.get_num_threads(), "load_average": round(load, 2)}
+    result: dict[str, object] = {"threads": torch.get_num_threads(), "load_average": round(os.getloadavg()[0], 2)}
     for name, update in variants.items():
         for _ in range(3):
             update()

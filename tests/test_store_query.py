@@ -75,9 +75,10 @@ def test_selects_that_touch_files_outside_the_store_are_refused(store: Store, tm
 
 
 def test_read_only_statements_pass() -> None:
+    con = duckdb.connect(":memory:")
     for sql in ["SELECT 1", "WITH a AS (SELECT 1) SELECT * FROM a", "EXPLAIN SELECT 1", "DESCRIBE steps",
                 "SUMMARIZE episodes"]:
-        check_read_only(sql)
+        check_read_only(sql, con)
 
 
 def test_cli_query_json_and_refusal(store: Store) -> None:

@@ -82,12 +82,12 @@ def open_catalog(listing: Listing) -> duckdb.DuckDBPyConnection:
     return con
 
 
-def check_read_only(sql: str, con: duckdb.DuckDBPyConnection | None = None) -> None:
+def check_read_only(sql: str, con: duckdb.DuckDBPyConnection) -> None:
     """Refuse anything but one SELECT/EXPLAIN statement, naming what was refused. The SQL is
-    parsed by `con` where it is given (duckdb's module-level parser starts a database of its
-    own, 20 ms of every `store query`)."""
+    parsed by the catalog's connection `con` (duckdb's module-level parser starts a database of
+    its own, 20 ms of every `store query`)."""
     try:
-        statements = (duckdb if con is None else con).extract_statements(sql)
+        statements = con.extract_statements(sql)
     except duckdb.Error as exc:
         raise StoreError(f"store query: cannot parse SQL: {first_line(exc)}") from None
     if len(statements) != 1:
