@@ -1,6 +1,6 @@
 """Stacked linear layers: a layer of one output (the critics' Q heads), whose backward is written
-out, gives the values of the plain product to the bit and its gradients to rounding, for separate and
-shared inputs and whichever of its inputs need gradients."""
+out, gives the values of the plain product and its input's gradient to the bit and its weight's
+gradients to rounding, for separate and shared inputs and whichever of its inputs need gradients."""
 
 from __future__ import annotations
 
@@ -39,6 +39,8 @@ def test_a_one_output_layer_has_autograds_values_and_gradients(k: int, rows: int
     ref.backward(g)
     want = [weight.grad, bias.grad] + ([x_ref.grad] if input_grad else [])
     assert torch.equal(ours, ref)
+    if input_grad:  # g W with one output is one product per element: the same to the bit
+        assert torch.equal(x.grad, x_ref.grad)
     for a, b in zip(got, want):
         assert a.shape == b.shape and torch.allclose(a, b, rtol=1e-5, atol=1e-6)  # sums in another order
 

@@ -10,7 +10,9 @@ autograd's gradient of the transposed weight is the product xᵀ g [K, in, rows]
 which the CPU computes at about 2 GFLOP/s (1.1 ms of every Graph-SAC update for 0.003 GFLOP);
 the same gradient as gᵀ x [K, 1, rows] x [K, rows, in], in the weight's own layout as
 nn.Linear's backward computes it, takes 0.05 ms. Values are the same to the bit, gradients to
-float32 rounding (the same sums in another order).
+float32 rounding (the same sums in another order). The input's gradient g W, an outer product
+of [K, rows, 1] and [K, 1, in], is computed as that broadcast product (the same values to the bit,
+about four times bmm's speed on this CPU).
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ class _OneOutput(torch.autograd.Function):
     def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple[Tensor | None, ...]:
         x, weight = ctx.saved_tensors
         needs_x, needs_weight, needs_bias = ctx.needs_input_grad
-        return (torch.bmm(grad, weight) if needs_x else None,  # dL/dx = g W
+        return (grad * weight if needs_x else None,  # dL/dx = g W, an outer product (×4 bmm's speed here)
                 torch.bmm(grad.transpose(1, 2), x) if needs_weight else None,  # dL/dW = gᵀ x
                 grad.sum(1) if needs_bias else None)
 
