@@ -244,15 +244,13 @@ def main() -> None:
     data, rng = replay(), random.Random(0)
     plain = plain_graph_sac(data.sample(128, 5, rng=rng))
     variants: dict[str, Callable[[], object]] = {"plain": lambda: plain(data.sample(128, 5, rng=rng))}
-    if args.products:
-        generalist = Generalist(1, GraphSACConfig(precision="float32"))
-        variants["sgmorph float32"] = lambda: generalist.update(data.sample(128, 5, rng=rng))
-        print(json.dumps(products(variants), indent=1))
-        return
-    for precision in args.precisions.split(","):
+    for precision in ["float32"] if args.products else args.precisions.split(","):
         generalist = Generalist(1, GraphSACConfig(precision=precision))
         variants[f"sgmorph {resolve_precision(precision)}"] = partial(
             lambda g: g.update(data.sample(128, 5, rng=rng)), generalist)
+    if args.products:
+        print(json.dumps(products(variants), indent=1))
+        return
     compare(variants, args.runs, args.updates, args.threads, warmup=3, float32=["sgmorph float32"])
 
 

@@ -1,8 +1,8 @@
 """The benchmarks' own pieces: the products-only replay runs exactly the matrix products of the
-call it recorded, the products' table groups them by kind with their counts and rates, the FLOP
-count matches the products' sizes, and the plain references' policy
-sample and target update compute what their docstrings say, a benchmark's counts refuse what
-is not a whole number of at least 1, and interleaved timing alternates the variants."""
+call it recorded; the products' table groups them by kind with their counts and rates; the FLOP
+count matches the products' sizes; the plain references' policy sample and target update compute
+what their docstrings say; a benchmark's counts refuse what is not a whole number of at least 1;
+and interleaved timing alternates the variants."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ the same gradient as gᵀ x [K, 1, rows] x [K, rows, in], in the weight's own la
 nn.Linear's backward computes it, takes 0.05 ms. Values are the same to the bit, gradients to
 float32 rounding (the same sums in another order). The input's gradient g W, an outer product
 of [K, rows, 1] and [K, 1, in], is computed as that broadcast product (the same values to the bit,
-about four times bmm's speed on this CPU).
+about four times bmm's speed on the 2-core AMD host of docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ class _OneOutput(torch.autograd.Function):
     def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple[Tensor | None, ...]:
         x, weight = ctx.saved_tensors
         needs_x, needs_weight, needs_bias = ctx.needs_input_grad
-        return (grad * weight if needs_x else None,  # dL/dx = g W, an outer product (×4 bmm's speed here)
+        return (grad * weight if needs_x else None,  # dL/dx = g W, an outer product
                 torch.bmm(grad.transpose(1, 2), x) if needs_weight else None,  # dL/dW = gᵀ x
                 grad.sum(1) if needs_bias else None)
 
