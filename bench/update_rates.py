@@ -58,30 +58,47 @@ def plain_tanh_gaussian(mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torc
     return a, -0.5 * eps.square() - log_std - LOG_SQRT_2PI - torch.log(1 - a.square() + 1e-6)
 
 
+ONEDNN_LINEAR = getattr(torch.ops.mkldnn, "_linear_pointwise", None) if torch.backends.mkldnn.is_available() else None
+"""oneDNN's linear kernel, which sgmorph's float32 layers call on some CPUs (sgmorph.nn.onednn)."""
+
+
 def peak_matmul_gflops(size: int = 2048, repeats: int = 10) -> float:
     """This host's float32 matrix-product rate (GFLOP/s) at the current thread count: the fastest
-    of `repeats` size x size x size products. Large products run closest to the CPU's peak, so
-    GFLOP per update divided by this bounds the update rate of any float32 implementation."""
+    of `repeats` size x size x size products, by torch's own product (MKL) and, where torch has
+    it, by oneDNN's linear kernel. Large products run closest to the CPU's peak, so GFLOP per
+    update divided by this bounds the update rate of any float32 implementation."""
     generator = torch.Generator().manual_seed(0)
     a, b = torch.randn(size, size, generator=generator), torch.randn(size, size, generator=generator)
-    a @ b  # warm-up: thread pool, allocator
+    products = [lambda: a @ b]
+    if ONEDNN_LINEAR is not None:
+        products.append(lambda: ONEDNN_LINEAR(a, b.t(), None, "none", [], ""))
     best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ b
-        best = min(best, time.perf_counter() - start)
+    for product in products:
+        product()  # warm-up: thread pool, allocator, oneDNN's kernel
+        for _ in range(repeats):
+            start = time.perf_counter()
+            product()
+            best = min(best, time.perf_counter() - start)
     return 2 * size**3 / best / 1e9
 
 
+def _linear_flop(x_shape: torch.Size, w_shape: torch.Size, *args: object, **kwargs: object) -> int:
+    """FLOP of oneDNN's x Wᵀ (+ b): x [..., in], W [out, in]."""
+    return 2 * math.prod(x_shape[:-1]) * w_shape[0] * w_shape[1]
+
+
 def gflop_per_call(fn: Callable[[], object]) -> float:
-    """Matrix-product GFLOP of one call of fn, forward and backward (torch's FlopCounterMode;
-    element-wise work is not counted, so the bound it gives is generous)."""
-    with FlopCounterMode(display=False) as counter:
+    """Matrix-product GFLOP of one call of fn, forward and backward (torch's FlopCounterMode, with
+    oneDNN's linear kernel counted too; element-wise work is not counted, so the bound it gives
+    is generous)."""
+    mapping = {} if ONEDNN_LINEAR is None else {ONEDNN_LINEAR: _linear_flop}
+    with FlopCounterMode(display=False, custom_mapping=mapping) as counter:
         fn()
     return counter.get_total_flops() / 1e9
 
 
-_PRODUCTS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm}
+_PRODUCTS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm,
+             *([] if ONEDNN_LINEAR is None else [ONEDNN_LINEAR])}
 
 
 class OpRecorder(TorchDispatchMode):
@@ -111,11 +128,16 @@ def _like(x: object) -> object:
 
 def _recorded_products(fn: Callable[[], object]) -> list[tuple]:
     """fn's matrix products, in order, as (op, its out= overload, operands, keyword arguments
-    with a preallocated out): random operands of the recorded shapes and layouts."""
+    with a preallocated out): random operands of the recorded shapes and layouts. oneDNN's
+    linear kernel has no out= overload: it is called as it was, and allocates its output."""
     with OpRecorder() as recorder:
         fn()
-    return [(op, op.out, [_like(a) for a in args], {**{k: _like(v) for k, v in kwargs.items()}, "out": _like(out)})
-            for op, args, kwargs, out in recorder.calls]
+    calls = []
+    for op, args, kwargs, out in recorder.calls:
+        operands, options = [_like(a) for a in args], {k: _like(v) for k, v in kwargs.items()}
+        has_out = op is not ONEDNN_LINEAR
+        calls.append((op, op.out if has_out else op.default, operands, {**options, "out": _like(out)} if has_out else options))
+    return calls
 
 
 def product_replay(fn: Callable[[], object]) -> Callable[[], None]:

@@ -35,17 +35,25 @@ NATIVE_BFLOAT16_FLAGS = frozenset({"avx512_bf16", "amx_bf16", "bf16"})
 
 
 @lru_cache(maxsize=None)  # read once: precisions are resolved at every update
-def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> frozenset[str] | None:
-    """The feature flags the kernel reports for the first CPU, or None where it cannot be read."""
+def cpu_info(cpuinfo: str = "/proc/cpuinfo") -> tuple[str | None, frozenset[str] | None]:
+    """(vendor, feature flags) the kernel reports for the first CPU; None where it cannot be read."""
+    vendor: str | None = None
     try:
         with open(cpuinfo, encoding="utf-8") as f:
             for line in f:
                 key, _, value = line.partition(":")
-                if key.strip() in ("flags", "Features"):
-                    return frozenset(value.split())
+                if key.strip() == "vendor_id":
+                    vendor = value.strip()
+                elif key.strip() in ("flags", "Features"):
+                    return vendor, frozenset(value.split())
     except OSError:
         pass
-    return None
+    return vendor, None
+
+
+def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> frozenset[str] | None:
+    """The feature flags the kernel reports for the first CPU, or None where it cannot be read."""
+    return cpu_info(cpuinfo)[1]
 
 
 def native_bfloat16(flags: frozenset[str] | None = None) -> bool:

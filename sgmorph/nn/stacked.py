@@ -13,6 +13,9 @@ nn.Linear's backward computes it, takes 0.05 ms. Values are the same to the bit,
 float32 rounding (the same sums in another order). The input's gradient g W, an outer product
 of [K, rows, 1] and [K, 1, in], is computed as that broadcast product (the same values to the bit,
 about four times bmm's speed on the 2-core AMD host of docs/benchmarks.md).
+
+On an AMD processor with AVX-512 the float32 layers (stacked or not, `Linear`) compute their
+products with oneDNN instead of MKL, which runs only AVX2 kernels there (sgmorph.nn.onednn).
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import math
 
 import torch
 from torch import Tensor, nn
+
+from sgmorph.nn.onednn import OneDNNLinear, uses_onednn
 
 
 class StackedLinear(nn.Module):
@@ -47,6 +52,8 @@ class StackedLinear(nn.Module):
             x = x.expand(self.k, *x.shape)
         if self.out_features == 1 and self.bias is not None and not torch.is_autocast_enabled(x.device.type):
             return _OneOutput.apply(x, self.weight, self.bias)  # the last layers, always in float32
+        if uses_onednn(x, self.weight):
+            return OneDNNLinear.apply(x, self.weight, self.bias)
         w = self.weight.transpose(1, 2)
         return torch.bmm(x, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), x, w)
 
@@ -69,9 +76,19 @@ class _OneOutput(torch.autograd.Function):
                 grad.sum(1) if needs_bias else None)
 
 
+class Linear(nn.Linear):
+    """nn.Linear whose float32 products go through oneDNN where sgmorph.nn.onednn says so
+    (the same parameters and state dict)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        if uses_onednn(x, self.weight):
+            return OneDNNLinear.apply(x, self.weight, self.bias)
+        return super().forward(x)
+
+
 def linear(in_features: int, out_features: int, bias: bool = True, k: int | None = None) -> nn.Module:
-    """nn.Linear, or K of them stacked (StackedLinear) when k is given."""
-    return nn.Linear(in_features, out_features, bias) if k is None else StackedLinear(k, in_features, out_features, bias)
+    """One layer (Linear), or K of them stacked (StackedLinear) when k is given."""
+    return Linear(in_features, out_features, bias) if k is None else StackedLinear(k, in_features, out_features, bias)
 
 
 def stack_members(state: dict[str, Tensor], members: list[str], stacked: str) -> None:

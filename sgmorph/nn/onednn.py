@@ -1,0 +1,111 @@
+"""Float32 linear layers through oneDNN on AMD processors with AVX-512.
+
+torch multiplies float32 matrices on the CPU with MKL, and MKL runs its AVX-512 kernels on
+Intel processors only: on an AMD processor with AVX-512 it takes its AVX2 kernels, at about
+half the rate of oneDNN (the library torch already multiplies bfloat16 with), which runs
+AVX-512 there. On the 2-core AMD host of docs/benchmarks.md a [2560, 256] x [256, 256]
+product took 2.0 ms with MKL and 1.1 ms with oneDNN (`python -m bench.linear_backend`). So on
+such a processor the GNNs' and MLPs' layers compute y = x Wᵀ + b and its input gradient g W
+with oneDNN's linear kernel (`torch.ops.mkldnn._linear_pointwise`, the one torch.compile's CPU
+backend calls); the weight gradient gᵀ x, a product over the rows that oneDNN's linear does
+not run faster, stays with MKL as autograd computes it (`mm`, `bmm`). Values agree with
+MKL's to float32 rounding (the same sums in another order; tests/test_onednn.py).
+
+Elsewhere (Intel processors, AVX2-only ones, a torch without oneDNN, other devices, bfloat16
+autocast) the layers are torch's own. `SGMORPH_CPU_LINEAR=onednn` or `=mkl`, set before the
+first layer runs, overrides the choice (to measure both on one host).
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+
+import torch
+from torch import Tensor
+
+from sgmorph.errors import SgmorphError
+from sgmorph.nn.precision import cpu_info
+
+BACKEND_ENV = "SGMORPH_CPU_LINEAR"
+BACKENDS = ("onednn", "mkl")
+
+
+def onednn_by_default(vendor: str | None, flags: frozenset[str] | None) -> bool:
+    """Whether oneDNN should multiply float32 on a CPU of this vendor and these flags: AMD with
+    AVX-512 (where MKL runs AVX2 kernels); unknown CPUs keep torch's default."""
+    return vendor == "AuthenticAMD" and bool(flags) and "avx512f" in flags
+
+
+@lru_cache(maxsize=None)  # asked at every layer call; the process's CPU does not change
+def onednn_linear_enabled() -> bool:
+    """Whether float32 layers on the CPU go through oneDNN in this process (module docstring)."""
+    choice = os.environ.get(BACKEND_ENV, "").strip().lower()
+    if choice and choice not in BACKENDS:
+        raise SgmorphError(f"{BACKEND_ENV} must be {' or '.join(BACKENDS)} (or unset), not {choice!r}")
+    if choice == "mkl" or not torch.backends.mkldnn.is_available():
+        return False
+    if not choice and not onednn_by_default(*cpu_info()):
+        return False
+    try:  # a private operator: a torch without it (or with another signature) keeps its own layers
+        probe = _linear(torch.ones(1, 2), torch.ones(3, 2), torch.zeros(3))
+    except (AttributeError, RuntimeError, TypeError):
+        return False
+    return probe.shape == (1, 3) and bool((probe == 2).all())
+
+
+MIN_FEATURES = 64
+"""Layers with fewer inputs or outputs than this keep torch's products: there oneDNN's call
+costs more than its faster kernel saves (the MLPs' first and last layers, the GNNs' input and
+edge terms; bench/linear_backend.py)."""
+
+
+def uses_onednn(x: Tensor, weight: Tensor) -> bool:
+    """Whether a layer with `weight` [(K,) out, in] computes on rows `x` through oneDNN (float32
+    on the CPU, outside bfloat16 autocast, at least MIN_FEATURES wide on both sides, where
+    onednn_linear_enabled says so)."""
+    return (min(weight.shape[-2:]) >= MIN_FEATURES and x.device.type == "cpu" and x.dtype == torch.float32
+            and weight.dtype == torch.float32 and not torch.is_autocast_enabled("cpu") and onednn_linear_enabled())
+
+
+def _linear(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+    """x Wᵀ + b by oneDNN: x [..., in], W [out, in] (a transposed view is read as it is)."""
+    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "none", [], "")
+
+
+class OneDNNLinear(torch.autograd.Function):
+    """y = x Wᵀ + b, forward and input gradient by oneDNN, weight gradient by MKL.
+
+    One layer: x [..., in], W [out, in], b [out] -> [..., out]. K stacked layers
+    (sgmorph.nn.stacked.StackedLinear): W [K, out, in], b [K, out], x [K, rows, in] or
+    [rows, in] shared by the K -> [K, rows, out]. The gradients are autograd's: dx = g W (summed
+    over the K for a shared x), dW = gᵀ x in the weight's own layout, db = Σ_rows g."""
+
+    @staticmethod
+    def forward(ctx: torch.autograd.function.FunctionCtx, x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        if weight.dim() == 2:
+            return _linear(x, weight, bias)
+        shared = x.dim() == 2
+        return torch.stack([_linear(x if shared else x[k], weight[k], None if bias is None else bias[k])
+                            for k in range(weight.shape[0])])
+
+    @staticmethod
+    def backward(ctx: torch.autograd.function.FunctionCtx, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, weight = ctx.saved_tensors
+        needs_x, needs_weight, needs_bias = ctx.needs_input_grad
+        needs_bias = needs_bias and ctx.has_bias
+        if weight.dim() == 2:
+            rows = grad.reshape(-1, grad.shape[-1])
+            dx = _linear(grad, weight.t(), None) if needs_x else None
+            dw = rows.t().mm(x.reshape(-1, x.shape[-1])) if needs_weight else None
+            return dx, dw, rows.sum(0) if needs_bias else None
+        k = weight.shape[0]
+        dx = None
+        if needs_x:
+            parts = [_linear(grad[i], weight[i].t(), None) for i in range(k)]
+            dx = torch.stack(parts) if x.dim() == 3 else torch.stack(parts).sum(0)
+        xs = x.expand(k, *x.shape) if x.dim() == 2 else x
+        dw = torch.bmm(grad.transpose(1, 2), xs) if needs_weight else None
+        return dx, dw, grad.sum(1) if needs_bias else None
