@@ -14,7 +14,7 @@ from bench.update_rates import OpRecorder
 from sgmorph.errors import SgmorphError
 from sgmorph.nn.gnn import GraphQ
 from sgmorph.nn.graph_batch import GraphBatch, design_features
-from sgmorph.nn.onednn import BACKEND_ENV, MIN_FEATURES, OneDNNLinear, onednn_by_default, onednn_linear_enabled
+from sgmorph.nn.onednn import BACKEND_ENV, MIN_MULTIPLY_ADDS, OneDNNLinear, onednn_by_default, onednn_linear_enabled
 from sgmorph.nn.stacked import Linear, StackedLinear
 from sgmorph.morphology import load_family
 
@@ -93,15 +93,17 @@ def _products(fn) -> list[str]:
 
 
 @needs_onednn
-def test_wide_float32_layers_call_onednn_where_it_is_on_and_torch_elsewhere(backend) -> None:
+def test_large_float32_products_call_onednn_where_it_is_on_and_torch_elsewhere(backend) -> None:
     torch.manual_seed(0)
-    wide, narrow = Linear(MIN_FEATURES, MIN_FEATURES), Linear(MIN_FEATURES, 2)
-    stacked = StackedLinear(2, MIN_FEATURES, MIN_FEATURES)
-    x = torch.randn(5, MIN_FEATURES, requires_grad=True)
+    wide, narrow = Linear(64, 64), Linear(64, 2)
+    stacked = StackedLinear(2, 64, 64)
+    rows = MIN_MULTIPLY_ADDS // (64 * 64)
+    x, few = torch.randn(rows, 64, requires_grad=True), torch.randn(rows - 1, 64)
     backend("onednn")
     assert _products(lambda: wide(x)) == ["_linear_pointwise"]
     assert _products(lambda: stacked(x).sum().backward()) == ["_linear_pointwise"] * 4 + ["bmm"]  # dW stays with MKL
-    assert _products(lambda: narrow(x)) == ["addmm"]  # too narrow to gain
+    assert _products(lambda: narrow(x)) == ["addmm"]  # too little work to repay oneDNN's call
+    assert _products(lambda: wide(few)) == ["addmm"]
     with torch.autocast("cpu", dtype=torch.bfloat16):
         assert _products(lambda: wide(x)) == ["addmm"]  # autocast multiplies bfloat16 by itself
     backend("mkl")

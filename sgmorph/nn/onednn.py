@@ -54,18 +54,23 @@ def onednn_linear_enabled() -> bool:
     return probe.shape == (1, 3) and bool((probe == 2).all())
 
 
-MIN_FEATURES = 64
-"""Layers with fewer inputs or outputs than this keep torch's products: there oneDNN's call
-costs more than its faster kernel saves (the MLPs' first and last layers, the GNNs' input and
-edge terms; bench/linear_backend.py)."""
+MIN_MULTIPLY_ADDS = 2**21
+"""Products of fewer multiply-adds than this (rows x in x out) keep torch's: oneDNN's call costs
+about 17 µs more than MKL's, which a faster kernel repays only above about this much work
+(a [512, 64] x [64, 64] product, or [32, 256] x [256, 256]; bench/linear_backend.py). So the
+MLPs' first and last layers, the policy's output layer and round 0's per-graph products stay
+with torch."""
 
 
 def uses_onednn(x: Tensor, weight: Tensor) -> bool:
-    """Whether a layer with `weight` [(K,) out, in] computes on rows `x` through oneDNN (float32
-    on the CPU, outside bfloat16 autocast, at least MIN_FEATURES wide on both sides, where
-    onednn_linear_enabled says so)."""
-    return (min(weight.shape[-2:]) >= MIN_FEATURES and x.device.type == "cpu" and x.dtype == torch.float32
-            and weight.dtype == torch.float32 and not torch.is_autocast_enabled("cpu") and onednn_linear_enabled())
+    """Whether a layer with `weight` [(K,) out, in] computes on rows `x` [..., in] through oneDNN
+    (float32 on the CPU, outside bfloat16 autocast, at least MIN_MULTIPLY_ADDS per product,
+    where onednn_linear_enabled says so)."""
+    out_features, in_features = weight.shape[-2:]
+    rows = x.numel() // max(1, x.shape[-1])
+    return (rows * in_features * out_features >= MIN_MULTIPLY_ADDS and x.device.type == "cpu"
+            and x.dtype == torch.float32 and weight.dtype == torch.float32
+            and not torch.is_autocast_enabled("cpu") and onednn_linear_enabled())
 
 
 def _linear(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
