@@ -19,7 +19,8 @@ is sgmorph.nn.activations.tanh (2 σ(2x) - 1, about three times torch.tanh's spe
 
 The twin critics (GraphQ) are K such networks with stacked weights (sgmorph.nn.stacked):
 every tensor of a pass has a leading twin dimension [K, nodes, ...], each product is one
-batched product for all twins, and the gathers and scatters over the graph run once, on the
+batched product for all twins (K oneDNN products, stacked, where sgmorph.nn.onednn multiplies
+with oneDNN), and the gathers and scatters over the graph run once, on the
 [K, nodes, ...] tensor read as K disjoint copies of the batch's graph (gather, aggregate).
 """
 
