@@ -110,7 +110,7 @@ class OneDNNLinear(torch.autograd.Function):
         dx = None
         if needs_x:
             parts = [_linear(grad[i], weight[i].t(), None) for i in range(k)]
-            dx = torch.stack(parts) if x.dim() == 3 else torch.stack(parts).sum(0)
+            dx = torch.stack(parts) if x.dim() == 3 else sum(parts[1:], parts[0])
         xs = x.expand(k, *x.shape) if x.dim() == 2 else x
         dw = torch.bmm(grad.transpose(1, 2), xs) if needs_weight else None
         return dx, dw, grad.sum(1) if needs_bias else None

@@ -48,12 +48,12 @@ class StackedLinear(nn.Module):
             nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: Tensor) -> Tensor:
+        if self.out_features > 1 and uses_onednn(x, self.weight):
+            return OneDNNLinear.apply(x, self.weight, self.bias)  # a shared x stays [rows, in]
         if x.dim() == 2:  # shared input: the same rows for every k (a view, no copy)
             x = x.expand(self.k, *x.shape)
         if self.out_features == 1 and self.bias is not None and not torch.is_autocast_enabled(x.device.type):
             return _OneOutput.apply(x, self.weight, self.bias)  # the last layers, always in float32
-        if uses_onednn(x, self.weight):
-            return OneDNNLinear.apply(x, self.weight, self.bias)
         w = self.weight.transpose(1, 2)
         return torch.bmm(x, w) if self.bias is None else torch.baddbmm(self.bias.unsqueeze(1), x, w)
 
