@@ -16,6 +16,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
+from sgmorph.nn.onednn import onednn_linear
 from sgmorph.nn.precision import resolve_precision
 
 
@@ -71,7 +72,7 @@ def peak_matmul_gflops(size: int = 2048, repeats: int = 10) -> float:
     a, b = torch.randn(size, size, generator=generator), torch.randn(size, size, generator=generator)
     products = [lambda: a @ b]
     if ONEDNN_LINEAR is not None:
-        products.append(lambda: ONEDNN_LINEAR(a, b.t(), None, "none", [], ""))
+        products.append(lambda: onednn_linear(a, b.t(), None))
     best = float("inf")
     for product in products:
         product()  # warm-up: thread pool, allocator, oneDNN's kernel

@@ -1,9 +1,8 @@
 """Float32 linear layers through oneDNN on AMD processors with AVX-512.
 
-torch multiplies float32 matrices on the CPU with MKL, and MKL runs its AVX-512 kernels on
-Intel processors only: on an AMD processor with AVX-512 it takes its AVX2 kernels, at about
-half the rate of oneDNN (the library torch already multiplies bfloat16 with), which runs
-AVX-512 there. On the 2-core AMD host of docs/benchmarks.md a [2560, 256] x [256, 256]
+torch multiplies float32 matrices on the CPU with MKL, which picks its kernels by the CPU's
+vendor: on an AMD processor with AVX-512 it runs no AVX-512 kernels, at about half the rate of
+oneDNN (the library torch already multiplies bfloat16 with), which does. On the 2-core AMD host of docs/benchmarks.md a [2560, 256] x [256, 256]
 product took 2.0 ms with MKL and 1.1 ms with oneDNN (`python -m bench.linear_backend`). So on
 such a processor the GNNs' and MLPs' layers compute y = x Wᵀ + b and its input gradient g W
 with oneDNN's linear kernel (`torch.ops.mkldnn._linear_pointwise`, the one torch.compile's CPU
@@ -33,7 +32,7 @@ BACKENDS = ("onednn", "mkl")
 
 def onednn_by_default(vendor: str | None, flags: frozenset[str] | None) -> bool:
     """Whether oneDNN should multiply float32 on a CPU of this vendor and these flags: AMD with
-    AVX-512 (where MKL runs AVX2 kernels); unknown CPUs keep torch's default."""
+    AVX-512 (where MKL runs no AVX-512 kernels); unknown CPUs keep torch's default."""
     return vendor == "AuthenticAMD" and bool(flags) and "avx512f" in flags
 
 
@@ -48,7 +47,7 @@ def onednn_linear_enabled() -> bool:
     if not choice and not onednn_by_default(*cpu_info()):
         return False
     try:  # a private operator: a torch without it (or with another signature) keeps its own layers
-        probe = _linear(torch.ones(1, 2), torch.ones(3, 2), torch.zeros(3))
+        probe = onednn_linear(torch.ones(1, 2), torch.ones(3, 2), torch.zeros(3))
     except (AttributeError, RuntimeError, TypeError):
         return False
     return probe.shape == (1, 3) and bool((probe == 2).all())
@@ -57,7 +56,8 @@ def onednn_linear_enabled() -> bool:
 MIN_MULTIPLY_ADDS = 2**21
 """Products of fewer multiply-adds than this (rows x in x out) keep torch's: oneDNN's call costs
 about 17 µs more than MKL's, which a faster kernel repays only above about this much work
-(a [512, 64] x [64, 64] product, or [32, 256] x [256, 256]; bench/linear_backend.py). So the
+(MKL was faster on [256, 64] x [64, 64] and [20, 256] x [256, 256], oneDNN on [512, 64] x
+[64, 64] and [64, 256] x [256, 256]; docs/decisions.md). So the
 MLPs' first and last layers, the policy's output layer and round 0's per-graph products stay
 with torch."""
 
@@ -73,7 +73,7 @@ def uses_onednn(x: Tensor, weight: Tensor) -> bool:
             and not torch.is_autocast_enabled("cpu") and onednn_linear_enabled())
 
 
-def _linear(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
     """x Wᵀ + b by oneDNN: x [..., in], W [out, in] (a transposed view is read as it is)."""
     return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "none", [], "")
 
@@ -91,9 +91,9 @@ class OneDNNLinear(torch.autograd.Function):
         ctx.save_for_backward(x, weight)
         ctx.has_bias = bias is not None
         if weight.dim() == 2:
-            return _linear(x, weight, bias)
+            return onednn_linear(x, weight, bias)
         shared = x.dim() == 2
-        return torch.stack([_linear(x if shared else x[k], weight[k], None if bias is None else bias[k])
+        return torch.stack([onednn_linear(x if shared else x[k], weight[k], None if bias is None else bias[k])
                             for k in range(weight.shape[0])])
 
     @staticmethod
@@ -103,13 +103,13 @@ class OneDNNLinear(torch.autograd.Function):
         needs_bias = needs_bias and ctx.has_bias
         if weight.dim() == 2:
             rows = grad.reshape(-1, grad.shape[-1])
-            dx = _linear(grad, weight.t(), None) if needs_x else None
+            dx = onednn_linear(grad, weight.t(), None) if needs_x else None
             dw = rows.t().mm(x.reshape(-1, x.shape[-1])) if needs_weight else None
             return dx, dw, rows.sum(0) if needs_bias else None
         k = weight.shape[0]
         dx = None
         if needs_x:
-            parts = [_linear(grad[i], weight[i].t(), None) for i in range(k)]
+            parts = [onednn_linear(grad[i], weight[i].t(), None) for i in range(k)]
             dx = torch.stack(parts) if x.dim() == 3 else sum(parts[1:], parts[0])
         xs = x.expand(k, *x.shape) if x.dim() == 2 else x
         dw = torch.bmm(grad.transpose(1, 2), xs) if needs_weight else None

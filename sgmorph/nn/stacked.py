@@ -15,7 +15,7 @@ of [K, rows, 1] and [K, 1, in], is computed as that broadcast product (the same 
 about four times bmm's speed on the 2-core AMD host of docs/benchmarks.md).
 
 On an AMD processor with AVX-512 the float32 layers (stacked or not, `Linear`) compute their
-products with oneDNN instead of MKL, which runs only AVX2 kernels there (sgmorph.nn.onednn).
+products with oneDNN instead of MKL, which runs no AVX-512 kernels there (sgmorph.nn.onednn).
 """
 
 from __future__ import annotations
