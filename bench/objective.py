@@ -9,7 +9,8 @@ mean, the min over the twins and the mean over the start states. Ours: Objective
 (chunked forward passes, inference mode) in float32 for several chunk sizes, whose values must
 agree with the reference's (< 1e-4), and with bfloat16 hidden products at the default chunk
 size (its largest deviation from the reference is reported beside the spread of the scores
-over the designs). It also prints the float32 ceiling: the GFLOP of the reference's and
+over the designs). `auto_precision` says which of the two the tool's default precision is on
+this host. It also prints the float32 ceiling: the GFLOP of the reference's and
 sgmorph's products (FlopCounterMode) and the most any float32 evaluation with sgmorph's
 products could gain on the reference here (their GFLOP over the host's best product rate).
 
@@ -29,7 +30,7 @@ import torch
 from bench.args import count, counts
 from bench.graph_sac_update import PlainGNN, plain_copy
 from bench.update_rates import gflop_per_call, peak_matmul_gflops
-from sgmorph.design.objective import DEFAULT_CHUNK, Objective
+from sgmorph.design.objective import DEFAULT_CHUNK, Objective, search_precision
 from sgmorph.errors import SgmorphError
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.nn.graph_batch import GraphBatch, design_features
@@ -113,6 +114,7 @@ def main() -> None:
         "nodes": m.dof,
         "threads": torch.get_num_threads(),
         "load_average": os.getloadavg(),
+        "auto_precision": search_precision("auto"),  # what `propose` and `coadapt` run here by default
         "median_s": med,
         "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
         "bfloat16_max_abs_error": bf16_error,

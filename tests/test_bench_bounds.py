@@ -12,8 +12,12 @@ import pytest
 import torch
 
 from bench import update_rates
+from bench.objective import plain_networks, reference
+from bench.objective_fused import FusedGNN, fused_scores
 from bench.args import count, counts
 from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay, product_times
+from sgmorph.morphology import load_family
+from sgmorph.rl.graph_sac import Generalist
 
 
 def _layers() -> None:
@@ -122,3 +126,22 @@ def test_interleaved_rates_alternate_the_order_and_time_each_variant_alone(monke
     assert calls == ["plain", "fast", "fast", "plain"] * 2
     assert rates["plain"] == pytest.approx((10.0, 20.0))
     assert rates["fast"] == pytest.approx((40.0, 80.0))
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch has no oneDNN")
+def test_the_fused_objective_scores_what_the_reference_scores() -> None:
+    """bench.objective_fused's fused oneDNN layers (activations as post-ops, concatenated inputs,
+    round 0 without its zero products, one pass per twin) score designs as bench.objective's
+    reference does, pass by pass (3 designs, 2 a pass); in bfloat16 close to it."""
+    torch.manual_seed(0)
+    m = load_family("halfcheetah").morphology("hc6")
+    gen = Generalist(m.design_space.params_per_node)
+    policy, twins = plain_networks(gen)
+    designs = torch.as_tensor(m.design_space.sample(3, seed=1))
+    s0_global, s0_nodes = torch.randn(5, 5), torch.randn(5, m.dof, 2)
+    expected = reference(policy, twins, m, designs, s0_global, s0_nodes)
+    assert float(expected.max() - expected.min()) > 1e-4  # the designs score apart
+    for dtype, tolerance in ((torch.float32, 1e-6), (torch.bfloat16, 2e-3)):
+        nets = FusedGNN(policy, dtype), [FusedGNN(t, dtype) for t in twins]
+        scores = fused_scores(*nets, m, designs, s0_global, s0_nodes, per_pass=2)
+        assert torch.allclose(scores, expected, rtol=0, atol=tolerance), (dtype, scores - expected)

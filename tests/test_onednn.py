@@ -5,6 +5,11 @@ and the networks' layers calling it where it is on."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 from hypothesis import given, settings
@@ -18,6 +23,7 @@ from sgmorph.nn.onednn import BACKEND_ENV, MIN_MULTIPLY_ADDS, OneDNNLinear, oned
 from sgmorph.nn.stacked import Linear, StackedLinear
 from sgmorph.morphology import load_family
 
+REPO = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 needs_onednn = pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch has no oneDNN")
 
@@ -82,6 +88,16 @@ def test_the_setting_overrides_the_cpu_and_a_wrong_value_is_named(backend) -> No
     backend("fast")
     with pytest.raises(SgmorphError, match="SGMORPH_CPU_LINEAR must be onednn or mkl .* not 'fast'"):
         onednn_linear_enabled()
+
+
+def test_a_benchmark_names_a_wrong_setting_on_one_line() -> None:
+    """A benchmark ends on a bad SGMORPH_CPU_LINEAR as a CLI command does: one line, exit 1."""
+    env = {**os.environ, BACKEND_ENV: "fast"}
+    done = subprocess.run([sys.executable, "-m", "bench.linear_backend", "--runs", "1", "--calls", "1"], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == ["error: SGMORPH_CPU_LINEAR must be onednn or mkl (or unset), not 'fast'"]
+    assert done.stdout == ""
 
 
 def _products(fn) -> list[str]:
