@@ -42,7 +42,9 @@ class FusedGNN:
     """A PlainGNN's forward with fused oneDNN layers, hidden layers in `dtype`, last in float32."""
 
     def __init__(self, plain: PlainGNN, dtype: torch.dtype) -> None:
-        cast = lambda t: t.detach().to(dtype)  # noqa: E731
+        def cast(t: Tensor) -> Tensor:
+            return t.detach().to(dtype)
+
         self.hidden, self.rounds, self.dtype = plain.hidden, plain.rounds, dtype
         self.process_w, self.process_b = cast(plain.process.weight), cast(plain.process.bias)
         self.message_w, self.message_b = cast(plain.message.weight), cast(plain.message.bias)
@@ -105,7 +107,10 @@ def main() -> None:
         variants[f"Objective.evaluate {precision}"] = lambda obj=obj: torch.as_tensor(obj.evaluate(designs).score).float()
         variants[f"fused {precision}"] = lambda nets=nets: fused_scores(*nets, m, designs, s0_global, s0_nodes,
                                                                         args.designs_per_pass)
-    run_reference = lambda: reference(policy, twins, m, designs, s0_global, s0_nodes)  # noqa: E731
+
+    def run_reference() -> Tensor:
+        return reference(policy, twins, m, designs, s0_global, s0_nodes)
+
     for call in variants.values():
         call()  # warm-up
     times: dict[str, list[float]] = {"reference": []} | {name: [] for name in variants}
