@@ -90,8 +90,9 @@ def main() -> None:
     if not args.no_bfloat16:
         objectives[f"bfloat16 chunk {DEFAULT_CHUNK}"] = Objective(gen, m, s0_global, s0_nodes, DEFAULT_CHUNK, "bfloat16")
     times: dict[str, list[float]] = {"reference": []} | {name: [] for name in objectives}
+    reference(policy, twins, m, designs, s0_global, s0_nodes)  # warm-up (thread pool, allocator, kernels)
     for obj in objectives.values():
-        obj.evaluate(designs[:2])  # warm-up (thread pool, allocator, oneDNN kernels)
+        obj.evaluate(designs[:2])
     bf16_error = 0.0
     for _ in range(args.repeats):  # interleaved, so that load from other processes hits all alike
         t, ref = timed(lambda: reference(policy, twins, m, designs, s0_global, s0_nodes))

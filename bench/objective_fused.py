@@ -111,8 +111,8 @@ def main() -> None:
     def run_reference() -> Tensor:
         return reference(policy, twins, m, designs, s0_global, s0_nodes)
 
-    for call in variants.values():
-        call()  # warm-up
+    for call in (run_reference, *variants.values()):
+        call()  # warm-up (thread pool, allocator, oneDNN kernels)
     times: dict[str, list[float]] = {"reference": []} | {name: [] for name in variants}
     deviation = {name: 0.0 for name in variants}
     for _ in range(args.repeats):  # interleaved, so that load from other processes hits all alike
