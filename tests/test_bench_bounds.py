@@ -2,7 +2,8 @@
 call it recorded; the products' table groups them by kind with their counts and rates; the FLOP
 count matches the products' sizes; the plain references' policy sample and target update compute
 what their docstrings say; a benchmark's counts refuse what is not a whole number of at least 1;
-and interleaved timing alternates the variants."""
+interleaved timing alternates the variants; and the fused objective scores what the reference
+scores."""
 
 from __future__ import annotations
 
@@ -12,9 +13,9 @@ import pytest
 import torch
 
 from bench import update_rates
+from bench.args import count, counts
 from bench.objective import plain_networks, reference
 from bench.objective_fused import FusedGNN, fused_scores
-from bench.args import count, counts
 from bench.update_rates import OpRecorder, gflop_per_call, plain_polyak, plain_tanh_gaussian, product_replay, product_times
 from sgmorph.morphology import load_family
 from sgmorph.rl.graph_sac import Generalist
