@@ -30,12 +30,8 @@ from sgmorph.design.objective import DEFAULT_CHUNK, Objective
 from sgmorph.morphology import Morphology, load_family
 from sgmorph.nn.activations import tanh
 from sgmorph.nn.graph_batch import GraphBatch, design_features
+from sgmorph.nn.onednn import onednn_linear
 from sgmorph.rl.graph_sac import Generalist
-
-
-def fused(x: Tensor, weight: Tensor, bias: Tensor | None, activation: str) -> Tensor:
-    """activation(x Wᵀ + b) in one oneDNN call ("none", "relu" or "tanh" fused as a post-op)."""
-    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, activation, [], "")
 
 
 class FusedGNN:
@@ -59,16 +55,17 @@ class FusedGNN:
     def __call__(self, x: Tensor, src: Tensor, dst: Tensor, edge_attr: Tensor) -> Tensor:
         x, edge_attr, n = x.to(self.dtype), edge_attr.to(self.dtype), x.shape[0]
         # round 0 (h = 0): messages of the edge features alone, no product with h
-        m = fused(edge_attr, self.first_message_w, self.message_b, "tanh")
+        m = onednn_linear(edge_attr, self.first_message_w, self.message_b, "tanh")
         m_hat = m.new_zeros(n, self.hidden).index_add_(0, dst, m)
-        h = fused(torch.cat([x, m_hat], -1), self.first_process_w, self.process_b, "tanh")
+        h = onednn_linear(torch.cat([x, m_hat], -1), self.first_process_w, self.process_b, "tanh")
         for _ in range(self.rounds - 1):
-            m = fused(torch.cat([h.index_select(0, src), edge_attr], -1), self.message_w, self.message_b, "tanh")
+            message_input = torch.cat([h.index_select(0, src), edge_attr], -1)
+            m = onednn_linear(message_input, self.message_w, self.message_b, "tanh")
             m_hat = m.new_zeros(n, self.hidden).index_add_(0, dst, m)
-            h = fused(torch.cat([x, m_hat, h], -1), self.process_w, self.process_b, "tanh")
+            h = onednn_linear(torch.cat([x, m_hat, h], -1), self.process_w, self.process_b, "tanh")
         for w, b in self.output:
-            h = fused(h, w, b, "relu")
-        return fused(h.float(), self.head_w, self.head_b, "none")
+            h = onednn_linear(h, w, b, "relu")
+        return onednn_linear(h.float(), self.head_w, self.head_b, "none")
 
 
 @torch.inference_mode()

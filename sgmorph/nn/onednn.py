@@ -2,9 +2,10 @@
 
 torch multiplies float32 matrices on the CPU with MKL, which picks its kernels by the CPU's
 vendor: on an AMD processor with AVX-512 it runs no AVX-512 kernels, at about half the rate of
-oneDNN (the library torch already multiplies bfloat16 with), which does. On the 2-core AMD host of docs/benchmarks.md a [2560, 256] x [256, 256]
-product took 2.0 ms with MKL and 1.1 ms with oneDNN (`python -m bench.linear_backend`). So on
-such a processor the GNNs' and MLPs' layers compute y = x Wᵀ + b and its input gradient g W
+oneDNN (the library torch already multiplies bfloat16 with), which does. On the 2-core AMD
+host of docs/benchmarks.md a [2560, 256] x [256, 256] product took 2.0 ms with MKL and 1.1 ms
+with oneDNN (`python -m bench.linear_backend`). So on such a processor the GNNs' and MLPs'
+layers compute y = x Wᵀ + b and its input gradient g W
 with oneDNN's linear kernel (`torch.ops.mkldnn._linear_pointwise`, the one torch.compile's CPU
 backend calls); the weight gradient gᵀ x, a product over the rows that oneDNN's linear does
 not run faster, stays with MKL as autograd computes it (`mm`, `bmm`). Values agree with
@@ -73,9 +74,11 @@ def uses_onednn(x: Tensor, weight: Tensor) -> bool:
             and not torch.is_autocast_enabled("cpu") and onednn_linear_enabled())
 
 
-def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
-    """x Wᵀ + b by oneDNN: x [..., in], W [out, in] (a transposed view is read as it is)."""
-    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "none", [], "")
+def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, activation: str = "none") -> Tensor:
+    """x Wᵀ + b by oneDNN: x [..., in], W [out, in] (a transposed view is read as it is; a
+    strided slice runs a kernel about ×40 slower). `activation` "relu" or "tanh" is applied in
+    the same call (a post-op; bench.objective_fused measures what that buys)."""
+    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, activation, [], "")
 
 
 class OneDNNLinear(torch.autograd.Function):
