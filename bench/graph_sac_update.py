@@ -252,7 +252,7 @@ def main() -> None:
         print(json.dumps(products(variants), indent=1))
         return
     compare(variants, args.runs, args.updates, args.threads, warmup=3,
-            float32=[name for name in variants if name == "sgmorph float32"])  # absent with --precisions bfloat16
+            float32=["sgmorph float32"] if "sgmorph float32" in variants else [])  # absent with --precisions bfloat16
 
 
 if __name__ == "__main__":

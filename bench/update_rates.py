@@ -16,7 +16,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
-from sgmorph.nn.onednn import onednn_linear
+from sgmorph.nn.onednn import LINEAR_OP as ONEDNN_LINEAR, onednn_linear  # the kernel sgmorph's float32 layers call on some CPUs
 from sgmorph.nn.precision import resolve_precision
 
 
@@ -57,10 +57,6 @@ def plain_tanh_gaussian(mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torc
     eps = torch.randn_like(mean)
     a = torch.tanh(mean + log_std.exp() * eps)
     return a, -0.5 * eps.square() - log_std - LOG_SQRT_2PI - torch.log(1 - a.square() + 1e-6)
-
-
-ONEDNN_LINEAR = getattr(torch.ops.mkldnn, "_linear_pointwise", None) if torch.backends.mkldnn.is_available() else None
-"""oneDNN's linear kernel, which sgmorph's float32 layers call on some CPUs (sgmorph.nn.onednn)."""
 
 
 def peak_matmul_gflops(size: int = 2048, repeats: int = 10) -> float:

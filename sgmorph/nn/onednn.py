@@ -30,6 +30,10 @@ from sgmorph.nn.precision import cpu_info
 BACKEND_ENV = "SGMORPH_CPU_LINEAR"
 BACKENDS = ("onednn", "mkl")
 
+LINEAR_OP = getattr(torch.ops.mkldnn, "_linear_pointwise", None) if torch.backends.mkldnn.is_available() else None
+"""oneDNN's linear kernel, a private operator (None in a torch without it); the benchmarks count
+and replay it by this name."""
+
 
 def onednn_by_default(vendor: str | None, flags: frozenset[str] | None) -> bool:
     """Whether oneDNN should multiply float32 on a CPU of this vendor and these flags: AMD with
@@ -78,7 +82,9 @@ def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, activation: st
     """x Wᵀ + b by oneDNN: x [..., in], W [out, in] (a transposed view is read as it is; a
     strided slice runs a kernel about ×40 slower). `activation` "relu" or "tanh" is applied in
     the same call (a post-op; bench.objective_fused measures what that buys)."""
-    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, activation, [], "")
+    if LINEAR_OP is None:
+        raise RuntimeError("this torch has no oneDNN linear kernel (torch.ops.mkldnn._linear_pointwise)")
+    return LINEAR_OP(x, weight, bias, activation, [], "")
 
 
 class OneDNNLinear(torch.autograd.Function):
